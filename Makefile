@@ -1,0 +1,32 @@
+# Two commands do all the set-up on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+READY := $(VENV)/.ready-$(shell cat pyproject.toml requirements-dev.txt 2>/dev/null | sha1sum | cut -c1-8)
+
+.PHONY: demo test bench lint clean
+
+$(READY): pyproject.toml requirements-dev.txt
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (bpy 5.0 needs Python 3.11)"; exit 1; }
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-dev.txt
+	$(PY) -m pip install -q --no-deps -e .
+	touch $@
+
+test: $(READY)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q tests
+
+demo: $(READY)
+	$(PY) -m anatomic_hand.backend.cli demo --out demo
+
+bench: $(READY)
+	$(PY) tools/bench.py
+
+lint: $(READY)
+	$(PY) -m ruff check .
+
+clean:
+	rm -rf $(VENV) demo .pytest_cache

@@ -1,0 +1,281 @@
+"""The procedural reference hand: skin (high resolution and ~3,000-triangle mechanical mesh with an
+embedding), 29 bone meshes plus a humerus stub, skeleton, skin weights, landmarks, feature points and
+bone-plus-tissue masses. Paper 1 sec. 2.1 and paper 2 sec. 3 start from an MRI or a plaster cast; we build
+the same ingredients deterministically from the anatomical description in this package.
+
+``build_reference(side)`` is pure and deterministic; ``reference(side)`` memoises it (in memory and in a
+small on-disk cache keyed by the source code that defines it).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import geometry, naming
+from ..skinning import SkinBinding, bind
+from ..weights import heat_weights
+from . import layout, tables
+from .bones import reference_bones
+from .skeleton import MIRROR, Skeleton, build_reference_skeleton
+from .skin_shape import SkinShape
+
+SKIN_SPACING_MM = 3.3
+# grid shifts tried in order until the surface comes out as one closed 2-manifold (surface nets can pinch
+# where two sheets pass through one cell; a shifted grid samples the same surface differently)
+GRID_OFFSETS = ((0.5, 0.5, 0.5), (0.25, 0.5, 0.75), (0.5, 0.0, 0.5), (0.0, 0.0, 0.0), (0.75, 0.25, 0.5))
+LOW_RES_TRIANGLES = 3000
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """Everything about the reference hand, in millimetres, world ISB frame (see :mod:`.layout`)."""
+
+    side: str
+    skeleton: Skeleton
+    skin_vertices: np.ndarray          # (n, 3)
+    skin_faces: np.ndarray             # (m, 3)
+    low_vertices: np.ndarray           # (n_low, 3) mechanical skin
+    low_faces: np.ndarray
+    embedding_faces: np.ndarray        # (n,) low-res triangle of each high-res vertex
+    embedding_coords: np.ndarray       # (n, 3) see geometry.embed
+    bones: dict                        # base name -> (vertices, faces)
+    weights: sp.csr_matrix             # (n, B) over skeleton bones
+    landmarks: dict                    # name -> (3,) on the skin
+    landmark_vertices: dict            # name -> nearest skin vertex id
+    feature_points: dict               # name -> (3,)
+    masses_kg: np.ndarray              # (B,) bone-plus-tissue mass (0 for bones that carry no tissue)
+
+    @property
+    def binding(self) -> SkinBinding:
+        return bind(self.skeleton, self.skin_vertices, self.weights)
+
+    def high_from_low(self, low_vertices) -> np.ndarray:
+        """High-res skin positions carried by a deformed mechanical mesh (the embedding)."""
+        return geometry.unembed(low_vertices, self.low_faces, self.embedding_faces, self.embedding_coords)
+
+    def mirrored(self) -> "Reference":
+        flip = lambda v: np.asarray(v) @ MIRROR  # noqa: E731 - one-line mirror of points
+        return Reference(
+            side="left" if self.side == "right" else "right",
+            skeleton=self.skeleton.mirrored(),
+            skin_vertices=flip(self.skin_vertices), skin_faces=self.skin_faces[:, ::-1].copy(),
+            low_vertices=flip(self.low_vertices), low_faces=self.low_faces[:, ::-1].copy(),
+            embedding_faces=self.embedding_faces,
+            # reversing a triangle's winding swaps its 2nd and 3rd corner and flips the normal
+            embedding_coords=_mirror_embedding(self.embedding_coords),
+            bones={k: (flip(v), f[:, ::-1].copy()) for k, (v, f) in self.bones.items()},
+            weights=self.weights,
+            landmarks={k: flip(v) for k, v in self.landmarks.items()},
+            landmark_vertices=dict(self.landmark_vertices),
+            feature_points={k: flip(v) for k, v in self.feature_points.items()},
+            masses_kg=self.masses_kg,
+        )
+
+
+def _mirror_embedding(coords):
+    # faces (a, b, c) -> (c, b, a): barycentrics (b0, b1, b2) -> (b2, b1, b0); the normal flips but so does
+    # its mirror image, so the offset h keeps its sign
+    b1, b2, h = coords.T
+    b0 = 1 - b1 - b2
+    return np.column_stack([b1, b0, h])
+
+
+# ---------------------------------------------------------------------------------------------------------
+def build_skin(shape: SkinShape | None = None):
+    """High-res skin ``(vertices, faces)``: the first grid offset that yields a closed 2-manifold."""
+    shape = shape or SkinShape()
+    last = None
+    for offset in GRID_OFFSETS:
+        v, f = geometry.polygonise(shape, *shape.bounds, SKIN_SPACING_MM, offset)
+        rep = geometry.mesh_topology_report(v, f)
+        last = rep
+        if rep["watertight"] and rep["winding_consistent"] and rep["euler"] == 2 and rep["components"] == 1:
+            return v, f
+    raise RuntimeError(f"could not polygonise the reference skin as a closed manifold: {last}")
+
+
+def build_low_res(shape, verts, faces, target=LOW_RES_TRIANGLES):
+    """Mechanical skin by quadric decimation, vertices projected back onto the implicit surface."""
+    import fast_simplification
+
+    lv, lf = fast_simplification.simplify(verts.astype(np.float32), faces.astype(np.int32),
+                                          target_count=target)
+    lv = geometry.project_to_surface(shape, lv.astype(float), 0.05 * SKIN_SPACING_MM, iterations=3)
+    return lv, lf.astype(np.int64)
+
+
+def _joint_landmark_rays(skel: Skeleton):
+    """name -> (origin, direction, mode) for the 22 landmarks; mode 'exit' = the ray leaves the skin."""
+    ix = skel.bone
+    rays = {}
+    elbow = skel.heads[ix("humerus")]
+    rays["elbow_pit"] = (elbow, skel.frames[ix("humerus")][0])
+    wrist = skel.heads[ix("wrist")]
+    z = skel.frames[ix("wrist")][2]     # radial for the right hand
+    rays["wrist_radial"] = (wrist, z)
+    rays["wrist_ulnar"] = (wrist, -z)
+    for d in naming.DIGITS:
+        dist = ix(naming.distal(d))
+        rays[f"tip{d}"] = (skel.heads[dist], -skel.frames[dist][1])
+        joints = [("mcp", naming.proximal(d))]
+        joints += [("ip", naming.distal(1))] if d == 1 else [("pip", naming.middle(d)), ("dip", naming.distal(d))]
+        for label, bone in joints:
+            b = ix(bone)
+            rays[f"{label}{d}"] = (skel.heads[b], -skel.frames[b][0])   # dorsal = -x
+    return rays
+
+
+def place_landmarks(skel, verts, faces):
+    out = {}
+    for name, (origin, direction) in _joint_landmark_rays(skel).items():
+        hit = geometry.last_hit(origin, direction, verts, faces) if name.startswith("tip") else \
+            geometry.first_hit(origin, direction, verts, faces)
+        if hit is None:
+            raise RuntimeError(f"landmark {name}: its ray does not meet the skin")
+        out[name] = hit
+    return {k: out[k] for k in tables.LANDMARKS}
+
+
+def place_feature_points(skel, shape, verts, faces, landmarks):
+    """The 26 photo feature points of paper 2 sec. 5.1 on the rest skin."""
+    ix = skel.bone
+    fp = {k: landmarks[k] for k in tables.FEATURE_POINTS if k in landmarks}
+    dist_joint = {1: skel.heads[ix("distal1")]}
+    base_joint = {d: skel.heads[ix(naming.proximal(d))] for d in naming.DIGITS}
+    for d in (2, 3, 4, 5):
+        dist_joint[d] = skel.heads[ix(naming.middle(d))]
+    for a, b in ((1, 2), (2, 3), (3, 4), (4, 5)):
+        origin = 0.5 * (dist_joint[a] + dist_joint[b])
+        target = 0.5 * (base_joint[a] + base_joint[b])
+        if shape(origin[None])[0] <= 0:
+            raise RuntimeError(f"web{a}{b}: the gap between the digits is not open at rest")
+        hit = geometry.first_hit(origin, target - origin, verts, faces)
+        if hit is None:
+            raise RuntimeError(f"web{a}{b}: no skin between the digits")
+        fp[f"web{a}{b}"] = hit
+    u = ix("ulna")
+    fp["ulna_head"] = geometry.first_hit(skel.heads[u], -skel.frames[u][2] - 0.5 * skel.frames[u][0], verts, faces)
+    return {k: fp[k] for k in tables.FEATURE_POINTS}
+
+
+def segment_masses(skel: Skeleton, shape: SkinShape, spacing=3.0) -> np.ndarray:
+    """Bone-plus-tissue mass of each deforming bone: the skin's volume split by nearest bone, times the
+    segment density of Winter (2009) / Dempster (1955)."""
+    from ..weights import segment_distances
+
+    lo, hi = shape.bounds
+    g, _, _ = geometry.grid_points(lo, hi, spacing)
+    inside = g[shape(g) < 0]
+    deform = np.flatnonzero(skel.deform)
+    d, _ = segment_distances(inside, skel.heads[deform], skel.tails[deform])
+    owner = deform[np.argmin(d, axis=1)]
+    volume_cm3 = np.bincount(owner, minlength=skel.n_bones) * spacing ** 3 / 1000.0
+    density = np.array([tables.DENSITY_G_PER_CM3["forearm" if n in ("radius", "ulna") else
+                                                 "upper_arm" if n == "humerus" else "hand"]
+                        for n in skel.base_names])
+    return volume_cm3 * density / 1000.0
+
+
+def build_reference(side: str = "right") -> Reference:
+    """Build the reference hand from scratch (deterministic, a few seconds)."""
+    naming.check_side(side)
+    skel = build_reference_skeleton("right")
+    shape = SkinShape()
+    verts, faces = build_skin(shape)
+    low_v, low_f = build_low_res(shape, verts, faces)
+    emb_f, emb_c = geometry.embed(verts, low_v, low_f)
+    bones = reference_bones(skel)
+    weights = heat_weights(verts, faces, skel.heads, skel.tails, deform=skel.deform)
+    landmarks = place_landmarks(skel, verts, faces)
+    lm_vid = {k: int(np.argmin(np.linalg.norm(verts - p, axis=1))) for k, p in landmarks.items()}
+    features = place_feature_points(skel, shape, verts, faces, landmarks)
+    ref = Reference(
+        side="right", skeleton=skel, skin_vertices=verts, skin_faces=faces, low_vertices=low_v,
+        low_faces=low_f, embedding_faces=emb_f, embedding_coords=emb_c, bones=bones, weights=weights,
+        landmarks=landmarks, landmark_vertices=lm_vid, feature_points=features,
+        masses_kg=segment_masses(skel, shape),
+    )
+    return ref if side == "right" else ref.mirrored()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Memoisation
+# ---------------------------------------------------------------------------------------------------------
+_SOURCES = ("anatomy/layout.py", "anatomy/tables.py", "anatomy/skeleton.py", "anatomy/skin_shape.py",
+            "anatomy/bones.py", "anatomy/reference.py", "geometry.py", "weights.py")
+
+
+def _cache_key() -> str:
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for rel in _SOURCES:
+        h.update((root / rel).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("ANATOMIC_HAND_CACHE", Path.home() / ".cache" / "anatomic_hand"))
+
+
+def _save(ref: Reference, path: Path):
+    arrays = {
+        "skin_vertices": ref.skin_vertices, "skin_faces": ref.skin_faces, "low_vertices": ref.low_vertices,
+        "low_faces": ref.low_faces, "embedding_faces": ref.embedding_faces,
+        "embedding_coords": ref.embedding_coords, "masses_kg": ref.masses_kg,
+        "w_data": ref.weights.data, "w_indices": ref.weights.indices, "w_indptr": ref.weights.indptr,
+        "w_shape": np.array(ref.weights.shape),
+        "lm_names": np.array(list(ref.landmarks)), "lm_pos": np.array(list(ref.landmarks.values())),
+        "lm_vid": np.array([ref.landmark_vertices[k] for k in ref.landmarks]),
+        "fp_names": np.array(list(ref.feature_points)), "fp_pos": np.array(list(ref.feature_points.values())),
+        "bone_names": np.array(list(ref.bones)),
+    }
+    for k, (v, f) in ref.bones.items():
+        arrays[f"bv_{k}"], arrays[f"bf_{k}"] = v, f
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _load(path: Path) -> Reference:
+    z = np.load(path)
+    skel = build_reference_skeleton("right")
+    return Reference(
+        side="right", skeleton=skel, skin_vertices=z["skin_vertices"], skin_faces=z["skin_faces"],
+        low_vertices=z["low_vertices"], low_faces=z["low_faces"], embedding_faces=z["embedding_faces"],
+        embedding_coords=z["embedding_coords"],
+        bones={str(k): (z[f"bv_{k}"], z[f"bf_{k}"]) for k in z["bone_names"]},
+        weights=sp.csr_matrix((z["w_data"], z["w_indices"], z["w_indptr"]), shape=tuple(z["w_shape"])),
+        landmarks={str(k): p for k, p in zip(z["lm_names"], z["lm_pos"])},
+        landmark_vertices={str(k): int(i) for k, i in zip(z["lm_names"], z["lm_vid"])},
+        feature_points={str(k): p for k, p in zip(z["fp_names"], z["fp_pos"])},
+        masses_kg=z["masses_kg"],
+    )
+
+
+@functools.lru_cache(maxsize=2)
+def reference(side: str = "right") -> Reference:
+    """The reference hand, memoised; set ``ANATOMIC_HAND_CACHE=off`` to skip the disk cache."""
+    naming.check_side(side)
+    use_disk = os.environ.get("ANATOMIC_HAND_CACHE", "") != "off"
+    path = cache_dir() / f"reference-{_cache_key()}.npz"
+    right = None
+    if use_disk and path.exists():
+        try:
+            right = _load(path)
+        except Exception:  # a damaged cache file is rebuilt, never trusted
+            right = None
+    if right is None:
+        right = build_reference("right")
+        if use_disk:
+            try:
+                _save(right, path)
+            except OSError:
+                pass  # a read-only home is fine: the reference is rebuilt next time
+    return right if side == "right" else right.mirrored()

@@ -1,0 +1,260 @@
+"""The skeleton table: bones, parents, ISB rest frames, joint centres, degrees of freedom.
+
+The tree is wrist-rooted (paper 1 fig. 1b): an artificial root ``wrist`` with the orientation of the third
+metacarpal; the hand branch (``metacarpal3`` carries global hand motion, the carpals are rigid with it,
+the other metacarpals hang from it, then the phalanges) and the arm branch (``radius`` -> ``ulna``, which
+rotates about the ulna-head-to-radius-head axis for pronation-supination, -> ``humerus`` for the elbow).
+
+Frames: ``frames[b]`` is the world-to-bone rotation ``C_b`` of paper 1; its rows are the bone's x, y, z axes
+in world coordinates. y runs along the shaft toward the root side of the bone (proximal for hand bones,
+toward the elbow for arm bones), x is volar (ab/adduction axis), z = x cross y is the flexion axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import naming
+from . import layout, tables
+
+# (base name, parent base name, DOFs, deforms the skin)
+_HAND_TABLE: list[tuple[str, str | None, tuple, bool]] = [
+    ("wrist", None, (), False),
+    ("metacarpal3", "wrist", tables.WRIST, True),
+    *[(c, "metacarpal3", (), False) for c in naming.CARPALS],
+    ("metacarpal1", "metacarpal3", tables.THUMB_CMC, True),
+    ("metacarpal2", "metacarpal3", (), True),
+    ("metacarpal4", "metacarpal3", tables.RING_CMC, True),
+    ("metacarpal5", "metacarpal3", tables.LITTLE_CMC, True),
+    ("proximal1", "metacarpal1", tables.THUMB_MCP, True),
+    ("distal1", "proximal1", tables.THUMB_IP, True),
+]
+for _d in (2, 3, 4, 5):
+    _HAND_TABLE += [
+        (naming.proximal(_d), naming.metacarpal(_d), tables.FINGER_MCP, True),
+        (naming.middle(_d), naming.proximal(_d), tables.FINGER_PIP, True),
+        (naming.distal(_d), naming.middle(_d), tables.FINGER_DIP, True),
+    ]
+_HAND_TABLE += [
+    ("radius", "wrist", tables.RADIUS, True),
+    ("ulna", "radius", tables.FOREARM, True),
+    ("humerus", "ulna", tables.ELBOW, True),
+]
+BONE_TABLE = tuple(_HAND_TABLE)
+BASE_NAMES = tuple(row[0] for row in BONE_TABLE)
+
+# Mirroring a right-hand skeleton across the world z = 0 plane: world points get MIRROR, bone axes x and y
+# are mirrored and z = x cross y is recomputed, so in bone coordinates a DOF axis becomes DOF_AXIS_MIRROR *
+# axis and the same anatomical angle (same range) gives the mirror-image pose.
+MIRROR = np.diag([1.0, 1.0, -1.0])
+DOF_AXIS_MIRROR = np.array([-1.0, -1.0, 1.0])
+
+
+@dataclass(frozen=True, eq=False)
+class Skeleton:
+    """Bones in topological order (every parent before its children).
+
+    Arrays: ``parents (B,) int64`` (-1 at the root), ``heads (B, 3)`` joint centres ``h_b`` (the point the
+    bone rotates about), ``tails (B, 3)`` (the next joint or the tip), ``frames (B, 3, 3)`` world-to-bone
+    ``C_b``. DOFs are flat: ``dof_bone (D,)``, ``dof_axis (D, 3)`` (unit, bone coordinates),
+    ``dof_min``/``dof_max (D,)`` in radians, ``dof_names`` like ``"proximal2.R:flexion"``.
+    """
+
+    side: str
+    base_names: tuple[str, ...]
+    parents: np.ndarray
+    heads: np.ndarray
+    tails: np.ndarray
+    frames: np.ndarray
+    deform: np.ndarray
+    dof_bone: np.ndarray
+    dof_axis: np.ndarray
+    dof_min: np.ndarray
+    dof_max: np.ndarray
+    dof_labels: tuple[str, ...]
+    dof_sources: tuple[str, ...]
+    index: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        self.index.update({n: i for i, n in enumerate(self.base_names)})
+
+    @property
+    def n_bones(self) -> int:
+        return len(self.base_names)
+
+    @property
+    def n_dofs(self) -> int:
+        return len(self.dof_bone)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(naming.full_name(b, self.side) for b in self.base_names)
+
+    @property
+    def dof_names(self) -> tuple[str, ...]:
+        return tuple(f"{naming.full_name(self.base_names[b], self.side)}:{label}"
+                     for b, label in zip(self.dof_bone, self.dof_labels))
+
+    def bone(self, base: str) -> int:
+        """Index of a bone by base name (``"proximal2"``) or full name (``"proximal2.R"``)."""
+        base = naming.split_name(base)[0]
+        try:
+            return self.index[base]
+        except KeyError:
+            raise KeyError(f"no bone {base!r} in the skeleton") from None
+
+    def dof(self, bone: str, label: str) -> int:
+        b = self.bone(bone)
+        for i, (db, lab) in enumerate(zip(self.dof_bone, self.dof_labels)):
+            if db == b and lab == label:
+                return i
+        raise KeyError(f"bone {bone!r} has no DOF {label!r}")
+
+    def dofs_of(self, b: int) -> np.ndarray:
+        return np.flatnonzero(self.dof_bone == b)
+
+    def children(self, b: int) -> np.ndarray:
+        return np.flatnonzero(self.parents == b)
+
+    def mirrored(self) -> "Skeleton":
+        """The mirror-image skeleton (right <-> left), same angle conventions and ranges."""
+        frames = self.frames @ MIRROR  # rows of C are axes: mirror each axis ...
+        frames[:, 2, :] *= -1.0        # ... and keep the frame right-handed (z = x cross y)
+        return Skeleton(
+            side="left" if self.side == "right" else "right",
+            base_names=self.base_names,
+            parents=self.parents.copy(),
+            heads=self.heads @ MIRROR,
+            tails=self.tails @ MIRROR,
+            frames=frames,
+            deform=self.deform.copy(),
+            dof_bone=self.dof_bone.copy(),
+            dof_axis=self.dof_axis * DOF_AXIS_MIRROR,
+            dof_min=self.dof_min.copy(),
+            dof_max=self.dof_max.copy(),
+            dof_labels=self.dof_labels,
+            dof_sources=self.dof_sources,
+        )
+
+    def to_dict(self) -> dict:
+        """The ``skeleton.json`` schema of issue 2 (units mm, frames world-to-bone, rows = bone axes)."""
+        bones = {}
+        names = self.names
+        for b, name in enumerate(names):
+            p = self.parents[b]
+            bones[name] = {
+                "parent": names[p] if p >= 0 else None,
+                "head": self.heads[b].round(6).tolist(),
+                "tail": self.tails[b].round(6).tolist(),
+                "frame": self.frames[b].round(9).tolist(),
+                "deform": bool(self.deform[b]),
+                "collection": naming.collection_of(self.base_names[b]),
+                "dofs": [
+                    {"name": self.dof_labels[i], "axis": self.dof_axis[i].round(9).tolist(),
+                     "min_deg": round(float(np.degrees(self.dof_min[i])), 6),
+                     "max_deg": round(float(np.degrees(self.dof_max[i])), 6),
+                     "source": tables.SOURCES[self.dof_sources[i]]}
+                    for i in self.dofs_of(b)
+                ],
+            }
+        return {"units": "mm", "side": self.side,
+                "conventions": "frame = world-to-bone rotation C_b (rows: bone x volar, y along the shaft "
+                               "toward the root, z = flexion axis); angles zero at the rest pose",
+                "bones": bones}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Skeleton":
+        """Read a skeleton written by :meth:`to_dict` (the full schema, with frames and DOFs)."""
+        names = list(data["bones"])
+        side = naming.split_name(names[0])[1] or "right"
+        base = tuple(naming.split_name(n)[0] for n in names)
+        pos = {n: i for i, n in enumerate(names)}
+        rows = [data["bones"][n] for n in names]
+        dof_bone, axis, lo, hi, labels, sources = [], [], [], [], [], []
+        inverse_sources = {v: k for k, v in tables.SOURCES.items()}
+        for b, row in enumerate(rows):
+            for dof in row.get("dofs", []):
+                dof_bone.append(b)
+                axis.append(dof["axis"])
+                lo.append(np.radians(dof["min_deg"]))
+                hi.append(np.radians(dof["max_deg"]))
+                labels.append(dof["name"])
+                sources.append(inverse_sources.get(dof.get("source"), "estimate"))
+        return cls(
+            side=side, base_names=base,
+            parents=np.array([pos[r["parent"]] if r["parent"] is not None else -1 for r in rows], dtype=np.int64),
+            heads=np.array([r["head"] for r in rows], dtype=float),
+            tails=np.array([r["tail"] for r in rows], dtype=float),
+            frames=np.array([r["frame"] for r in rows], dtype=float),
+            deform=np.array([bool(r.get("deform", True)) for r in rows]),
+            dof_bone=np.array(dof_bone, dtype=np.int64), dof_axis=np.array(axis, dtype=float).reshape(-1, 3),
+            dof_min=np.array(lo, dtype=float), dof_max=np.array(hi, dtype=float),
+            dof_labels=tuple(labels), dof_sources=tuple(sources),
+        )
+
+
+def frame_from(y_axis, x_hint) -> np.ndarray:
+    """World-to-bone rotation with the given y axis and x as close to ``x_hint`` as possible."""
+    y = layout.unit(y_axis)
+    x = np.asarray(x_hint, dtype=float) - np.dot(x_hint, y) * y
+    x = x / np.linalg.norm(x)
+    z = np.cross(x, y)
+    return np.array([x, y, z])
+
+
+def _reference_geometry():
+    """Joint centres, tails and frames of the right reference, keyed by base name."""
+    volar = np.array([1.0, 0.0, 0.0])
+    geo = {}
+    j3 = layout.digit_joints(3)
+    m3_frame = frame_from(layout.WRIST - j3[1], volar)
+    geo["wrist"] = (layout.WRIST, layout.WRIST - 20.0 * m3_frame[1], m3_frame)
+    geo["metacarpal3"] = (layout.WRIST, j3[1], m3_frame)
+    for name, (centre, semi) in layout.CARPALS.items():
+        c = np.array(centre)
+        geo[name] = (c + semi[1] * m3_frame[1], c - semi[1] * m3_frame[1], m3_frame)
+    for d in naming.DIGITS:
+        joints = layout.digit_joints(d)
+        bones = (naming.metacarpal(d),) + naming.phalanges(d)
+        for k, bone in enumerate(bones):
+            if bone == "metacarpal3":
+                continue
+            hint = layout.THUMB_VOLAR if d == 1 else volar
+            geo[bone] = (joints[k], joints[k + 1], frame_from(joints[k] - joints[k + 1], hint))
+    geo["radius"] = (layout.WRIST, layout.ELBOW, frame_from(layout.ELBOW - layout.WRIST, volar))
+    geo["ulna"] = (layout.ULNA_HEAD, layout.ULNA_TOP, frame_from(layout.ULNA_TOP - layout.ULNA_HEAD, volar))
+    geo["humerus"] = (layout.ELBOW, layout.HUMERUS_TOP, frame_from(layout.HUMERUS_TOP - layout.ELBOW, volar))
+    return geo
+
+
+def build_reference_skeleton(side: str = "right") -> Skeleton:
+    """The reference skeleton (deterministic). Left is the mirror image of right."""
+    naming.check_side(side)
+    geo = _reference_geometry()
+    pos = {b: i for i, b in enumerate(BASE_NAMES)}
+    heads = np.array([geo[b][0] for b in BASE_NAMES], dtype=float)
+    tails = np.array([geo[b][1] for b in BASE_NAMES], dtype=float)
+    frames = np.array([geo[b][2] for b in BASE_NAMES], dtype=float)
+    pron_axis_world = layout.unit(layout.ULNA_HEAD - layout.RADIUS_HEAD)  # pointing distally: + = pronation
+    dof_bone, axis, lo, hi, labels, sources = [], [], [], [], [], []
+    for b, (name, _parent, dofs, _deform) in enumerate(BONE_TABLE):
+        for dof in dofs:
+            a = np.array(dof.axis, dtype=float)
+            if dof.name == "pronation":
+                a = frames[b] @ pron_axis_world
+            dof_bone.append(b)
+            axis.append(a / np.linalg.norm(a))
+            lo.append(np.radians(dof.min_deg))
+            hi.append(np.radians(dof.max_deg))
+            labels.append(dof.name)
+            sources.append(dof.source)
+    right = Skeleton(
+        side="right", base_names=BASE_NAMES,
+        parents=np.array([pos[p] if p else -1 for _, p, _, _ in BONE_TABLE], dtype=np.int64),
+        heads=heads, tails=tails, frames=frames,
+        deform=np.array([row[3] for row in BONE_TABLE]),
+        dof_bone=np.array(dof_bone, dtype=np.int64), dof_axis=np.array(axis),
+        dof_min=np.array(lo), dof_max=np.array(hi), dof_labels=tuple(labels), dof_sources=tuple(sources),
+    )
+    return right if side == "right" else right.mirrored()

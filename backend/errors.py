@@ -1,0 +1,18 @@
+"""Errors a user can act on. Every public entry point raises one of these (all are ``ValueError``s), and the
+command line prints the message without a traceback."""
+
+
+class AnatomicHandError(ValueError):
+    """Base class of the errors this package raises for bad input."""
+
+
+class MeshError(AnatomicHandError):
+    """A mesh that cannot be used (empty, NaN, out-of-range indices, not a hand, wrong units...)."""
+
+
+class SkeletonError(AnatomicHandError):
+    """A skeleton file or array that cannot be used."""
+
+
+class UnitsError(AnatomicHandError):
+    """A size that is implausible for the stated unit."""

@@ -1,0 +1,479 @@
+"""Mesh and implicit-surface geometry over numpy arrays.
+
+Conventions: vertices ``(n, 3) float64``, faces ``(m, 3) int64`` counter-clockwise seen from outside,
+signed distance functions negative inside.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Signed-distance primitives and blends (all vectorised over points ``p (n, 3)``)
+# ---------------------------------------------------------------------------------------------------------
+def sd_tapered_capsule(p, a, b, ra, rb):
+    """Capsule from sphere (a, ra) to sphere (b, rb), radius interpolated along the segment."""
+    a = np.asarray(a, float)
+    ba = np.asarray(b, float) - a
+    pa = p - a
+    t = np.clip(pa @ ba / (ba @ ba), 0.0, 1.0)
+    return np.linalg.norm(pa - t[:, None] * ba, axis=1) - (ra + (rb - ra) * t)
+
+
+def sd_ellipsoid(p, centre, axes, semi):
+    """Approximate distance to an ellipsoid; ``axes (3, 3)`` rows are its axis directions, ``semi (3,)``."""
+    q = (p - np.asarray(centre, float)) @ np.asarray(axes, float).T
+    semi = np.asarray(semi, float)
+    k0 = np.linalg.norm(q / semi, axis=1)
+    k1 = np.linalg.norm(q / (semi * semi), axis=1)
+    return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+
+
+def smin(a, b, k):
+    """Smooth minimum (polynomial, blend width ``k``); equals ``min`` where |a - b| >= k."""
+    if k <= 0:
+        return np.minimum(a, b)
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * k * 0.25
+
+
+def smax(a, b, k):
+    return -smin(-a, -b, k)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Polygonisation: surface nets on a regular grid, then projection and relaxation on the implicit surface
+# ---------------------------------------------------------------------------------------------------------
+def grid_points(lo, hi, spacing):
+    """Regular grid covering [lo, hi]; returns (points (nx*ny*nz, 3), shape, origin)."""
+    lo = np.asarray(lo, float)
+    shape = tuple(int(np.ceil((h - l) / spacing)) + 1 for l, h in zip(lo, hi))
+    axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return g, shape, lo
+
+
+def surface_nets(values, origin, spacing):
+    """Quad-dominant dual contouring of the zero level set of a sampled function (negative inside).
+
+    ``values (nx, ny, nz)``; the surface must not reach the grid's border. Returns ``(vertices, faces)``
+    with one vertex per cell the surface crosses and two triangles per crossed grid edge, outward facing.
+    """
+    f = np.asarray(values, float)
+    inside = f < 0
+    nx, ny, nz = f.shape
+    cell_sum = np.zeros((nx - 1, ny - 1, nz - 1, 3))
+    cell_cnt = np.zeros((nx - 1, ny - 1, nz - 1))
+    for axis in range(3):
+        sl0 = [slice(None)] * 3
+        sl1 = [slice(None)] * 3
+        sl0[axis], sl1[axis] = slice(0, -1), slice(1, None)
+        f0, f1 = f[tuple(sl0)], f[tuple(sl1)]
+        cross = inside[tuple(sl0)] != inside[tuple(sl1)]
+        t = np.where(cross, f0 / np.where(cross, f0 - f1, 1.0), 0.0)
+        idx = np.indices(f0.shape).astype(float)
+        pos = np.stack([idx[0], idx[1], idx[2]], axis=-1)
+        pos[..., axis] += t
+        pos = pos * cross[..., None]
+        others = [a for a in range(3) if a != axis]
+        for d0 in (0, 1):
+            for d1 in (0, 1):
+                sel = [slice(None)] * 3
+                sel[others[0]] = slice(d0, d0 + (f.shape[others[0]] - 1))
+                sel[others[1]] = slice(d1, d1 + (f.shape[others[1]] - 1))
+                cell_sum += pos[tuple(sel)]
+                cell_cnt += cross[tuple(sel)]
+    active = cell_cnt > 0
+    vid = -np.ones(active.shape, dtype=np.int64)
+    vid[active] = np.arange(active.sum())
+    verts = origin + spacing * (cell_sum[active] / cell_cnt[active][:, None])
+
+    quads = []
+    for axis in range(3):
+        sl0 = [slice(None)] * 3
+        sl1 = [slice(None)] * 3
+        sl0[axis], sl1[axis] = slice(0, -1), slice(1, None)
+        cross = inside[tuple(sl0)] != inside[tuple(sl1)]
+        flip = inside[tuple(sl1)]  # inside at the upper end: normal points to -axis
+        u, v = [(1, 2), (2, 0), (0, 1)][axis]
+        e = np.argwhere(cross)
+        ok = (e[:, u] >= 1) & (e[:, v] >= 1) & (e[:, u] <= f.shape[u] - 2) & (e[:, v] <= f.shape[v] - 2)
+        e = e[ok]
+        fl = flip[tuple(e.T)]
+        corners = []
+        for du, dv in ((-1, -1), (0, -1), (0, 0), (-1, 0)):
+            c = e.copy()
+            c[:, u] += du
+            c[:, v] += dv
+            corners.append(vid[tuple(c.T)])
+        q = np.stack(corners, axis=1)
+        q[fl] = q[fl][:, ::-1]
+        quads.append(q)
+    quads = np.concatenate(quads)
+    return verts, quads_to_triangles(verts, quads)
+
+
+def quads_to_triangles(verts, quads):
+    """Split each quad along its shorter diagonal."""
+    a, b, c, d = quads.T
+    ac = np.linalg.norm(verts[a] - verts[c], axis=1)
+    bd = np.linalg.norm(verts[b] - verts[d], axis=1)
+    use_ac = ac <= bd
+    t1 = np.where(use_ac[:, None], np.stack([a, b, c], 1), np.stack([a, b, d], 1))
+    t2 = np.where(use_ac[:, None], np.stack([a, c, d], 1), np.stack([b, c, d], 1))
+    return np.concatenate([t1, t2]).astype(np.int64)
+
+
+def sdf_gradient(sdf, p, h):
+    """Central-difference gradient of ``sdf`` at ``p (n, 3)``."""
+    offsets = np.eye(3) * h
+    stacked = np.concatenate([p + o for o in offsets] + [p - o for o in offsets])
+    vals = sdf(stacked).reshape(6, len(p))
+    return (vals[:3] - vals[3:]).T / (2 * h)
+
+
+def project_to_surface(sdf, p, h, iterations=4):
+    """Newton steps onto the zero level set along the gradient."""
+    p = np.array(p, float)
+    for _ in range(iterations):
+        g = sdf_gradient(sdf, p, h)
+        f = sdf(p)
+        p -= (f / np.maximum(np.einsum("ij,ij->i", g, g), 1e-12))[:, None] * g
+    return p
+
+
+def relax_on_surface(sdf, verts, faces, h, iterations=4, step=0.5):
+    """Tangential umbrella smoothing (towards uniform vertex spacing), re-projected onto the surface."""
+    n = len(verts)
+    A = adjacency(faces, n)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    p = verts.copy()
+    for _ in range(iterations):
+        centroid = (A @ p) / deg[:, None]
+        g = sdf_gradient(sdf, p, h)
+        nrm = g / np.linalg.norm(g, axis=1, keepdims=True)
+        d = centroid - p
+        d -= np.einsum("ij,ij->i", d, nrm)[:, None] * nrm
+        p = project_to_surface(sdf, p + step * d, h, iterations=2)
+    return p
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Mesh utilities
+# ---------------------------------------------------------------------------------------------------------
+def face_normals(verts, faces, normalise=True):
+    n = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    if normalise:
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n
+
+
+def face_areas(verts, faces):
+    return 0.5 * np.linalg.norm(face_normals(verts, faces, normalise=False), axis=1)
+
+
+def vertex_normals(verts, faces):
+    """Area-weighted vertex normals (unit; zero for unreferenced vertices)."""
+    fn = face_normals(verts, faces, normalise=False)
+    vn = np.zeros_like(verts)
+    for k in range(3):
+        np.add.at(vn, faces[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+
+def vertex_areas(verts, faces):
+    """Lumped (barycentric) area per vertex."""
+    a = face_areas(verts, faces) / 3.0
+    out = np.zeros(len(verts))
+    for k in range(3):
+        np.add.at(out, faces[:, k], a)
+    return out
+
+
+def adjacency(faces, n):
+    """Symmetric 0/1 vertex adjacency matrix (csr)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(float)
+    return A.tocsr()
+
+
+def connected_components(faces, n):
+    """Component label per vertex (isolated vertices get their own)."""
+    from scipy.sparse.csgraph import connected_components as cc
+
+    return cc(adjacency(faces, n), directed=False)[1]
+
+
+def edge_lengths(verts, faces):
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    return np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
+
+
+def mesh_topology_report(verts, faces) -> dict:
+    """Watertightness, winding, Euler characteristic and components of a triangle mesh."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(e, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    directed = np.unique(e, axis=0)
+    watertight = bool(np.all(counts == 2))
+    winding = watertight and len(directed) == len(e)  # each undirected edge used once in each direction
+    used = np.unique(faces)
+    euler = len(used) - len(counts) + len(faces)
+    labels = connected_components(faces, len(verts))
+    return {"watertight": watertight, "winding_consistent": bool(winding), "euler": int(euler),
+            "components": int(len(np.unique(labels[used]))), "unreferenced": int(len(verts) - len(used))}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Closest points, rays, intersections
+# ---------------------------------------------------------------------------------------------------------
+def closest_on_triangles(p, a, b, c):
+    """Closest points on triangles (a, b, c) to points p, all ``(n, 3)``; returns (points, barycentric)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    safe = np.where(np.abs(denom) > 1e-300, denom, 1.0)
+    v = vb / safe
+    w = vc / safe
+    bary = np.stack([1 - v - w, v, w], axis=1)  # interior
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab = np.nan_to_num(d1 / (d1 - d3))
+        t_ac = np.nan_to_num(d2 / (d2 - d6))
+        t_bc = np.nan_to_num((d4 - d3) / ((d4 - d3) + (d5 - d6)))
+    cases = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (d6 >= 0) & (d5 <= d6),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+    ]
+    done = np.zeros(len(p), bool)
+    for case, cond in enumerate(cases):
+        sel = np.flatnonzero(cond & ~done)
+        done |= cond
+        if not len(sel):
+            continue
+        if case == 0:
+            bary[sel] = (1.0, 0.0, 0.0)
+        elif case == 1:
+            bary[sel] = (0.0, 1.0, 0.0)
+        elif case == 2:
+            bary[sel] = np.column_stack([1 - t_ab[sel], t_ab[sel], np.zeros(len(sel))])
+        elif case == 3:
+            bary[sel] = (0.0, 0.0, 1.0)
+        elif case == 4:
+            bary[sel] = np.column_stack([1 - t_ac[sel], np.zeros(len(sel)), t_ac[sel]])
+        else:
+            bary[sel] = np.column_stack([np.zeros(len(sel)), 1 - t_bc[sel], t_bc[sel]])
+    pts = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
+    return pts, bary
+
+
+class MeshQuery:
+    """Exact closest-point queries against a fixed triangle mesh (KD-tree over face centroids)."""
+
+    def __init__(self, verts, faces):
+        self.verts = np.asarray(verts, float)
+        self.faces = np.asarray(faces, np.int64)
+        tri = self.verts[self.faces]
+        self.centroids = tri.mean(axis=1)
+        radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
+        self.radius_p90 = float(np.percentile(radii, 90))
+        self.tree = cKDTree(self.centroids)
+        self.vtree = cKDTree(self.verts[np.unique(self.faces)])
+
+    def closest(self, points, k=12):
+        """Closest points ``(n, 3)``, distances ``(n,)``, face ids ``(n,)`` and barycentrics ``(n, 3)``.
+
+        Candidates are the faces with the ``k`` nearest centroids; points whose answer a farther face could
+        still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates.
+        """
+        points = np.asarray(points, float)
+        n = len(points)
+        best_d = np.full(n, np.inf)
+        best_f = np.zeros(n, np.int64)
+        best_b = np.zeros((n, 3))
+        todo = np.arange(n)
+        for kk in (k, 8 * k):
+            kk = min(kk, len(self.faces))
+            if not len(todo):
+                break
+            dc, fi = self.tree.query(points[todo], k=kk)
+            dc, fi = dc.reshape(len(todo), -1), fi.reshape(len(todo), -1)
+            q = np.repeat(points[todo], fi.shape[1], axis=0)
+            tri = self.verts[self.faces[fi.ravel()]]
+            cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
+            d = np.linalg.norm(cp - q, axis=1).reshape(len(todo), -1)
+            j = np.argmin(d, axis=1)
+            rows = np.arange(len(todo))
+            dm = d[rows, j]
+            better = dm < best_d[todo]
+            best_d[todo[better]] = dm[better]
+            best_f[todo[better]] = fi[rows, j][better]
+            best_b[todo[better]] = bary.reshape(len(todo), -1, 3)[rows, j][better]
+            todo = todo[(dc[:, -1] - self.radius_p90 < best_d[todo]) & (kk < len(self.faces))]
+        tri = self.verts[self.faces[best_f]]
+        pts = np.einsum("ni,nij->nj", best_b, tri)
+        return pts, best_d, best_f, best_b
+
+
+def ray_hits(origins, directions, verts, faces, eps=1e-9):
+    """Distances ``(r, m)`` along each ray to each triangle (inf where missed), Moller-Trumbore."""
+    tri = verts[faces]
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    out = np.full((len(origins), len(faces)), np.inf)
+    for r, (o, d) in enumerate(zip(origins, directions)):
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = np.abs(det) > eps
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        tv = o - tri[:, 0]
+        u = np.einsum("ij,ij->i", tv, pv) * inv
+        qv = np.cross(tv, e1)
+        v = (qv @ d) * inv
+        t = np.einsum("ij,ij->i", e2, qv) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > eps)
+        out[r, hit] = t[hit]
+    return out
+
+
+def first_hit(origin, direction, verts, faces):
+    """Nearest intersection point of one ray with the mesh, or ``None``."""
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    t = ray_hits(np.asarray([origin], float), d[None], verts, faces)[0]
+    if not np.isfinite(t.min()):
+        return None
+    return np.asarray(origin, float) + t.min() * d
+
+
+def last_hit(origin, direction, verts, faces):
+    """Farthest intersection point of one ray with the mesh, or ``None``."""
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    t = ray_hits(np.asarray([origin], float), d[None], verts, faces)[0]
+    t = t[np.isfinite(t)]
+    if not len(t):
+        return None
+    return np.asarray(origin, float) + t.max() * d
+
+
+def points_inside(points, verts, faces):
+    """Inside test by ray parity along a fixed, slightly skewed direction."""
+    d = np.array([0.5773, 0.5774, 0.5775])
+    d /= np.linalg.norm(d)
+    t = ray_hits(np.asarray(points, float), np.tile(d, (len(points), 1)), verts, faces)
+    return (np.isfinite(t).sum(axis=1) % 2) == 1
+
+
+def _segments_cross_triangles(p0, p1, a, b, c, eps=1e-12):
+    d = p1 - p0
+    e1, e2 = b - a, c - a
+    pv = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pv)
+    ok = np.abs(det) > eps
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tv = p0 - a
+    u = np.einsum("ij,ij->i", tv, pv) * inv
+    qv = np.cross(tv, e1)
+    v = np.einsum("ij,ij->i", d, qv) * inv
+    t = np.einsum("ij,ij->i", e2, qv) * inv
+    tol = 1e-9
+    return ok & (u > tol) & (v > tol) & (u + v < 1 - tol) & (t > tol) & (t < 1 - tol)
+
+
+def self_intersections(verts, faces) -> np.ndarray:
+    """Pairs ``(k, 2)`` of faces that share no vertex and intersect."""
+    tri = verts[faces]
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(axis=1)
+    pairs = cKDTree(cen).query_pairs(2 * rad.max(), output_type="ndarray")
+    if not len(pairs):
+        return np.zeros((0, 2), np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    close = np.linalg.norm(cen[i] - cen[j], axis=1) <= rad[i] + rad[j]
+    i, j = i[close], j[close]
+    shared = (faces[i][:, :, None] == faces[j][:, None, :]).any(axis=(1, 2))
+    i, j = i[~shared], j[~shared]
+    hit = np.zeros(len(i), bool)
+    for (A, Bt) in ((i, j), (j, i)):
+        ta, tb = tri[A], tri[Bt]
+        for s, e in ((0, 1), (1, 2), (2, 0)):
+            hit |= _segments_cross_triangles(ta[:, s], ta[:, e], tb[:, 0], tb[:, 1], tb[:, 2])
+    return np.stack([i[hit], j[hit]], axis=1)
+
+
+def embed(points, verts, faces, iterations=30):
+    """Embed points in a triangle mesh (each point in one triangle): face ids ``(n,)`` and coordinates
+    ``(n, 3)`` = (b1, b2, h) such that ``p = sum_k b_k (v_k + h n_k)`` with ``b0 = 1 - b1 - b2`` and unit vertex
+    normals ``n_k``. Solved by Newton from the closest point, so the rest shape is reproduced exactly and a
+    deformed mesh carries the points smoothly (:func:`unembed`)."""
+    points = np.asarray(points, float)
+    _, dist, fid, bary = MeshQuery(verts, faces).closest(points)
+    vn = vertex_normals(verts, faces)
+    tri_v = verts[faces[fid]]
+    tri_n = vn[faces[fid]]
+    x = np.column_stack([bary[:, 1], bary[:, 2], np.zeros(len(points))])
+    n_interp = np.einsum("ni,nij->nj", bary, tri_n)
+    x[:, 2] = np.einsum("ij,ij->i", points - np.einsum("ni,nij->nj", bary, tri_v), n_interp) / np.maximum(
+        np.einsum("ij,ij->i", n_interp, n_interp), 1e-12)
+    for _ in range(iterations):
+        b = np.column_stack([1 - x[:, 0] - x[:, 1], x[:, 0], x[:, 1]])
+        q = tri_v + x[:, 2, None, None] * tri_n
+        r = np.einsum("ni,nij->nj", b, q) - points
+        J = np.stack([q[:, 1] - q[:, 0], q[:, 2] - q[:, 0], np.einsum("ni,nij->nj", b, tri_n)], axis=2)
+        x -= np.linalg.solve(J, r[:, :, None])[:, :, 0]
+    return fid, x
+
+
+def unembed(verts, faces, fid, coords):
+    """Positions ``(n, 3)`` of points embedded by :func:`embed` on a deformed copy of the mesh."""
+    vn = vertex_normals(verts, faces)
+    tri = faces[fid]
+    b = np.column_stack([1 - coords[:, 0] - coords[:, 1], coords[:, 0], coords[:, 1]])
+    q = verts[tri] + coords[:, 2, None, None] * vn[tri]
+    return np.einsum("ni,nij->nj", b, q)
+
+
+def polygonise(sdf, lo, hi, spacing, offset=(0.0, 0.0, 0.0), relax_iterations=4):
+    """Closed triangle mesh of the zero level set of ``sdf`` inside the box [lo, hi].
+
+    Samples a coarse grid first and evaluates the fine grid only in a band around the surface; surface nets
+    on the fine grid, then vertices are projected onto the exact level set and relaxed tangentially.
+    ``offset`` shifts the grid (in units of ``spacing``), which changes the sampling but not the surface.
+    """
+    from scipy.interpolate import RegularGridInterpolator
+
+    lo = np.asarray(lo, float) - spacing * (2 + np.asarray(offset, float))
+    hi = np.asarray(hi, float) + 2 * spacing
+    coarse = 4 * spacing
+    cg, cshape, corigin = grid_points(lo - coarse, hi + coarse, coarse)
+    cvals = sdf(cg).reshape(cshape)
+    axes = [corigin[i] + coarse * np.arange(cshape[i]) for i in range(3)]
+    interp = RegularGridInterpolator(axes, cvals)
+    g, shape, origin = grid_points(lo, hi, spacing)
+    vals = interp(g)
+    band = np.abs(vals) < 2.0 * coarse
+    vals[band] = sdf(g[band])
+    verts, faces = surface_nets(vals.reshape(shape), origin, spacing)
+    h = 0.05 * spacing
+    verts = project_to_surface(sdf, verts, h, iterations=3)
+    if relax_iterations:
+        verts = relax_on_surface(sdf, verts, faces, h, iterations=relax_iterations)
+    return verts, faces

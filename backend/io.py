@@ -1,0 +1,147 @@
+"""Files: meshes (PLY/OBJ/STL/OFF through trimesh), landmark, skeleton and weight files.
+
+Every writer goes to a temporary name in the target folder and renames, so a failure never leaves a
+half-written file. Readers validate and raise :class:`~.errors.AnatomicHandError` subclasses with messages
+a user can act on.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import AnatomicHandError, MeshError, SkeletonError, UnitsError
+
+UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+# largest extent of a hand (with or without forearm) that we accept, in mm
+PLAUSIBLE_EXTENT_MM = (60.0, 1500.0)
+
+
+def unit_factor(units: str) -> float:
+    try:
+        return UNIT_TO_MM[units]
+    except KeyError:
+        raise UnitsError(f"unknown unit {units!r}; use one of {', '.join(UNIT_TO_MM)}") from None
+
+
+def check_hand_size(vertices_mm, what="mesh"):
+    extent = float(np.ptp(np.asarray(vertices_mm), axis=0).max())
+    lo, hi = PLAUSIBLE_EXTENT_MM
+    if not lo <= extent <= hi:
+        raise UnitsError(f"the {what} is {extent:.4g} mm across, which is not a plausible hand "
+                         f"({lo:.0f}-{hi:.0f} mm); pass the right --units (mm, cm or m)")
+
+
+@contextmanager
+def atomic_path(path):
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path, data):
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=1))
+
+
+def read_json(path, what="file"):
+    path = Path(path)
+    if not path.is_file():
+        raise AnatomicHandError(f"{what} {path} does not exist")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise AnatomicHandError(f"{what} {path} is not valid JSON: {e}") from None
+
+
+def write_ply(path, vertices, faces):
+    """Binary little-endian PLY with float32 vertices and int32 triangles."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, np.int64), process=False)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding="binary"))
+
+
+def read_mesh(path, units="mm", check_size=True):
+    """Read a triangle mesh; returns ``(vertices_mm (n, 3), faces (m, 3))`` in the file's vertex order.
+
+    Quads and polygons are triangulated; nothing is merged or reordered.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"mesh file {path} does not exist")
+    factor = unit_factor(units)
+    try:
+        loaded = trimesh.load(path, process=False, force="mesh")
+    except Exception as e:  # trimesh raises many types for unreadable files
+        raise MeshError(f"cannot read {path} as a mesh: {e}") from None
+    v = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), float)
+    f = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), np.int64)
+    if len(v) == 0 or len(f) == 0:
+        raise MeshError(f"{path} holds no triangles")
+    if not np.isfinite(v).all():
+        raise MeshError(f"{path} has NaN or infinite coordinates")
+    v = v * factor
+    if check_size:
+        check_hand_size(v, f"mesh in {path.name}")
+    return v, f
+
+
+def read_skeleton_segments(path, units="mm"):
+    """A user skeleton file ``{"units", "bones": {name: {"parent", "head", "tail"}}}`` (the schema of
+    shared/data/makehuman_hand) as ``(names, parents, heads_mm, tails_mm)``."""
+    data = read_json(path, "skeleton file")
+    bones = data.get("bones") if isinstance(data, dict) else None
+    if not isinstance(bones, dict) or not bones:
+        raise SkeletonError(f"{path}: expected an object with a non-empty 'bones' mapping")
+    factor = unit_factor(units)
+    names, parents, heads, tails = [], [], [], []
+    for name, bone in bones.items():
+        try:
+            h, t = np.asarray(bone["head"], float), np.asarray(bone["tail"], float)
+        except (KeyError, TypeError, ValueError):
+            raise SkeletonError(f"{path}: bone {name!r} needs 'head' and 'tail' as [x, y, z]") from None
+        if h.shape != (3,) or t.shape != (3,) or not (np.isfinite(h).all() and np.isfinite(t).all()):
+            raise SkeletonError(f"{path}: bone {name!r} has a malformed head or tail")
+        names.append(name)
+        parents.append(bone.get("parent"))
+        heads.append(h * factor)
+        tails.append(t * factor)
+    return names, parents, np.array(heads), np.array(tails)
+
+
+def write_weights(path, weights, bone_names):
+    """``weights.npz``: CSR arrays ``data``, ``indices``, ``indptr``, ``shape`` and ``bones`` (column names);
+    one row per mesh vertex in the mesh's order. :func:`read_weights` returns a CSR matrix."""
+    W = sp.csr_matrix(weights)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, data=W.data, indices=W.indices, indptr=W.indptr, shape=np.array(W.shape),
+                                bones=np.array(list(bone_names)), format="csr")
+
+
+def read_weights(path):
+    z = np.load(path)
+    W = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))
+    return W, [str(b) for b in z["bones"]]
+
+
+def landmark_file(points: dict, units="mm") -> dict:
+    """The landmark-file schema of ANATOMY.md."""
+    return {"units": units, "landmarks": {k: np.round(np.asarray(v, float), 6).tolist() for k, v in points.items()}}

@@ -1,0 +1,257 @@
+"""Forward kinematics, joint-angle decomposition, anthropometric scaling and range limits.
+
+Paper 1 eq. 1-4. Notation: ``Q_b = C_b^T`` is the bone-to-world rotation (columns are the bone axes);
+the rest pose carries a hat. For every bone the *neutral* rotation ``N_b = Q^_p^T Q^_b`` (bone in its parent's
+frame at rest) is fixed, and the joint angles rotate the bone away from it:
+
+    Q_b = Q_p N_b J_b,   J_b = prod_k Rot(a_k, theta_k)   (DOFs in table order: flexion z, then x, then y)
+    T_b = Q_b Q^_b^T                                      (rest-to-pose rotation, eq. 2)
+    S_b = Q_b diag(s_perp, s_par, s_perp) Q_b^T           (eq. 3, about the posed bone axes)
+    F_b = g S_b T_b,   t_b = h_b - F_b h^_b               (eq. 4 and eq. 5's translation, g = global scale)
+    h_b = h_p + F_p (h^_b - h^_p)                         (the joint centre moves with its parent)
+
+With three DOFs ``J_b = Rz(alpha) Rx(beta) Ry(gamma)`` is the ISB Cardan sequence (Z-X-Y) of the hand.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import naming
+from .anatomy.skeleton import Skeleton
+from .rotations import axis_angle, rotvec_to_matrix
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """Articulation and scaling of a skeleton.
+
+    ``angles (D,)`` radians, in :attr:`Skeleton.dof_names` order; ``root_rotation (3,)`` a rotation vector
+    about the root joint centre; ``root_translation (3,)`` mm, the root joint centre's displacement;
+    ``scales (B, 2)`` per-bone ``(s_perp, s_par)``; ``global_scale`` a uniform factor about the root.
+    """
+
+    angles: np.ndarray
+    root_rotation: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    root_translation: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    scales: np.ndarray | None = None
+    global_scale: float = 1.0
+
+    @classmethod
+    def rest(cls, skel: Skeleton) -> "Pose":
+        return cls(angles=np.zeros(skel.n_dofs), scales=np.ones((skel.n_bones, 2)))
+
+    def with_(self, **changes) -> "Pose":
+        values = {k: getattr(self, k) for k in ("angles", "root_rotation", "root_translation", "scales",
+                                                 "global_scale")}
+        values.update(changes)
+        return Pose(**values)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseState:
+    """Result of :func:`forward`: per-bone ``frames (B, 3, 3)`` posed bone-to-world ``Q_b``,
+    ``rotations (B, 3, 3)`` rest-to-pose ``T_b``, ``linear (B, 3, 3)`` ``F_b``, ``heads (B, 3)`` joint centres
+    ``h_b`` and ``offsets (B, 3)`` ``t_b``; so a point rigidly bound to bone b maps as ``F_b x + t_b``."""
+
+    frames: np.ndarray
+    rotations: np.ndarray
+    linear: np.ndarray
+    heads: np.ndarray
+    offsets: np.ndarray
+
+    def affine(self) -> np.ndarray:
+        """``(B, 3, 4)`` matrices ``[F_b | t_b]``."""
+        return np.concatenate([self.linear, self.offsets[:, :, None]], axis=2)
+
+    def transform_points(self, b: int, points) -> np.ndarray:
+        return np.asarray(points) @ self.linear[b].T + self.offsets[b]
+
+
+def neutral_rotations(skel: Skeleton) -> np.ndarray:
+    """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame)."""
+    Q = np.transpose(skel.frames, (0, 2, 1))
+    N = np.empty_like(Q)
+    for b, p in enumerate(skel.parents):
+        N[b] = Q[b] if p < 0 else Q[p].T @ Q[b]
+    return N
+
+
+def joint_rotations(skel: Skeleton, angles) -> np.ndarray:
+    """``J_b (B, 3, 3)`` from the flat angle vector (identity for bones without DOFs)."""
+    angles = np.asarray(angles, dtype=float)
+    if angles.shape != (skel.n_dofs,):
+        raise ValueError(f"expected {skel.n_dofs} joint angles, got shape {angles.shape}")
+    per_dof = axis_angle(skel.dof_axis, angles)
+    J = np.tile(np.eye(3), (skel.n_bones, 1, 1))
+    for i, b in enumerate(skel.dof_bone):  # DOFs of a bone are contiguous and in sequence order
+        J[b] = J[b] @ per_dof[i]
+    return J
+
+
+def forward(skel: Skeleton, pose: Pose) -> PoseState:
+    """Forward kinematics (paper 1 eq. 1-4), walking the ``parents`` array generically."""
+    B = skel.n_bones
+    scales = np.ones((B, 2)) if pose.scales is None else np.asarray(pose.scales, dtype=float)
+    if scales.shape != (B, 2):
+        raise ValueError(f"scales must have shape ({B}, 2), got {scales.shape}")
+    Q_rest = np.transpose(skel.frames, (0, 2, 1))
+    N = neutral_rotations(skel)
+    J = joint_rotations(skel, pose.angles)
+    root_R = rotvec_to_matrix(pose.root_rotation)
+    Q = np.empty((B, 3, 3))
+    for b, p in enumerate(skel.parents):
+        Q[b] = (root_R @ N[b] if p < 0 else Q[p] @ N[b]) @ J[b]
+    T = Q @ np.transpose(Q_rest, (0, 2, 1))
+    D = np.zeros((B, 3, 3))
+    D[:, 0, 0] = D[:, 2, 2] = scales[:, 0]
+    D[:, 1, 1] = scales[:, 1]
+    F = pose.global_scale * (Q @ D @ np.transpose(Q_rest, (0, 2, 1)))
+    h_rest = skel.heads
+    heads = np.empty((B, 3))
+    for b, p in enumerate(skel.parents):
+        heads[b] = h_rest[b] + pose.root_translation if p < 0 else heads[p] + F[p] @ (h_rest[b] - h_rest[p])
+    offsets = heads - np.einsum("bij,bj->bi", F, h_rest)
+    return PoseState(frames=Q, rotations=T, linear=F, heads=heads, offsets=offsets)
+
+
+def tails(skel: Skeleton, state: PoseState) -> np.ndarray:
+    """Posed bone tails ``(B, 3)`` (tails are rigidly bound to their bone)."""
+    return np.einsum("bij,bj->bi", state.linear, skel.tails) + state.offsets
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Decomposition: posed frames -> joint angles
+# ---------------------------------------------------------------------------------------------------------
+def _cardan_zxy(K: np.ndarray) -> np.ndarray:
+    """Angles (a, b, c) with ``K = Rz(a) Rx(b) Ry(c)``, b in [-pi/2, pi/2]."""
+    b = np.arcsin(np.clip(K[2, 1], -1.0, 1.0))
+    c = np.arctan2(-K[2, 0], K[2, 2])
+    a = np.arctan2(-K[0, 1], K[1, 1])
+    return np.array([a, b, c])
+
+
+def decompose_joint(J: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Angles of ``J = prod_k Rot(axes[k], theta_k)`` for 1 to 3 mutually orthogonal axes.
+
+    With fewer axes than three the rotation is projected onto the sequence (the missing angles are dropped).
+    """
+    n = len(axes)
+    if n == 0:
+        return np.zeros(0)
+    if n == 1:
+        a = axes[0]
+        s = 0.5 * np.dot(a, [J[2, 1] - J[1, 2], J[0, 2] - J[2, 0], J[1, 0] - J[0, 1]])
+        c = 0.5 * (np.trace(J) - 1.0)
+        return np.array([np.arctan2(s, c)])
+    a1, a2 = axes[0], axes[1]
+    a3 = axes[2] if n == 3 else np.cross(a1, a2)
+    P = np.column_stack([a2, a3, a1])  # e_x -> a2, e_y -> a3, e_z -> a1
+    det = np.sign(np.linalg.det(P))
+    return det * _cardan_zxy(P.T @ J @ P)[:n]
+
+
+def angles_from_frames(skel: Skeleton, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles ``(D,)`` and the root rotation vector from posed bone-to-world frames ``(B, 3, 3)``
+    (the inverse of :func:`forward`'s articulation; paper 1 eq. 1)."""
+    from .rotations import matrix_to_rotvec
+
+    N = neutral_rotations(skel)
+    angles = np.zeros(skel.n_dofs)
+    root_rotvec = np.zeros(3)
+    for b, p in enumerate(skel.parents):
+        if p < 0:
+            root_rotvec = matrix_to_rotvec(frames[b] @ N[b].T)
+            continue
+        dofs = skel.dofs_of(b)
+        if len(dofs):
+            J = N[b].T @ frames[p].T @ frames[b]
+            angles[dofs] = decompose_joint(J, skel.dof_axis[dofs])
+    return angles, root_rotvec
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Range limits through unconstrained "dummy" variables (paper 1 ref. 17)
+# ---------------------------------------------------------------------------------------------------------
+_U_MAX = 1e150  # hypot(1, u) overflows for nothing below this
+
+
+def from_dummy(u, lo, hi) -> np.ndarray:
+    """Map unconstrained ``u`` onto the range: ``theta = mid + half * u / sqrt(1 + u^2)``.
+
+    A smooth, strictly increasing bijection of the real line onto the open interval (lo, hi); in floating
+    point its values never leave [lo, hi], whatever ``u`` (infinities and NaN are clamped / rejected).
+    """
+    u = np.asarray(u, dtype=float)
+    if np.isnan(u).any():
+        raise ValueError("dummy variable is NaN")
+    u = np.clip(u, -_U_MAX, _U_MAX)
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return np.clip(mid + half * (u / np.hypot(1.0, u)), lo, hi)
+
+
+def dummy_derivative(u, lo, hi) -> np.ndarray:
+    """d theta / d u of :func:`from_dummy` (for analytic Jacobians)."""
+    u = np.clip(np.asarray(u, dtype=float), -_U_MAX, _U_MAX)
+    half = 0.5 * (np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float))
+    return half / np.hypot(1.0, u) ** 3
+
+
+def to_dummy(theta, lo, hi, margin: float = 1e-9) -> np.ndarray:
+    """Inverse of :func:`from_dummy`; angles on or outside the range are pulled ``margin`` (relative) inside."""
+    theta = np.asarray(theta, dtype=float)
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    r = np.clip((theta - mid) / half, -1.0 + margin, 1.0 - margin)
+    return r / np.sqrt(1.0 - r * r)
+
+
+def clamp_angles(skel: Skeleton, angles) -> np.ndarray:
+    return np.clip(np.asarray(angles, dtype=float), skel.dof_min, skel.dof_max)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Anthropometric scaling groups (paper 1 sec. 2.1, plus per-phalanx factors)
+# ---------------------------------------------------------------------------------------------------------
+def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
+    """Scaling parameters: name -> (bone indices, component) with component 0 = s_perp, 1 = s_par.
+
+    Groups of paper 1: lower arm, palm, each digit (phalanges together), metacarpals apart from the
+    phalanges. Because the golden-ratio rule is not supported by data (ANATOMY.md), every phalanx also has a
+    longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups' values.
+    """
+    ix = skel.bone
+    groups: dict[str, tuple[np.ndarray, int]] = {}
+    arm = np.array([ix("radius"), ix("ulna")])
+    groups["forearm:perp"] = (arm, 0)
+    groups["forearm:par"] = (arm, 1)
+    groups["upper_arm:perp"] = (np.array([ix("humerus")]), 0)
+    palm = np.array([ix("metacarpal3")] + [ix(c) for c in naming.CARPALS])
+    groups["palm:perp"] = (palm, 0)
+    for d in naming.DIGITS:
+        groups[f"metacarpal{d}:par"] = (np.array([ix(naming.metacarpal(d))]), 1)
+        phal = np.array([ix(p) for p in naming.phalanges(d)])
+        groups[f"digit{d}:par"] = (phal, 1)
+        groups[f"digit{d}:perp"] = (np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal, 0)
+        for p in naming.phalanges(d):
+            groups[f"{p}:par"] = (np.array([ix(p)]), 1)
+    return groups
+
+
+def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:
+    """Per-bone ``(B, 2)`` (s_perp, s_par) from scaling-group values (missing groups are 1)."""
+    groups = scale_groups(skel)
+    unknown = set(values) - set(groups)
+    if unknown:
+        raise ValueError(f"unknown scaling groups: {sorted(unknown)}")
+    s = np.ones((skel.n_bones, 2))
+    for name, value in values.items():
+        bones, comp = groups[name]
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"scale {name} must be a positive number, got {value}")
+        s[bones, comp] *= value
+    return s

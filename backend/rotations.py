@@ -1,0 +1,51 @@
+"""Small rotation helpers over numpy arrays (no mathutils in the backend)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def axis_angle(axis, angle) -> np.ndarray:
+    """Rotation matrices for unit ``axis (..., 3)`` and ``angle (...)`` in radians (Rodrigues)."""
+    axis = np.asarray(axis, dtype=float)
+    angle = np.asarray(angle, dtype=float)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    out = np.empty(np.broadcast(x, angle).shape + (3, 3))
+    out[..., 0, 0] = c + x * x * C
+    out[..., 0, 1] = x * y * C - z * s
+    out[..., 0, 2] = x * z * C + y * s
+    out[..., 1, 0] = y * x * C + z * s
+    out[..., 1, 1] = c + y * y * C
+    out[..., 1, 2] = y * z * C - x * s
+    out[..., 2, 0] = z * x * C - y * s
+    out[..., 2, 1] = z * y * C + x * s
+    out[..., 2, 2] = c + z * z * C
+    return out
+
+
+def rotvec_to_matrix(rotvec) -> np.ndarray:
+    """Rotation vector ``(..., 3)`` -> matrix ``(..., 3, 3)``."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    angle = np.linalg.norm(rotvec, axis=-1)
+    safe = np.where(angle > 1e-300, angle, 1.0)
+    axis = rotvec / safe[..., None]
+    axis = np.where((angle > 1e-300)[..., None], axis, np.array([1.0, 0.0, 0.0]))
+    return axis_angle(axis, angle)
+
+
+def matrix_to_rotvec(R) -> np.ndarray:
+    """Matrix ``(..., 3, 3)`` -> rotation vector ``(..., 3)``, angle in [0, pi]."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, dtype=float)
+    flat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec()
+    return flat.reshape(R.shape[:-2] + (3,))
+
+
+def project_to_rotation(M) -> np.ndarray:
+    """Nearest rotation to each ``(..., 3, 3)`` matrix (polar decomposition through the SVD)."""
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt

@@ -1,0 +1,89 @@
+"""Linear blend skinning (paper 1 eq. 5), the SLERP pronation-supination twist (eq. 6), and inverse
+skinning for pose normalisation (sec. 2.4).
+
+A vertex i with rest position ``v^_i`` is posed by its blended affine map
+``M_i = sum_b w_ib [F_b | t_b]``, except that the share of the forearm bones (radius + ulna) is replaced by
+a *twisted* map: the rotation interpolated by SLERP between the radius and the ulna with a parameter
+``t_i`` that grows linearly from 0 at the ulna head (wrist) to 1 at the radius head (elbow), and the
+scaling interpolated linearly. In the wrist-rooted tree the radius moves with the hand and the ulna carries
+the pronation, so skin at the wrist follows the hand and skin at the elbow follows the elbow, with the twist
+spread evenly in between - what eq. 6 describes. The interpolation parameter is a per-vertex constant of the
+rest shape, so ``M_i`` depends on the vertex index only and inverse skinning is exact.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .anatomy.skeleton import Skeleton
+from .kinematics import PoseState
+from .rotations import axis_angle, matrix_to_rotvec
+
+
+@dataclass(frozen=True, eq=False)
+class SkinBinding:
+    """Weights ``(n, B)`` CSR over the skeleton's bones, and the twist parameter ``twist_t (n,)`` in [0, 1]."""
+
+    weights: sp.csr_matrix
+    twist_t: np.ndarray
+    radius: int
+    ulna: int
+    pivot: np.ndarray  # rest ulna head, the point on the pronation axis both forearm bones share
+
+
+def twist_parameter(skel: Skeleton, rest_vertices) -> np.ndarray:
+    """``t_i`` of eq. 6: position of each rest vertex along the ulna-head-to-radius-head axis, in [0, 1]."""
+    u = skel.bone("ulna")
+    start = skel.heads[u]                                   # ulna head, on the pronation axis
+    axis_world = skel.frames[u].T @ skel.dof_axis[skel.dofs_of(u)[0]]   # points distally
+    end_len = np.dot(skel.tails[skel.bone("radius")] - start, -axis_world)
+    return np.clip((np.asarray(rest_vertices) - start) @ (-axis_world) / end_len, 0.0, 1.0)
+
+
+def bind(skel: Skeleton, rest_vertices, weights) -> SkinBinding:
+    w = sp.csr_matrix(weights)
+    if w.shape != (len(rest_vertices), skel.n_bones):
+        raise ValueError(f"weights must be ({len(rest_vertices)}, {skel.n_bones}), got {w.shape}")
+    u = skel.bone("ulna")
+    return SkinBinding(w, twist_parameter(skel, rest_vertices), skel.bone("radius"), u, skel.heads[u].copy())
+
+
+def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
+    """Per-vertex affine maps ``(n, 3, 4)``."""
+    A = state.affine()                                 # (B, 3, 4)
+    W = binding.weights
+    r, u = binding.radius, binding.ulna
+    forearm = np.asarray(W[:, r].todense()).ravel() + np.asarray(W[:, u].todense()).ravel()
+    keep = np.ones(A.shape[0], bool)
+    keep[[r, u]] = False
+    M = (W[:, keep] @ A[keep].reshape(-1, 12)).reshape(-1, 3, 4)
+    idx = np.flatnonzero(forearm > 0)
+    if len(idx):
+        t = binding.twist_t[idx]
+        R_r, R_u = state.rotations[r], state.rotations[u]
+        rel = matrix_to_rotvec(R_r.T @ R_u)            # SLERP from the radius' to the ulna's rotation
+        angle = np.linalg.norm(rel)
+        axis = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
+        Rt = R_r @ axis_angle(np.broadcast_to(axis, (len(t), 3)), t * angle)
+        S_r = state.linear[r] @ R_r.T                  # world-frame scaling of each bone (eq. 3, with g)
+        S_u = state.linear[u] @ R_u.T
+        S = (1 - t)[:, None, None] * S_r + t[:, None, None] * S_u
+        lin = S @ Rt
+        # the ulna head (on the pronation axis) maps to its posed position under every blend
+        off = state.heads[u] - np.einsum("nij,j->ni", lin, binding.pivot)
+        M[idx] += forearm[idx, None, None] * np.concatenate([lin, off[:, :, None]], axis=2)
+    return M
+
+
+def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:
+    """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist)."""
+    M = blended_transforms(state, binding)
+    return np.einsum("nij,nj->ni", M[:, :, :3], rest_vertices) + M[:, :, 3]
+
+
+def unpose_vertices(state: PoseState, binding: SkinBinding, posed_vertices) -> np.ndarray:
+    """Inverse skinning: rest-pose positions of posed vertices in the same topology (sec. 2.4)."""
+    M = blended_transforms(state, binding)
+    return np.linalg.solve(M[:, :, :3], (np.asarray(posed_vertices) - M[:, :, 3])[:, :, None])[:, :, 0]

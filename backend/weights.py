@@ -1,0 +1,170 @@
+"""Skin weights by heat diffusion (Baran and Popovic 2007, "Automatic rigging and animation of 3D
+characters"), for any triangle mesh and any skeleton of line segments.
+
+For each bone b the weights w_b solve the heat equilibrium ``(-Delta + H) w_b = H p_b`` on the surface:
+``Delta`` is the cotangent Laplace-Beltrami operator, ``H = diag(c / d_i^2)`` with ``d_i`` the distance from
+vertex i to its nearest *visible* bone, ``p_b`` is 1 where b is that bone (shared equally on ties). We use
+``c = 1`` as Baran and Popovic do. Multiplying by the lumped mass matrix gives the symmetric system
+``(L + M H) w_b = M H p_b``, whose every term is invariant under scaling the mesh and skeleton together, so
+the weights do not depend on units. With clamped (non-negative) cotangents the system matrix is an
+M-matrix, so the weights are non-negative and sum to one without any clipping.
+
+Robustness, where Blender's automatic weights fail: duplicate vertices are welded first, degenerate
+triangles dropped; each connected piece (a ring, a nail shell) that sees no bone is bound to its nearest
+bones regardless of visibility; isolated vertices take the nearest bone directly.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
+
+from .errors import MeshError, SkeletonError
+from .geometry import vertex_normals
+
+HEAT_C = 1.0              # Baran & Popovic's constant
+VISIBILITY_COS = -0.2     # a bone is "visible" when it lies behind the surface (normal check)
+TIE_TOLERANCE = 1.0001    # bones this close to the nearest one share it
+PRUNE_BELOW = 2e-3        # drop smaller weights and renormalise, so weights stay local and sparse
+WELD_RELATIVE = 1e-7      # duplicate-vertex tolerance relative to the mesh's size
+
+
+def _check_mesh(vertices, faces):
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise MeshError(f"vertices must be a non-empty (n, 3) array, got shape {v.shape}")
+    if not np.isfinite(v).all():
+        raise MeshError("the mesh has NaN or infinite vertex coordinates")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(f"faces must be an (m, 3) array of triangles, got shape {f.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise MeshError("faces refer to vertices that do not exist")
+    return v, f.astype(np.int64)
+
+
+def segment_distances(points, heads, tails):
+    """Distances ``(n, B)`` and closest points ``(n, B, 3)`` from points to bone segments."""
+    ab = tails - heads
+    denom = np.maximum(np.einsum("bi,bi->b", ab, ab), 1e-300)
+    t = np.clip(np.einsum("nbi,bi->nb", points[:, None, :] - heads[None], ab) / denom, 0.0, 1.0)
+    closest = heads[None] + t[:, :, None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - closest, axis=2), closest
+
+
+def cotangent_laplacian(v, f):
+    """Symmetric positive semi-definite Laplacian with clamped cotangent weights, and lumped areas."""
+    n = len(v)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    areas2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    safe = np.maximum(areas2, 1e-300)
+    rows, cols, vals = [], [], []
+    for (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # angle at k, opposite edge (i, j)
+        pi, pj, pk = v[f[:, i]], v[f[:, j]], v[f[:, k]]
+        cot = np.einsum("ij,ij->i", pi - pk, pj - pk) / safe
+        w = 0.5 * np.maximum(cot, 0.0)
+        rows += [f[:, i], f[:, j]]
+        cols += [f[:, j], f[:, i]]
+        vals += [w, w]
+    W = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    # a tiny graph-Laplacian term keeps pieces connected where every cotangent is zero (needle triangles)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    G = ((G + G.T) > 0).astype(float)
+    W = W + 1e-6 * G
+    L = sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W
+    mass = np.zeros(n)
+    for k in range(3):
+        np.add.at(mass, f[:, k], areas2 / 6.0)
+    return L.tocsr(), mass
+
+
+def heat_weights(vertices, faces, heads, tails, deform=None, prune_below: float = PRUNE_BELOW):
+    """Skin weights ``(n, B)`` (scipy CSR) for a mesh and bone segments ``heads``/``tails (B, 3)``.
+
+    ``deform (B,)`` marks the bones that may receive weight (default all). Rows sum to 1, entries are in
+    [0, 1]. Raises :class:`MeshError` / :class:`SkeletonError` with a reason for unusable input.
+    """
+    v, f = _check_mesh(vertices, faces)
+    heads = np.asarray(heads, float)
+    tails = np.asarray(tails, float)
+    if heads.ndim != 2 or heads.shape[1] != 3 or heads.shape != tails.shape or len(heads) == 0:
+        raise SkeletonError("bones must be given as matching (B, 3) head and tail arrays")
+    if not (np.isfinite(heads).all() and np.isfinite(tails).all()):
+        raise SkeletonError("bone heads or tails are NaN or infinite")
+    B = len(heads)
+    deform = np.ones(B, bool) if deform is None else np.asarray(deform, bool)
+    if not deform.any():
+        raise SkeletonError("no bone is marked as deforming")
+    lo, hi = v.min(0), v.max(0)
+    size = float(np.linalg.norm(hi - lo))
+    if size <= 0:
+        raise MeshError("the mesh has zero size")
+    grow = 0.1 * size
+    samples = heads[:, None] + np.linspace(0, 1, 5)[None, :, None] * (tails - heads)[:, None]
+    near = ((samples >= lo - grow) & (samples <= hi + grow)).all(axis=2).any(axis=1) & deform
+    if not near.any():
+        raise SkeletonError("no bone lies in or near the mesh: check that the skeleton and the mesh use the "
+                            "same units and frame")
+    active = np.flatnonzero(near)
+
+    # weld duplicates, drop degenerate triangles
+    key = np.round((v - lo) / (WELD_RELATIVE * size)).astype(np.int64)
+    _, rep, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    wv = v[rep]
+    wf = inverse[f]
+    ok = (wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2])
+    area2 = np.linalg.norm(np.cross(wv[wf[:, 1]] - wv[wf[:, 0]], wv[wf[:, 2]] - wv[wf[:, 0]]), axis=1)
+    ok &= area2 > (1e-12 * size * size)
+    wf = wf[ok]
+    n = len(wv)
+
+    dist, closest = segment_distances(wv, heads[active], tails[active])
+    dist = np.maximum(dist, 1e-9 * size)
+    normals = vertex_normals(wv, wf)
+    cosang = np.einsum("nbi,ni->nb", wv[:, None, :] - closest, normals) / dist
+    visible = cosang >= VISIBILITY_COS
+
+    def nearest(mask):
+        d = np.where(mask, dist, np.inf)
+        dmin = d.min(axis=1)
+        P = (d <= dmin[:, None] * TIE_TOLERANCE) & np.isfinite(d)
+        P = P / np.maximum(P.sum(axis=1, keepdims=True), 1)
+        return dmin, P
+
+    dmin, P = nearest(visible)
+    has = np.isfinite(dmin)
+    L, mass = cotangent_laplacian(wv, wf)
+    ncomp, label = connected_components(L != 0, directed=False)
+    in_face = np.zeros(n, bool)
+    in_face[wf.ravel()] = True
+    # pieces that see no bone (a ring's inside, a shell): bind them to their nearest bones
+    for c in np.unique(label[in_face]):
+        members = label == c
+        if not (has & members & in_face).any():
+            d_all, P_all = nearest(np.ones_like(visible))
+            P[members], dmin[members] = P_all[members], d_all[members]
+            has[members] = True
+    H = np.where(has & in_face, HEAT_C / np.where(has, dmin, 1.0) ** 2, 0.0)
+    MH = mass * H
+
+    W = np.zeros((n, len(active)))
+    solve_rows = np.flatnonzero(in_face)
+    A = (L + sp.diags(MH))[solve_rows][:, solve_rows].tocsc()
+    lu = splu(A)
+    rhs = MH[solve_rows, None] * P[solve_rows]
+    cols = np.flatnonzero(np.abs(rhs).sum(axis=0) > 0)
+    if len(cols):
+        W[np.ix_(solve_rows, cols)] = lu.solve(np.ascontiguousarray(rhs[:, cols]))
+    loose = ~in_face
+    if loose.any():  # isolated vertices: nearest bone regardless of visibility
+        W[loose] = nearest(np.ones_like(visible))[1][loose]
+    W = np.clip(W, 0.0, None)
+    W[W < prune_below] = 0.0
+    W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)
+
+    full = np.zeros((n, B))
+    full[:, active] = W
+    return sp.csr_matrix(full[inverse])

@@ -1,0 +1,53 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+MAKEHUMAN = SHARED / "data" / "makehuman_hand"
+
+
+@pytest.fixture(scope="session")
+def ref():
+    from anatomic_hand.backend.anatomy.reference import reference
+
+    return reference("right")
+
+
+@pytest.fixture(scope="session")
+def ref_left():
+    from anatomic_hand.backend.anatomy.reference import reference
+
+    return reference("left")
+
+
+@pytest.fixture(scope="session")
+def makehuman():
+    """(vertices, faces, names, heads, tails) of the shared MakeHuman hand, or skip with the reason."""
+    if not (MAKEHUMAN / "right_hand_mm.ply").is_file():
+        pytest.skip(f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder")
+    from anatomic_hand.backend import io
+
+    v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
+    names, _p, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
+    return v, f, names, heads, tails
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)
+
+
+def dominant_digit(ref):
+    """Digit (1-5) of each skin vertex's dominant bone, 0 for palm/arm bones."""
+    from anatomic_hand.backend import naming
+
+    W = ref.weights.toarray()
+    dom = W.argmax(axis=1)
+    digit_of_bone = np.array([naming.digit_of(b) or 0 for b in ref.skeleton.base_names])
+    is_phalanx = np.array([b.startswith(("proximal", "middle", "distal")) for b in ref.skeleton.base_names])
+    return np.where(is_phalanx[dom], digit_of_bone[dom], 0)
+
+
+os.environ.setdefault("PYTHONHASHSEED", "0")
