@@ -27,7 +27,11 @@ HEAT_C = 1.0              # Baran & Popovic's constant
 VISIBILITY_COS = -0.2     # a bone is "visible" when it lies behind the surface (normal check)
 TIE_TOLERANCE = 1.0001    # bones this close to the nearest one share it
 PRUNE_BELOW = 2e-3        # drop smaller weights and renormalise, so weights stay local and sparse
+NEAR_FACTOR = 1.5         # bones up to this multiple of the nearest bone's distance may share a vertex
+ADJACENT_FACTOR = 3.0     # ... and the nearest bone's parent and children up to this multiple
 WELD_RELATIVE = 1e-7      # duplicate-vertex tolerance relative to the mesh's size
+ISLAND_VERTICES = 0.5     # a loose piece with fewer vertices than half the largest piece ...
+ISLAND_SIZE = 0.25        # ... and smaller than this share of the mesh's size is an accessory (ring, nail)
 
 
 def _check_mesh(vertices, faces):
@@ -80,11 +84,73 @@ def cotangent_laplacian(v, f):
     return L.tocsr(), mass
 
 
-def heat_weights(vertices, faces, heads, tails, deform=None, prune_below: float = PRUNE_BELOW):
+def _falloff(x, start, end):
+    """1 below ``start``, 0 above ``end``, smoothstep in between."""
+    t = np.clip((x - start) / (end - start), 0.0, 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+def tree_adjacency(parents, deform) -> np.ndarray:
+    """``(B, B)`` bool: bones equal or parent/child once non-deforming bones are contracted away."""
+    parents = np.asarray(parents)
+    B = len(parents)
+    adj = np.eye(B, dtype=bool)
+    for b in range(B):
+        if not deform[b]:
+            continue
+        p = parents[b]
+        while p >= 0 and not deform[p]:
+            p = parents[p]
+        if p >= 0:
+            adj[b, p] = adj[p, b] = True
+    # bones whose nearest deforming ancestor is missing (siblings under a non-deforming root) are adjacent
+    roots = [b for b in range(B) if deform[b] and not _has_deform_ancestor(parents, deform, b)]
+    for a in roots:
+        for b in roots:
+            adj[a, b] = True
+    return adj
+
+
+def _bind_islands(v, f, label, W, size):
+    """Small loose pieces (a ring, a nail shell) move rigidly with the skin under them: every vertex of
+    such a piece takes the weights of the main surface at the point nearest the piece's centroid (a ring's
+    centroid lies on its finger's axis, a nail's just above its fingertip)."""
+    from .geometry import MeshQuery
+
+    face_label = label[f[:, 0]]
+    counts = np.bincount(label[np.unique(f)], minlength=label.max() + 1)
+    big = counts.max()
+    islands = [c for c in np.unique(face_label)
+               if counts[c] < ISLAND_VERTICES * big
+               and np.linalg.norm(np.ptp(v[label == c], axis=0)) < ISLAND_SIZE * size]
+    if not islands:
+        return W
+    main_faces = f[~np.isin(face_label, islands)]
+    query = MeshQuery(v, main_faces)
+    for c in islands:
+        members = label == c
+        _, _, fid, bary = query.closest(v[members].mean(axis=0, keepdims=True))
+        W[members] = bary[0] @ W[main_faces[fid[0]]]
+    return W
+
+
+def _has_deform_ancestor(parents, deform, b):
+    p = parents[b]
+    while p >= 0:
+        if deform[p]:
+            return True
+        p = parents[p]
+    return False
+
+
+def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune_below: float = PRUNE_BELOW):
     """Skin weights ``(n, B)`` (scipy CSR) for a mesh and bone segments ``heads``/``tails (B, 3)``.
 
-    ``deform (B,)`` marks the bones that may receive weight (default all). Rows sum to 1, entries are in
-    [0, 1]. Raises :class:`MeshError` / :class:`SkeletonError` with a reason for unusable input.
+    ``deform (B,)`` marks the bones that may receive weight (default all). With ``parents (B,)`` (-1 for
+    roots) a vertex keeps weight only from bones next to its nearest bone in the tree, or nearly as near
+    as it (``NEAR_FACTOR``): heat diffusion alone leaks a percent or two across the finger webs, which moves
+    a neighbouring finger visibly when one finger curls. Rows sum to 1, entries are in [0, 1]. Raises
+    :class:`MeshError` / :class:`SkeletonError` with a reason for unusable input.
     """
     v, f = _check_mesh(vertices, faces)
     heads = np.asarray(heads, float)
@@ -162,8 +228,20 @@ def heat_weights(vertices, faces, heads, tails, deform=None, prune_below: float 
     if loose.any():  # isolated vertices: nearest bone regardless of visibility
         W[loose] = nearest(np.ones_like(visible))[1][loose]
     W = np.clip(W, 0.0, None)
+    # locality (soft, so weights stay continuous): a bone keeps its heat where it is nearly as near as the
+    # nearest bone, and the nearest bone's parent and children a little farther out
+    d_ref = dist.min(axis=1, keepdims=True)
+    ratio = dist / d_ref
+    factor = _falloff(ratio, NEAR_FACTOR, NEAR_FACTOR + 1.0)
+    if parents is not None:
+        adj = tree_adjacency(parents, deform)[np.ix_(active, active)]
+        nearest_bone = np.argmin(dist, axis=1)
+        factor = np.maximum(factor, adj[nearest_bone] * _falloff(ratio, ADJACENT_FACTOR, ADJACENT_FACTOR + 1.5))
+    W = W * factor
+    W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)
     W[W < prune_below] = 0.0
     W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)
+    W = _bind_islands(wv, wf, label, W, size)
 
     full = np.zeros((n, B))
     full[:, active] = W

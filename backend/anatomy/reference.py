@@ -191,7 +191,7 @@ def build_reference(side: str = "right") -> Reference:
     low_v, low_f = build_low_res(shape, verts, faces)
     emb_f, emb_c = geometry.embed(verts, low_v, low_f)
     bones = reference_bones(skel)
-    weights = heat_weights(verts, faces, skel.heads, skel.tails, deform=skel.deform)
+    weights = heat_weights(verts, faces, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents)
     landmarks = place_landmarks(skel, verts, faces)
     lm_vid = {k: int(np.argmin(np.linalg.norm(verts - p, axis=1))) for k, p in landmarks.items()}
     features = place_feature_points(skel, shape, verts, faces, landmarks)

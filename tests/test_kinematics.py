@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+
+from anatomic_hand.backend import kinematics as K
+from anatomic_hand.backend import naming
+from anatomic_hand.backend.anatomy.skeleton import build_reference_skeleton
+from anatomic_hand.backend.rotations import rotvec_to_matrix
+
+
+@pytest.fixture(scope="module", params=["right", "left"])
+def skel(request):
+    return build_reference_skeleton(request.param)
+
+
+def random_pose(skel, rng, margin=0.02):
+    span = skel.dof_max - skel.dof_min
+    angles = rng.uniform(skel.dof_min + margin * span, skel.dof_max - margin * span)
+    return K.Pose(angles=angles, root_rotation=rng.normal(size=3), root_translation=rng.normal(size=3) * 20,
+                  scales=rng.uniform(0.8, 1.2, size=(skel.n_bones, 2)))
+
+
+def test_rest_pose_reproduces_the_rest_skeleton(skel):
+    st = K.forward(skel, K.Pose.rest(skel))
+    assert np.allclose(st.heads, skel.heads)
+    assert np.allclose(st.frames, np.transpose(skel.frames, (0, 2, 1)))
+    assert np.allclose(st.linear, np.eye(3)) and np.allclose(st.offsets, 0, atol=1e-12)
+
+
+def test_angles_rotation_angles_round_trip(skel, rng):
+    for _ in range(50):
+        pose = random_pose(skel, rng)
+        st = K.forward(skel, pose)
+        angles, root = K.angles_from_frames(skel, st.frames)
+        assert np.abs(angles - pose.angles).max() < 1e-9
+        assert np.allclose(rotvec_to_matrix(root), rotvec_to_matrix(pose.root_rotation), atol=1e-12)
+
+
+def test_positive_flexion_bends_toward_the_palm(skel):
+    for d in (2, 3, 4, 5):
+        i = skel.dof(naming.middle(d), "flexion")
+        angles = np.zeros(skel.n_dofs)
+        angles[i] = np.radians(45)
+        st = K.forward(skel, K.Pose.rest(skel).with_(angles=angles))
+        b = skel.bone(naming.distal(d))
+        palm_normal = np.array([1.0, 0, 0])  # volar side of the rest hand, both sides
+        assert (st.heads[b] - skel.heads[b]) @ palm_normal > 5
+
+
+def test_mirror_pose_is_the_mirror_image(rng):
+    right, left = build_reference_skeleton("right"), build_reference_skeleton("left")
+    pose = random_pose(right, rng)
+    a = K.forward(right, pose.with_(root_rotation=np.zeros(3), root_translation=np.zeros(3)))
+    b = K.forward(left, pose.with_(root_rotation=np.zeros(3), root_translation=np.zeros(3)))
+    assert np.allclose(b.heads, a.heads * [1, 1, -1], atol=1e-9)
+
+
+def test_dummy_variables_never_leave_the_range(skel, rng):
+    lo, hi = skel.dof_min, skel.dof_max
+    for u in [rng.normal(size=skel.n_dofs) * s for s in (0.1, 1, 10, 1e3, 1e8, 1e200)] + \
+             [np.full(skel.n_dofs, np.inf), np.full(skel.n_dofs, -np.inf), np.full(skel.n_dofs, 1e308)]:
+        th = K.from_dummy(u, lo, hi)
+        assert np.all(th >= lo) and np.all(th <= hi)
+    th = rng.uniform(lo, hi)
+    assert np.allclose(K.from_dummy(K.to_dummy(th, lo, hi), lo, hi), th, atol=1e-12)
+    u = rng.normal(size=skel.n_dofs)
+    h = 1e-6
+    numeric = (K.from_dummy(u + h, lo, hi) - K.from_dummy(u - h, lo, hi)) / (2 * h)
+    assert np.allclose(K.dummy_derivative(u, lo, hi), numeric, rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError):
+        K.from_dummy(np.full(skel.n_dofs, np.nan), lo, hi)
+
+
+def test_longitudinal_factor_scales_bone_length_exactly(skel, rng):
+    for bone in ("metacarpal2", "proximal3", "middle4", "distal5", "radius", "metacarpal3"):
+        b = skel.bone(bone)
+        child = [c for c in skel.children(b) if np.allclose(skel.heads[c], skel.tails[b])]
+        scales = np.ones((skel.n_bones, 2))
+        scales[b, 1] = 1.23
+        pose = random_pose(skel, rng).with_(scales=scales)
+        st = K.forward(skel, pose)
+        tails = K.tails(skel, st)
+        rest_len = np.linalg.norm(skel.tails[b] - skel.heads[b])
+        assert np.isclose(np.linalg.norm(tails[b] - st.heads[b]), 1.23 * rest_len, rtol=1e-12)
+        for c in child:
+            assert np.isclose(np.linalg.norm(st.heads[c] - st.heads[b]), 1.23 * rest_len, rtol=1e-12)
+
+
+def test_scaling_groups_multiply(skel):
+    s = K.bone_scales(skel, {"digit2:par": 1.1, "proximal2:par": 1.2, "forearm:perp": 0.9})
+    assert np.isclose(s[skel.bone("proximal2"), 1], 1.32) and np.isclose(s[skel.bone("middle2"), 1], 1.1)
+    assert np.isclose(s[skel.bone("radius"), 0], 0.9) and s[skel.bone("metacarpal2"), 1] == 1.0
+    with pytest.raises(ValueError):
+        K.bone_scales(skel, {"nonsense": 1.0})
+    with pytest.raises(ValueError):
+        K.bone_scales(skel, {"digit2:par": -1.0})
+
+
+def test_bad_angle_vector_is_rejected(skel):
+    with pytest.raises(ValueError):
+        K.forward(skel, K.Pose(angles=np.zeros(3)))

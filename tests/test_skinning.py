@@ -1,0 +1,69 @@
+import numpy as np
+
+from anatomic_hand.backend import kinematics as K
+from anatomic_hand.backend import naming, skinning
+
+
+def random_pose(skel, rng, scale=True):
+    span = skel.dof_max - skel.dof_min
+    angles = rng.uniform(skel.dof_min + 0.02 * span, skel.dof_max - 0.02 * span)
+    scales = rng.uniform(0.85, 1.15, size=(skel.n_bones, 2)) if scale else np.ones((skel.n_bones, 2))
+    return K.Pose(angles=angles, root_rotation=rng.normal(size=3) * 0.5, root_translation=rng.normal(size=3) * 10,
+                  scales=scales, global_scale=float(rng.uniform(0.9, 1.1)))
+
+
+def test_rest_pose_is_identity(ref):
+    st = K.forward(ref.skeleton, K.Pose.rest(ref.skeleton))
+    assert np.allclose(skinning.pose_vertices(st, ref.binding, ref.skin_vertices), ref.skin_vertices, atol=1e-9)
+
+
+def test_unpose_inverts_pose(ref, rng):
+    b = ref.binding
+    for _ in range(5):
+        st = K.forward(ref.skeleton, random_pose(ref.skeleton, rng))
+        posed = skinning.pose_vertices(st, b, ref.skin_vertices)
+        assert np.abs(skinning.unpose_vertices(st, b, posed) - ref.skin_vertices).max() < 1e-6
+
+
+def finger_owner(ref):
+    """Digit whose phalanges carry at least 95% of a vertex's weight (0: palm, arm, or a web shared by two)."""
+    skel = ref.skeleton
+    W = ref.weights.toarray()
+    owner = np.zeros(len(W), int)
+    for d in naming.DIGITS:
+        share = W[:, [skel.bone(p) for p in naming.phalanges(d)]].sum(axis=1)
+        owner[share >= 0.95] = d
+    return owner
+
+
+def test_flexing_one_pip_leaves_other_fingers_alone(ref):
+    skel = ref.skeleton
+    digit = finger_owner(ref)
+    for d in (2, 3, 4, 5):
+        angles = np.zeros(skel.n_dofs)
+        angles[skel.dof(naming.middle(d), "flexion")] = np.radians(90)
+        st = K.forward(skel, K.Pose.rest(skel).with_(angles=angles))
+        moved = np.linalg.norm(skinning.pose_vertices(st, ref.binding, ref.skin_vertices) - ref.skin_vertices, axis=1)
+        others = (digit != d) & (digit != 0)
+        assert moved[others].max() <= 0.1, f"PIP{d}: another finger moved {moved[others].max():.3f} mm"
+        assert moved[digit == d].max() > 20
+
+
+def test_forearm_twist_spreads_along_the_forearm(ref):
+    skel = ref.skeleton
+    angles = np.zeros(skel.n_dofs)
+    angles[skel.dof("ulna", "pronation")] = np.radians(60)
+    st = K.forward(skel, K.Pose.rest(skel).with_(angles=angles))
+    posed = skinning.pose_vertices(st, ref.binding, ref.skin_vertices)
+    v = ref.skin_vertices
+    t = ref.binding.twist_t
+    # rotation angle of each forearm ring about the long axis grows with t
+    sel = (v[:, 1] > 40) & (v[:, 1] < 220)
+    ang = np.arctan2(posed[sel, 2], posed[sel, 0]) - np.arctan2(v[sel, 2], v[sel, 0])
+    ang = np.degrees((ang + np.pi) % (2 * np.pi) - np.pi)
+    corr = np.corrcoef(t[sel], np.abs(ang))[0, 1]
+    assert corr > 0.9
+    assert np.abs(ang[t[sel] < 0.2]).mean() < np.abs(ang[t[sel] > 0.8]).mean()
+    # the hand itself does not move: the radius carries it
+    hand = v[:, 1] < -30
+    assert np.abs(posed[hand] - v[hand]).max() < 1e-9
