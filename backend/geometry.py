@@ -49,7 +49,7 @@ def smax(a, b, k):
 def grid_points(lo, hi, spacing):
     """Regular grid covering [lo, hi]; returns (points (nx*ny*nz, 3), shape, origin)."""
     lo = np.asarray(lo, float)
-    shape = tuple(int(np.ceil((h - l) / spacing)) + 1 for l, h in zip(lo, hi))
+    shape = tuple(int(np.ceil((top - bottom) / spacing)) + 1 for bottom, top in zip(lo, hi))
     axes = [lo[i] + spacing * np.arange(shape[i]) for i in range(3)]
     g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     return g, shape, lo

@@ -71,10 +71,14 @@ class PoseState:
 
 def neutral_rotations(skel: Skeleton) -> np.ndarray:
     """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame)."""
+    cached = skel.index.get("__neutral__")
+    if cached is not None:
+        return cached
     Q = np.transpose(skel.frames, (0, 2, 1))
     N = np.empty_like(Q)
     for b, p in enumerate(skel.parents):
         N[b] = Q[b] if p < 0 else Q[p].T @ Q[b]
+    skel.index["__neutral__"] = N  # the skeleton is immutable, so its neutral rotations never change
     return N
 
 

@@ -31,6 +31,10 @@ class SkinBinding:
     radius: int
     ulna: int
     pivot: np.ndarray  # rest ulna head, the point on the pronation axis both forearm bones share
+    # derived once at bind time: weights of the other bones, and the forearm share of each vertex
+    other: sp.csr_matrix = None
+    forearm_idx: np.ndarray = None
+    forearm_w: np.ndarray = None
 
 
 def twist_parameter(skel: Skeleton, rest_vertices) -> np.ndarray:
@@ -46,24 +50,27 @@ def bind(skel: Skeleton, rest_vertices, weights) -> SkinBinding:
     w = sp.csr_matrix(weights)
     if w.shape != (len(rest_vertices), skel.n_bones):
         raise ValueError(f"weights must be ({len(rest_vertices)}, {skel.n_bones}), got {w.shape}")
-    u = skel.bone("ulna")
-    return SkinBinding(w, twist_parameter(skel, rest_vertices), skel.bone("radius"), u, skel.heads[u].copy())
+    r, u = skel.bone("radius"), skel.bone("ulna")
+    forearm = np.asarray(w[:, [r, u]].sum(axis=1)).ravel()
+    keep = np.ones(skel.n_bones)
+    keep[[r, u]] = 0.0
+    other = (w @ sp.diags(keep)).tocsr()
+    other.eliminate_zeros()
+    idx = np.flatnonzero(forearm > 0)
+    return SkinBinding(w, twist_parameter(skel, rest_vertices), r, u, skel.heads[u].copy(),
+                       other, idx, forearm[idx])
 
 
 def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
     """Per-vertex affine maps ``(n, 3, 4)``."""
     A = state.affine()                                 # (B, 3, 4)
-    W = binding.weights
     r, u = binding.radius, binding.ulna
-    forearm = np.asarray(W[:, r].todense()).ravel() + np.asarray(W[:, u].todense()).ravel()
-    keep = np.ones(A.shape[0], bool)
-    keep[[r, u]] = False
-    M = (W[:, keep] @ A[keep].reshape(-1, 12)).reshape(-1, 3, 4)
-    idx = np.flatnonzero(forearm > 0)
+    M = (binding.other @ A.reshape(-1, 12)).reshape(-1, 3, 4)
+    idx = binding.forearm_idx
     if len(idx):
         t = binding.twist_t[idx]
         R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = matrix_to_rotvec(R_r.T @ R_u)            # SLERP from the radius' to the ulna's rotation
+        rel = _rotvec(R_r.T @ R_u)                     # SLERP from the radius' to the ulna's rotation
         angle = np.linalg.norm(rel)
         axis = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
         Rt = R_r @ axis_angle(np.broadcast_to(axis, (len(t), 3)), t * angle)
@@ -73,14 +80,46 @@ def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
         lin = S @ Rt
         # the ulna head (on the pronation axis) maps to its posed position under every blend
         off = state.heads[u] - np.einsum("nij,j->ni", lin, binding.pivot)
-        M[idx] += forearm[idx, None, None] * np.concatenate([lin, off[:, :, None]], axis=2)
+        M[idx] += binding.forearm_w[:, None, None] * np.concatenate([lin, off[:, :, None]], axis=2)
     return M
 
 
+def _rotvec(R):
+    """Rotation vector of one rotation matrix (angle below pi: forearm twists stay well inside)."""
+    c = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
+    angle = np.arccos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = np.sin(angle)
+    if s < 1e-9:
+        return matrix_to_rotvec(R)
+    return v * (angle / (2.0 * s))
+
+
 def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:
-    """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist)."""
-    M = blended_transforms(state, binding)
-    return np.einsum("nij,nj->ni", M[:, :, :3], rest_vertices) + M[:, :, 3]
+    """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist).
+
+    Same maps as :func:`blended_transforms`, applied to vectors rather than built as per-vertex matrices.
+    """
+    v = np.asarray(rest_vertices, float)
+    A = state.affine()
+    M = (binding.other @ A.reshape(-1, 12)).reshape(-1, 3, 4)
+    out = np.einsum("nij,nj->ni", M[:, :, :3], v) + M[:, :, 3]
+    idx = binding.forearm_idx
+    if len(idx):
+        r, u = binding.radius, binding.ulna
+        t = binding.twist_t[idx]
+        R_r, R_u = state.rotations[r], state.rotations[u]
+        rel = _rotvec(R_r.T @ R_u)
+        angle = np.linalg.norm(rel)
+        a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
+        w = v[idx] - binding.pivot
+        c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
+        y = w * c + np.cross(a, w) * s + np.outer(w @ a, a) * (1.0 - c)      # Rot(a, t angle) w
+        Sr = state.linear[r]                                                   # = S_r R_r
+        Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
+        twisted = (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
+        out[idx] += binding.forearm_w[:, None] * twisted
+    return out
 
 
 def unpose_vertices(state: PoseState, binding: SkinBinding, posed_vertices) -> np.ndarray:

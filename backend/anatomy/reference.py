@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from .. import geometry, naming
 from ..skinning import SkinBinding, bind
 from ..weights import heat_weights
-from . import layout, tables
+from . import tables
 from .bones import reference_bones
 from .skeleton import MIRROR, Skeleton, build_reference_skeleton
 from .skin_shape import SkinShape

@@ -1,0 +1,141 @@
+"""Benchmarks (`make bench`): prints figures, asserts nothing about speed.
+
+* reference hand build (cold, no cache) - target under 10 s
+* one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 2 ms
+* heat-diffusion weights on the MakeHuman hand subdivided once (10,997 vertices), against Blender's own
+  automatic weights on the same mesh when bpy is installed (ratio printed)
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+MAKEHUMAN = ROOT.parent / "shared" / "data" / "makehuman_hand"
+
+
+def best_of(fn, repeat=5):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def bench_reference():
+    from anatomic_hand.backend.anatomy.reference import build_reference
+
+    t = best_of(lambda: build_reference("right"), repeat=2)
+    print(f"reference build (cold):            {t:7.2f} s   (target < 10 s)")
+
+
+def bench_pose():
+    from anatomic_hand.backend import kinematics as K
+    from anatomic_hand.backend import skinning
+    from anatomic_hand.backend.anatomy.reference import reference
+
+    ref = reference("right")
+    skel = ref.skeleton
+    binding = ref.binding
+    rng = np.random.default_rng(0)
+    pose = K.Pose(angles=rng.uniform(skel.dof_min, skel.dof_max), scales=np.ones((skel.n_bones, 2)))
+
+    def one():
+        skinning.pose_vertices(K.forward(skel, pose), binding, ref.skin_vertices)
+
+    t = best_of(one, repeat=50)
+    print(f"pose high-res skin ({len(ref.skin_vertices)} v):     {t * 1e3:7.2f} ms  (target <= 2 ms)")
+
+
+def makehuman_subdivided():
+    from anatomic_hand.backend import io
+    from anatomic_hand.backend.meshops import subdivide_to_quads
+
+    v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
+    names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
+    sv, sf = subdivide_to_quads(v, f)
+    return sv, sf, names, parents, heads, tails
+
+
+def bench_weights():
+    from anatomic_hand.backend.weights import heat_weights
+
+    if not MAKEHUMAN.is_dir():
+        print("weights: skipped (shared MakeHuman hand not found)")
+        return None
+    sv, sf, names, parents, heads, tails = makehuman_subdivided()
+    pos = {n: i for i, n in enumerate(names)}
+    par = np.array([pos.get(p, -1) for p in parents])
+    t = best_of(lambda: heat_weights(sv, sf, heads, tails, parents=par), repeat=3)
+    print(f"heat weights, MakeHuman x1 subdiv ({len(sv)} v, {len(names)} bones): {t:6.3f} s")
+    return t
+
+
+def bench_blender_weights():
+    """Blender's automatic weights (Armature deform with automatic weights) on the same hand, 22 bones."""
+    try:
+        import bpy
+    except ImportError:
+        print("blender automatic weights: skipped (bpy not installed)")
+        return None
+    from anatomic_hand.backend import io
+
+    v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
+    names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
+    lo, hi = v.min(0) - 20, v.max(0) + 20
+    keep = [i for i, n in enumerate(names) if ((heads[i] > lo) & (heads[i] < hi)).all()]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    me = bpy.data.meshes.new("hand")
+    me.from_pydata((v * 0.001).tolist(), [], f.tolist())
+    ob = bpy.data.objects.new("hand", me)
+    bpy.context.scene.collection.objects.link(ob)
+    mod = ob.modifiers.new("sub", "SUBSURF")
+    mod.levels = 1
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.modifier_apply(modifier="sub")
+    arm_data = bpy.data.armatures.new("arm")
+    arm = bpy.data.objects.new("arm", arm_data)
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    ebones = {}
+    for i in keep:
+        eb = arm_data.edit_bones.new(names[i])
+        eb.head, eb.tail = (heads[i] * 0.001).tolist(), (tails[i] * 0.001).tolist()
+        ebones[names[i]] = eb
+    for i in keep:
+        if parents[i] in ebones:
+            ebones[names[i]].parent = ebones[parents[i]]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    n_vertices = len(ob.data.vertices)
+    bpy.ops.object.select_all(action="DESELECT")
+    ob.select_set(True)
+    arm.select_set(True)
+    bpy.context.view_layer.objects.active = arm
+    t0 = time.perf_counter()
+    bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+    t = time.perf_counter() - t0
+    weighted = sum(1 for vx in ob.data.vertices if any(g.weight > 0 for g in vx.groups))
+    print(f"blender automatic weights ({n_vertices} v, {len(keep)} bones): {t:6.3f} s, "
+          f"{n_vertices - weighted} vertices unweighted")
+    return t
+
+
+def main():
+    os.environ.setdefault("ANATOMIC_HAND_CACHE", str(ROOT / ".venv" / "cache"))
+    bench_reference()
+    bench_pose()
+    ours = bench_weights()
+    theirs = bench_blender_weights() if MAKEHUMAN.is_dir() else None
+    if ours and theirs:
+        print(f"ours / blender time ratio:         {ours / theirs:7.2f}  (target <= 1)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
