@@ -42,7 +42,7 @@ def twist_parameter(skel: Skeleton, rest_vertices) -> np.ndarray:
     u = skel.bone("ulna")
     start = skel.heads[u]                                   # ulna head, on the pronation axis
     axis_world = skel.frames[u].T @ skel.dof_axis[skel.dofs_of(u)[0]]   # points distally
-    end_len = np.dot(skel.tails[skel.bone("radius")] - start, -axis_world)
+    end_len = np.dot(skel.tails[u] - start, -axis_world)     # the ulna bone ends at the radius head
     return np.clip((np.asarray(rest_vertices) - start) @ (-axis_world) / end_len, 0.0, 1.0)
 
 

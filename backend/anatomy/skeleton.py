@@ -223,7 +223,10 @@ def _reference_geometry():
             hint = layout.THUMB_VOLAR if d == 1 else volar
             geo[bone] = (joints[k], joints[k + 1], frame_from(joints[k] - joints[k + 1], hint))
     geo["radius"] = (layout.WRIST, layout.ELBOW, frame_from(layout.ELBOW - layout.WRIST, volar))
-    geo["ulna"] = (layout.ULNA_HEAD, layout.ULNA_TOP, frame_from(layout.ULNA_TOP - layout.ULNA_HEAD, volar))
+    # the ulna's kinematic bone lies on the pronation axis (ulna head -> radius head), so pronation is a
+    # rotation about its own shaft axis; the ulna's bone mesh keeps its anatomical shape
+    geo["ulna"] = (layout.ULNA_HEAD, layout.RADIUS_HEAD,
+                   frame_from(layout.RADIUS_HEAD - layout.ULNA_HEAD, volar))
     geo["humerus"] = (layout.ELBOW, layout.HUMERUS_TOP, frame_from(layout.HUMERUS_TOP - layout.ELBOW, volar))
     return geo
 
@@ -236,13 +239,10 @@ def build_reference_skeleton(side: str = "right") -> Skeleton:
     heads = np.array([geo[b][0] for b in BASE_NAMES], dtype=float)
     tails = np.array([geo[b][1] for b in BASE_NAMES], dtype=float)
     frames = np.array([geo[b][2] for b in BASE_NAMES], dtype=float)
-    pron_axis_world = layout.unit(layout.ULNA_HEAD - layout.RADIUS_HEAD)  # pointing distally: + = pronation
     dof_bone, axis, lo, hi, labels, sources = [], [], [], [], [], []
     for b, (name, _parent, dofs, _deform) in enumerate(BONE_TABLE):
         for dof in dofs:
             a = np.array(dof.axis, dtype=float)
-            if dof.name == "pronation":
-                a = frames[b] @ pron_axis_world
             dof_bone.append(b)
             axis.append(a / np.linalg.norm(a))
             lo.append(np.radians(dof.min_deg))

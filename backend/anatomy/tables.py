@@ -90,9 +90,10 @@ RADIUS = (
     _dof("flexion", NEG_Z, -70, 75, "eaton"),
     _dof("ulnar_deviation", NEG_X, -20, 35, "eaton"),
 )
-# Pronation axis: from the ulna head (wrist) toward the radius head (elbow); its direction is set from the
-# geometry in skeleton.py (axis=None here). Supination 85 / pronation 70.
-FOREARM = (_dof("pronation", (0.0, 0.0, 0.0), -85, 70, "eaton"),)
+# Pronation-supination: the kinematic ulna lies on the pronation axis (ulna head -> radius head, paper 1),
+# so the DOF turns about its shaft; the axis points distally, so positive = pronation. Supination 85 /
+# pronation 70.
+FOREARM = (_dof("pronation", (0.0, -1.0, 0.0), -85, 70, "eaton"),)
 ELBOW = (_dof("elbow_flexion", NEG_Z, 0, 145, "eaton"),)
 
 
