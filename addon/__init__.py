@@ -1,9 +1,15 @@
-"""Blender add-on layer (bpy + mathutils). Turns backend results into Blender data; no numerics here."""
+"""Blender add-on layer (bpy + mathutils): operators, panels and properties that turn backend results into
+Blender data. No geometry or numerics here; see ``backend/rig.py`` for the plan it applies."""
+from . import operators, panels, properties
+
+_modules = (properties, operators, panels)
 
 
 def register():
-    pass
+    for m in _modules:
+        m.register()
 
 
 def unregister():
-    pass
+    for m in reversed(_modules):
+        m.unregister()

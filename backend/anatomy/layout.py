@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 WRIST = np.array([0.0, 0.0, 0.0])
-ELBOW = np.array([0.0, 255.0, 0.0])
-HUMERUS_TOP = np.array([0.0, 312.0, 0.0])   # end of the upper-arm stub's bone
+ELBOW = np.array([-1.5, 255.0, -3.0])        # a slight carrying angle: no bone exactly vertical
+HUMERUS_TOP = np.array([-2.0, 312.0, -9.0])  # end of the upper-arm stub's bone (carrying angle ~6 deg)
 ULNA_HEAD = np.array([-4.0, 12.0, -19.0])    # distal ulna, on the pronation axis
 ULNA_TOP = np.array([-8.0, 268.0, -8.0])     # olecranon end
 RADIUS_DISTAL = np.array([0.0, 7.0, 9.0])    # centre of the distal radius

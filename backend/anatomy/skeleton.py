@@ -209,7 +209,9 @@ def _reference_geometry():
     geo = {}
     j3 = layout.digit_joints(3)
     m3_frame = frame_from(layout.WRIST - j3[1], volar)
-    geo["wrist"] = (layout.WRIST, layout.WRIST - 20.0 * m3_frame[1], m3_frame)
+    # the root's bone points dorsally, at right angles to both branches (a bone antiparallel to its child
+    # is the singular case of Blender's roll math); its frame is that of the third metacarpal
+    geo["wrist"] = (layout.WRIST, layout.WRIST - 20.0 * m3_frame[0], m3_frame)
     geo["metacarpal3"] = (layout.WRIST, j3[1], m3_frame)
     for name, (centre, semi) in layout.CARPALS.items():
         c = np.array(centre)

@@ -1,0 +1,167 @@
+"""Write a backend :class:`~..backend.rig.RigPlan` into Blender. The only code that touches bpy data for
+"Add > Anatomic Hand" and ``anatomic-hand blend``; every number comes from the plan.
+
+Contract: call in Object mode with a scene; creates one collection holding the armature, the skin, and
+optionally the bone meshes and landmark empties; leaves Object mode active and the armature selected.
+"""
+from __future__ import annotations
+
+import bpy
+from mathutils import Matrix
+
+from ..backend import naming
+
+PROP_OWNER = "anatomic_hand_side"   # custom property marking an armature made by this add-on
+
+
+def _matrix(rows):
+    return Matrix([list(r) for r in rows])
+
+
+def build_armature(context, plan, collection):
+    """Creates the armature object with bones, collections, limits and twist constraints.
+    Switches to Edit mode and back to Object mode."""
+    data = bpy.data.armatures.new(plan.armature_name)
+    arm = bpy.data.objects.new(plan.armature_name, data)
+    collection.objects.link(arm)
+    arm[PROP_OWNER] = plan.side
+    context.view_layer.objects.active = arm
+    arm.select_set(True)
+    bcolls = {}
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        for bp in plan.bones:
+            eb = data.edit_bones.new(bp.name)
+            eb.head, eb.tail = bp.head, bp.tail
+            eb.matrix = _matrix(bp.matrix)
+            eb.use_deform = bp.deform
+            if bp.parent:
+                eb.parent = data.edit_bones[bp.parent]
+                eb.use_connect = False
+            if bp.collection not in bcolls:
+                bcolls[bp.collection] = data.collections.new(bp.collection)
+            bcolls[bp.collection].assign(eb)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    root = plan.bones[0].name
+    for bp in plan.bones:
+        pb = arm.pose.bones[bp.name]
+        pb.rotation_mode = "YXZ"
+        if bp.name != root:
+            pb.lock_location = (True, True, True)
+        pb.lock_scale = (True, True, True)
+        if bp.copy_rotation_from:
+            c = pb.constraints.new("COPY_ROTATION")
+            c.target, c.subtarget = arm, bp.copy_rotation_from
+            c.owner_space = c.target_space = "LOCAL"
+            c.mix_mode = "REPLACE"
+            c.influence = bp.copy_rotation_influence
+            pb.lock_rotation = (True, True, True)
+            continue
+        if bp.name == root:
+            continue
+        c = pb.constraints.new("LIMIT_ROTATION")
+        c.name = "Anatomic limits"
+        c.owner_space = "LOCAL"
+        c.euler_order = "YXZ"
+        for k, axis in enumerate("xyz"):
+            lim = bp.limits[k]
+            lo, hi = lim if lim is not None else (0.0, 0.0)
+            setattr(c, f"use_limit_{axis}", True)
+            setattr(c, f"min_{axis}", lo)
+            setattr(c, f"max_{axis}", hi)
+            pb.lock_rotation[k] = lim is None
+            setattr(pb, f"lock_ik_{axis}", lim is None)
+            if lim is not None:
+                setattr(pb, f"use_ik_limit_{axis}", True)
+                setattr(pb, f"ik_min_{axis}", lo)
+                setattr(pb, f"ik_max_{axis}", hi)
+    return arm
+
+
+def build_skin(plan, arm, collection):
+    me = bpy.data.meshes.new(plan.skin_name)
+    me.from_pydata(plan.skin_vertices.tolist(), [], plan.skin_faces.tolist())
+    me.update()
+    me.shade_smooth()
+    ob = bpy.data.objects.new(plan.skin_name, me)
+    collection.objects.link(ob)
+    ob.parent = arm
+    for name, (ids, weights) in plan.vertex_groups.items():
+        vg = ob.vertex_groups.new(name=name)
+        for i, w in zip(ids.tolist(), weights.tolist()):
+            vg.add([i], w, "REPLACE")
+    mod = ob.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    mod.use_deform_preserve_volume = False
+    return ob
+
+
+def _parent_to_bone(ob, arm, bp):
+    ob.parent = arm
+    ob.parent_type = "BONE"
+    ob.parent_bone = bp.name
+    ob.matrix_parent_inverse = _matrix(bp.tail_inverse)
+
+
+def build_bone_meshes(plan, arm, collection):
+    by_name = {bp.name: bp for bp in plan.bones}
+    sub = bpy.data.collections.new(naming.full_name("HandBones", plan.side))
+    collection.children.link(sub)
+    out = []
+    for name, (v, f) in plan.bone_meshes.items():
+        me = bpy.data.meshes.new(name)
+        me.from_pydata(v.tolist(), [], f.tolist())
+        me.update()
+        me.shade_smooth()
+        ob = bpy.data.objects.new(naming.full_name("bone_" + naming.split_name(name)[0], plan.side), me)
+        sub.objects.link(ob)
+        _parent_to_bone(ob, arm, by_name[name])
+        out.append(ob)
+    return out
+
+
+def build_landmarks(plan, arm, collection):
+    by_name = {bp.name: bp for bp in plan.bones}
+    sub = bpy.data.collections.new(naming.full_name("HandLandmarks", plan.side))
+    collection.children.link(sub)
+    out = []
+    for name, (pos, bone) in plan.landmarks.items():
+        e = bpy.data.objects.new(naming.full_name("lm_" + name, plan.side), None)
+        e.empty_display_type = "SPHERE"
+        e.empty_display_size = 0.002
+        sub.objects.link(e)
+        _parent_to_bone(e, arm, by_name[bone])
+        e.location = tuple(pos)
+        out.append(e)
+    return out
+
+
+def build_hand(context, plan, progress=None):
+    """Create the whole hand from a plan; returns the armature object."""
+    step = progress or (lambda fraction: None)
+    if context.object is not None and context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    collection = bpy.data.collections.new(naming.full_name("AnatomicHand", plan.side))
+    context.scene.collection.children.link(collection)
+    arm = build_armature(context, plan, collection)
+    step(0.4)
+    build_skin(plan, arm, collection)
+    step(0.7)
+    if plan.bone_meshes:
+        build_bone_meshes(plan, arm, collection)
+    if plan.landmarks:
+        build_landmarks(plan, arm, collection)
+    step(1.0)
+    context.view_layer.objects.active = arm
+    return arm
+
+
+def set_pose_euler(arm, eulers: dict):
+    """Write ``{bone name: (x, y, z)}`` Euler angles (YXZ mode) onto pose bones."""
+    for name, e in eulers.items():
+        pb = arm.pose.bones.get(name)
+        if pb is not None:
+            pb.rotation_mode = "YXZ"
+            pb.rotation_euler = e

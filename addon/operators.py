@@ -1,0 +1,119 @@
+"""Operators (``anatomic_hand.*``). Each supports undo and reports problems in the status bar."""
+import bpy
+
+from ..backend import naming
+from ..backend.errors import AnatomicHandError
+from .build import PROP_OWNER, build_hand, set_pose_euler
+from .properties import DIGIT_PROPS
+
+SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
+POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
+
+
+def hand_armature(context):
+    """The active object if it is an armature made by this add-on, else ``None``."""
+    ob = context.object
+    if ob is not None and ob.type == "ARMATURE" and PROP_OWNER in ob:
+        return ob
+    return None
+
+
+def _skeleton(arm):
+    from ..backend.anatomy.reference import reference
+
+    return reference(arm[PROP_OWNER]).skeleton
+
+
+def apply_finger_controls(arm):
+    """Write the coupled finger rotations of the armature's curl and spread values."""
+    from ..backend import controls, rig
+
+    skel = _skeleton(arm)
+    c = arm.anatomic_hand
+    curls = {d: getattr(c, prop) for d, prop in DIGIT_PROPS.items()}
+    angles = controls.finger_angles(skel, curls, c.spread)
+    digit_bones = {naming.full_name(b, arm[PROP_OWNER]) for d in naming.DIGITS
+                   for b in (naming.metacarpal(d),) + naming.phalanges(d)}
+    eulers = {k: v for k, v in rig.euler_from_angles(skel, angles).items() if k in digit_bones}
+    set_pose_euler(arm, eulers)
+
+
+def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None):
+    """Build the reference hand into the scene (the operator and ``anatomic-hand blend`` both call this)."""
+    from ..backend import rig
+    from ..backend.anatomy.reference import reference
+
+    plan = rig.build_plan(reference(side), with_bones=with_bones, with_landmarks=with_landmarks)
+    return build_hand(context, plan, progress=progress)
+
+
+class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
+    """Add an anatomically rigged hand and forearm (ISB skeleton, joint limits, heat-diffusion weights)"""
+
+    bl_idname = "anatomic_hand.add_hand"
+    bl_label = "Anatomic Hand"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: bpy.props.EnumProperty(name="Side", items=SIDE_ITEMS, default="right")
+    with_bones: bpy.props.BoolProperty(name="Bone Meshes", default=True,
+                                       description="Add the 29 bone meshes and the humerus stub")
+    with_landmarks: bpy.props.BoolProperty(name="Landmarks", default=False,
+                                           description="Add the 22 anatomical landmarks as empties")
+
+    def execute(self, context):
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        try:
+            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=wm.progress_update)
+        except (AnatomicHandError, ImportError, RuntimeError) as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
+    """Pose the active Anatomic Hand armature (inside the joint limits)"""
+
+    bl_idname = "anatomic_hand.apply_pose"
+    bl_label = "Apply Hand Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    pose: bpy.props.EnumProperty(name="Pose", items=POSE_ITEMS, default="REST")
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def execute(self, context):
+        from ..backend import controls, rig
+
+        arm = hand_armature(context)
+        try:
+            skel = _skeleton(arm)
+            angles = controls.pose_angles(skel, self.pose.lower())
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        set_pose_euler(arm, rig.euler_from_angles(skel, angles))
+        return {"FINISHED"}
+
+
+def menu_add(self, context):
+    self.layout.operator(ANATOMIC_HAND_OT_add_hand.bl_idname, icon="VIEW_PAN")
+
+
+_classes = (ANATOMIC_HAND_OT_add_hand, ANATOMIC_HAND_OT_apply_pose)
+
+
+def register():
+    for c in _classes:
+        bpy.utils.register_class(c)
+    bpy.types.VIEW3D_MT_add.append(menu_add)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_add.remove(menu_add)
+    for c in reversed(_classes):
+        bpy.utils.unregister_class(c)

@@ -1,0 +1,227 @@
+"""The rig plan: everything the Blender add-on writes, computed here (STYLE.md item 5: compute a plan, then
+apply it). The add-on only copies these numbers into Blender data.
+
+World map (one place, tested): backend millimetres in the ISB world frame (x anterior, y up, z right) ->
+Blender metres with Z up, the figure facing -Y: ``X_bl = -z, Y_bl = -x, Z_bl = y``, times 0.001.
+
+Bone map (one place, :func:`bone_axis_map`, tested): a Blender bone's Y axis points head -> tail, so the
+Blender bone axes are a signed permutation of the ISB bone axes chosen by where the tail lies. A rotation
+about an ISB axis is then a rotation about the corresponding Blender axis with the sign of that map, and the
+ISB Cardan sequence Z-X-Y of the hand and arm joints is Blender's ``YXZ`` Euler mode.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import naming
+from .anatomy.reference import Reference
+from .anatomy.skeleton import Skeleton
+from .kinematics import Pose
+from .rotations import rotvec_to_matrix
+
+WORLD_TO_BLENDER = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+MM_TO_M = 0.001
+TWIST_SEGMENTS = 8          # forearm twist: radius, 7 twist bones, ulna (error well under 1 mm)
+EULER_MODE = "YXZ"
+
+
+def to_blender(points_mm) -> np.ndarray:
+    """Backend points (mm, ISB world) -> Blender points (m)."""
+    return np.asarray(points_mm, float) @ WORLD_TO_BLENDER.T * MM_TO_M
+
+
+def from_blender(points_m) -> np.ndarray:
+    return np.asarray(points_m, float) @ WORLD_TO_BLENDER / MM_TO_M
+
+
+def bone_axis_map(skel: Skeleton, b: int) -> np.ndarray:
+    """Signed permutation ``P (3, 3)``: columns are the Blender bone axes in ISB bone coordinates.
+
+    Chosen by where the tail lies in the bone frame: along -y (hand bones) the Blender axes are
+    ``(x, -y, -z)``; along +y (radius, ulna, humerus) ``(x, y, z)``; along -x (the root, which points
+    dorsally) ``(y, -x, z)``.
+    """
+    d = skel.frames[b] @ (skel.tails[b] - skel.heads[b])
+    d = d / np.linalg.norm(d)
+    maps = {(1, -1): np.diag([1.0, -1.0, -1.0]), (1, 1): np.eye(3),
+            (0, -1): np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])}
+    k = int(np.argmax(np.abs(d)))
+    key = (k, int(np.sign(d[k])))
+    if key not in maps or abs(d[k]) < 1 - 1e-9:
+        raise ValueError(f"bone {skel.names[b]}: its tail is not along the frame's -y, +y or -x axis")
+    return maps[key]
+
+
+def blender_rest_matrix(skel: Skeleton, b: int) -> np.ndarray:
+    """4x4 rest matrix of bone b in Blender armature space (columns: bone X, Y, Z, head)."""
+    axes_isb = skel.frames[b].T @ bone_axis_map(skel, b)    # columns: Blender bone axes in ISB world
+    M = np.eye(4)
+    M[:3, :3] = WORLD_TO_BLENDER @ axes_isb
+    M[:3, 3] = to_blender(skel.heads[b])
+    return M
+
+
+@dataclass(frozen=True)
+class BonePlan:
+    name: str
+    parent: str | None
+    head: tuple
+    tail: tuple
+    matrix: tuple            # 4x4 rest matrix, armature space
+    collection: str
+    deform: bool
+    channels: tuple          # ((dof index, euler axis 0/1/2, sign), ...)
+    limits: tuple            # per euler axis (min, max) in radians, or None when that axis is locked
+    copy_rotation_from: str | None = None   # twist bones follow the ulna ...
+    copy_rotation_influence: float = 0.0    # ... by this fraction
+    tail_inverse: tuple = ()                # inverse of the rest matrix moved to the tail (for children)
+
+
+@dataclass(frozen=True, eq=False)
+class RigPlan:
+    side: str
+    armature_name: str
+    skin_name: str
+    skin_vertices: np.ndarray        # (n, 3) metres, Blender world
+    skin_faces: np.ndarray
+    bones: tuple                      # BonePlan, parents first
+    vertex_groups: dict               # bone name -> (vertex ids, weights)
+    bone_meshes: dict = field(default_factory=dict)   # bone name -> (vertices m, faces)
+    landmarks: dict = field(default_factory=dict)     # landmark name -> (position m, bone name)
+
+
+def channels(skel: Skeleton, b: int):
+    """Euler channels of bone b's DOFs: (dof index, Blender axis, sign)."""
+    P = bone_axis_map(skel, b)
+    out = []
+    for i in skel.dofs_of(b):
+        a = P.T @ skel.dof_axis[i]              # the DOF axis in Blender bone coordinates
+        k = int(np.argmax(np.abs(a)))
+        if not np.isclose(abs(a[k]), 1.0, atol=1e-9):
+            raise ValueError(f"DOF {skel.dof_names[i]} is not along a bone axis")
+        out.append((int(i), k, float(np.sign(a[k]))))
+    return tuple(out)
+
+
+def euler_from_angles(skel: Skeleton, angles) -> dict[str, tuple]:
+    """Blender ``rotation_euler`` (YXZ mode) of every bone with DOFs for joint angles (D,)."""
+    out = {}
+    names = skel.names
+    for b in range(skel.n_bones):
+        ch = channels(skel, b)
+        if ch:
+            e = [0.0, 0.0, 0.0]
+            for i, k, s in ch:
+                e[k] = s * float(angles[i])
+            out[names[b]] = tuple(e)
+    return out
+
+
+def root_basis(skel: Skeleton, pose: Pose) -> np.ndarray:
+    """4x4 ``matrix_basis`` of the root bone in Blender for the pose's global rotation and translation
+    (global scale is not part of a Blender pose)."""
+    r = skel.bone("wrist")
+    rest = blender_rest_matrix(skel, r)
+    R = np.eye(4)
+    R[:3, :3] = WORLD_TO_BLENDER @ rotvec_to_matrix(pose.root_rotation) @ WORLD_TO_BLENDER.T
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(pose.root_translation) @ WORLD_TO_BLENDER.T * MM_TO_M
+    # posed armature-space matrix = T * R * rest (rotation about the rest head) = rest * basis
+    head = np.eye(4)
+    head[:3, 3] = rest[:3, 3]
+    posed = T @ head @ R @ np.linalg.inv(head) @ rest
+    return np.linalg.inv(rest) @ posed
+
+
+def _limits(skel, b, ch):
+    limits = [None, None, None]
+    for i, k, s in ch:
+        lo, hi = s * skel.dof_min[i], s * skel.dof_max[i]
+        limits[k] = (float(min(lo, hi)), float(max(lo, hi)))
+    return tuple(limits)
+
+
+def _tail_inverse(matrix, head, tail):
+    M = np.array(matrix, float)
+    M[:3, 3] = tail
+    return tuple(map(tuple, np.linalg.inv(M)))
+
+
+def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
+    """The whole plan for "Add > Anatomic Hand"."""
+    skel = ref.skeleton
+    names = skel.names
+    bones = []
+    for b in range(skel.n_bones):
+        ch = channels(skel, b)
+        p = skel.parents[b]
+        bones.append(BonePlan(
+            name=names[b], parent=names[p] if p >= 0 else None,
+            head=tuple(to_blender(skel.heads[b])), tail=tuple(to_blender(skel.tails[b])),
+            matrix=tuple(map(tuple, blender_rest_matrix(skel, b))),
+            collection=naming.collection_of(skel.base_names[b]), deform=bool(skel.deform[b]),
+            channels=ch, limits=_limits(skel, b, ch),
+            tail_inverse=_tail_inverse(blender_rest_matrix(skel, b), None, to_blender(skel.tails[b]))))
+    # forearm twist (paper 1 eq. 6): twist bones along the ulna's kinematic bone (the pronation axis),
+    # children of the radius, each copying the ulna's local rotation with influence t
+    u, r = skel.bone("ulna"), skel.bone("radius")
+    ulna_plan = bones[u]
+    head, tail = skel.heads[u], skel.tails[u]
+    step = (tail - head) / TWIST_SEGMENTS
+    twist_names = [names[r]]
+    for k in range(1, TWIST_SEGMENTS):
+        name = naming.full_name(f"forearm_twist{k}", ref.side)
+        M = np.array(ulna_plan.matrix)
+        M[:3, 3] = to_blender(head + k * step)
+        bones.append(BonePlan(
+            name=name, parent=names[r], head=tuple(to_blender(head + k * step)),
+            tail=tuple(to_blender(head + (k + 0.5) * step)), matrix=tuple(map(tuple, M)),
+            collection="Arm", deform=True, channels=(), limits=(None, None, None),
+            copy_rotation_from=names[u], copy_rotation_influence=k / TWIST_SEGMENTS,
+            tail_inverse=_tail_inverse(M, None, to_blender(head + (k + 0.5) * step))))
+        twist_names.append(name)
+    twist_names.append(names[u])
+
+    groups = _vertex_groups(ref, twist_names)
+    bone_meshes = {}
+    if with_bones:
+        for base, (v, f) in ref.bones.items():
+            bone_meshes[naming.full_name(base, ref.side)] = (to_blender(v), f)
+    landmarks = {}
+    if with_landmarks:
+        W = ref.weights
+        for name, pos in ref.landmarks.items():
+            row = W[ref.landmark_vertices[name]].toarray().ravel()
+            landmarks[name] = (to_blender(pos), names[int(np.argmax(row))])
+    return RigPlan(
+        side=ref.side, armature_name=naming.full_name("AnatomicHand", ref.side),
+        skin_name=naming.full_name("HandSkin", ref.side), skin_vertices=to_blender(ref.skin_vertices),
+        skin_faces=ref.skin_faces, bones=tuple(bones), vertex_groups=groups, bone_meshes=bone_meshes,
+        landmarks=landmarks)
+
+
+def _vertex_groups(ref: Reference, twist_names) -> dict:
+    """Vertex groups from the heat weights; the forearm share is spread over the twist chain by t."""
+    skel = ref.skeleton
+    W = ref.weights.tocsc()
+    binding = ref.binding
+    groups: dict[str, list] = {}
+    r, u = skel.bone("radius"), skel.bone("ulna")
+    for b in range(skel.n_bones):
+        if b in (r, u) or not skel.deform[b]:
+            continue
+        col = W[:, b]
+        if col.nnz:
+            groups[skel.names[b]] = [col.indices.astype(np.int64), col.data.astype(float)]
+    idx, share = binding.forearm_idx, binding.forearm_w
+    pos = binding.twist_t[idx] * TWIST_SEGMENTS
+    k = np.minimum(np.floor(pos).astype(int), TWIST_SEGMENTS - 1)
+    lam = pos - k
+    for j, name in enumerate(twist_names):
+        w = np.where(k == j, share * (1 - lam), 0.0) + np.where(k + 1 == j, share * lam, 0.0)
+        sel = w > 0
+        if sel.any():
+            groups[name] = [idx[sel], w[sel]]
+    return {k: (np.asarray(v[0]), np.asarray(v[1])) for k, v in groups.items()}

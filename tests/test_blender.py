@@ -1,0 +1,171 @@
+"""The add-on in the real bpy module: start from factory settings, run the operator, check the scene."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from anatomic_hand import addon  # noqa: E402
+from anatomic_hand.backend import kinematics as K  # noqa: E402
+from anatomic_hand.backend import naming, rig, skinning  # noqa: E402
+from anatomic_hand.backend.anatomy.reference import reference  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    addon.register()
+    yield
+    addon.unregister()
+
+
+def fresh_hand(side="right", **kw):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    result = bpy.ops.anatomic_hand.add_hand(side=side, **kw)
+    assert result == {"FINISHED"}
+    arm = bpy.data.objects[naming.full_name("AnatomicHand", side)]
+    skin = bpy.data.objects[naming.full_name("HandSkin", side)]
+    return arm, skin
+
+
+def deformed(skin):
+    bpy.context.view_layer.update()
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = skin.evaluated_get(dg)
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    return rig.from_blender(co.reshape(-1, 3))
+
+
+def pose_blender(arm, skel, pose):
+    from mathutils import Matrix
+
+    for pb in arm.pose.bones:
+        pb.rotation_euler = (0, 0, 0)
+        pb.matrix_basis = Matrix.Identity(4)
+    for name, e in rig.euler_from_angles(skel, pose.angles).items():
+        arm.pose.bones[name].rotation_mode = "YXZ"
+        arm.pose.bones[name].rotation_euler = e
+    root = arm.pose.bones[skel.names[0]]
+    root.rotation_mode = "QUATERNION"
+    root.matrix_basis = Matrix(rig.root_basis(skel, pose).tolist())
+
+
+def test_add_hand_builds_the_scene():
+    arm, skin = fresh_hand(with_bones=True, with_landmarks=True)
+    skel = reference("right").skeleton
+    bones = arm.data.bones
+    for b, name in enumerate(skel.names):
+        assert name in bones, name
+        p = skel.parents[b]
+        assert (bones[name].parent.name if bones[name].parent else None) == (skel.names[p] if p >= 0 else None)
+        assert bones[name].use_deform == bool(skel.deform[b])
+    assert {c.name for c in arm.data.collections} == {"Arm", "Wrist", "Thumb", "Index", "Middle", "Ring", "Little"}
+    assert bones["middle2.R"].collections[0].name == "Index"
+    assert skin.modifiers["Armature"].object == arm
+    assert len(skin.data.vertices) == len(reference("right").skin_vertices)
+    bone_objs = [o for o in bpy.data.objects if o.parent_type == "BONE" and o.type == "MESH"]
+    assert len(bone_objs) == 30
+    assert len([o for o in bpy.data.objects if o.type == "EMPTY"]) == 22
+    # every skin vertex is weighted, and the weights sum to one
+    totals = np.zeros(len(skin.data.vertices))
+    for v in skin.data.vertices:
+        totals[v.index] = sum(g.weight for g in v.groups)
+    assert np.allclose(totals, 1.0, atol=1e-6)
+
+
+def test_rest_frames_and_limits_equal_the_backend():
+    arm, _ = fresh_hand(with_bones=False)
+    skel = reference("right").skeleton
+    for b, name in enumerate(skel.names):
+        M = np.array(arm.data.bones[name].matrix_local)
+        assert np.abs(M - rig.blender_rest_matrix(skel, b)).max() < 1e-5, name
+        pb = arm.pose.bones[name]
+        ch = rig.channels(skel, b)
+        if b == 0:
+            continue
+        c = pb.constraints["Anatomic limits"]
+        assert c.owner_space == "LOCAL"
+        free = {k for _, k, _ in ch}
+        for i, k, s in ch:
+            lo, hi = sorted((s * skel.dof_min[i], s * skel.dof_max[i]))
+            axis = "xyz"[k]
+            assert np.isclose(getattr(c, f"min_{axis}"), lo, atol=1e-6)
+            assert np.isclose(getattr(c, f"max_{axis}"), hi, atol=1e-6)
+            assert np.isclose(getattr(pb, f"ik_min_{axis}"), lo, atol=1e-6)
+        for k in set(range(3)) - free:
+            assert pb.lock_rotation[k] and getattr(pb, f"lock_ik_{'xyz'[k]}")
+
+
+def random_pose(skel, rng):
+    span = skel.dof_max - skel.dof_min
+    return K.Pose(angles=rng.uniform(skel.dof_min + 0.02 * span, skel.dof_max - 0.02 * span),
+                  root_rotation=rng.normal(size=3) * 0.4, root_translation=rng.normal(size=3) * 20)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_posing_matches_the_backend(side):
+    arm, skin = fresh_hand(side=side, with_bones=False)
+    ref = reference(side)
+    skel = ref.skeleton
+    b = ref.binding
+    forearm = np.zeros(len(ref.skin_vertices), bool)
+    forearm[b.forearm_idx] = True
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        pose = random_pose(skel, rng)
+        pose_blender(arm, skel, pose)
+        ours = skinning.pose_vertices(K.forward(skel, pose), b, ref.skin_vertices)
+        err = np.linalg.norm(deformed(skin) - ours, axis=1)
+        assert err[~forearm].max() <= 0.05, f"hand: {err[~forearm].max():.4f} mm"
+        assert err[forearm].max() <= 1.0, f"forearm: {err[forearm].max():.4f} mm"
+
+
+def test_left_and_right_are_mirror_images():
+    rng = np.random.default_rng(3)
+    skel = reference("right").skeleton
+    pose = random_pose(skel, rng).with_(root_rotation=np.zeros(3), root_translation=np.zeros(3))
+    posed = {}
+    for side in ("right", "left"):
+        arm, skin = fresh_hand(side=side, with_bones=False)
+        pose_blender(arm, reference(side).skeleton, pose)
+        posed[side] = deformed(skin)
+    assert np.abs(posed["left"] - posed["right"] * [1, 1, -1]).max() < 1e-3
+
+
+def test_finger_controls_and_poses_stay_in_limits():
+    arm, skin = fresh_hand(with_bones=False)
+    arm.anatomic_hand.curl_index = 1.0
+    pip = arm.pose.bones["middle2.R"].rotation_euler
+    dip = arm.pose.bones["distal2.R"].rotation_euler
+    assert np.isclose(dip[2] / pip[2], 2.0 / 3.0)
+    assert abs(pip[2]) > np.radians(90)
+    bpy.context.view_layer.objects.active = arm
+    for pose in ("FIST", "POINT", "PINCH", "SPREAD", "REST"):
+        assert bpy.ops.anatomic_hand.apply_pose(pose=pose) == {"FINISHED"}
+        bpy.context.view_layer.update()
+        for pb in arm.pose.bones:
+            c = pb.constraints.get("Anatomic limits")
+            if c is None:
+                continue
+            for k, axis in enumerate("xyz"):
+                assert getattr(c, f"min_{axis}") - 1e-6 <= pb.rotation_euler[k] <= getattr(c, f"max_{axis}") + 1e-6
+
+
+def test_blend_round_trip(tmp_path):
+    path = tmp_path / "hand.blend"
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.backend.cli", "blend", "--out", str(path),
+                        "--landmarks"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    arm = bpy.data.objects["AnatomicHand.R"]
+    skel = reference("right").skeleton
+    assert all(n in arm.data.bones for n in skel.names)
+    assert len(arm.pose.bones["proximal2.R"].constraints) == 1
+    skin = bpy.data.objects["HandSkin.R"]
+    assert len(skin.vertex_groups) > 20 and skin.modifiers["Armature"].object == arm
+    assert len([o for o in bpy.data.objects if o.type == "EMPTY"]) == 22
+    assert np.abs(deformed(skin) - reference("right").skin_vertices).max() < 1e-3
