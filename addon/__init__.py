@@ -1,15 +1,22 @@
 """Blender add-on layer (bpy + mathutils): operators, panels and properties that turn backend results into
-Blender data. No geometry or numerics here; see ``backend/rig.py`` for the plan it applies."""
-from . import operators, panels, properties
+Blender data. No geometry or numerics here; see ``backend/rig.py`` for the plan it applies.
 
-_modules = (properties, operators, panels)
+The bpy modules are imported in :func:`register`, so ``anatomic_hand.addon.headless`` can declare its
+command-line arguments without Blender.
+"""
+
+
+def _modules():
+    from . import operators, panels, properties
+
+    return (properties, operators, panels)
 
 
 def register():
-    for m in _modules:
+    for m in _modules():
         m.register()
 
 
 def unregister():
-    for m in reversed(_modules):
+    for m in reversed(_modules()):
         m.unregister()

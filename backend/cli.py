@@ -58,25 +58,6 @@ def cmd_weights(args):
           f"in {time.perf_counter() - t0:.2f} s")
 
 
-def cmd_blend(args):
-    """A .blend with the rigged hand, made by the same code as the add-on's "Add > Anatomic Hand"."""
-    try:
-        import bpy  # noqa: TID251 - the blend command is the one place the CLI drives Blender
-    except ImportError:
-        raise AnatomicHandError("the blend command needs Blender's Python module: pip install 'bpy==5.0.*' "
-                                "(Python 3.11)") from None
-    from ..addon.operators import make_hand
-    from . import io
-
-    t0 = time.perf_counter()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    make_hand(bpy.context, args.side, with_bones=not args.no_bones, with_landmarks=args.landmarks)
-    out = Path(args.out)
-    with io.atomic_path(out) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
-    print(f"rigged {args.side} hand written to {out} in {time.perf_counter() - t0:.1f} s")
-
-
 def cmd_demo(args):
     from .anatomy.reference import reference
 
@@ -99,8 +80,10 @@ def cmd_demo(args):
 
 
 def build_parser():
+    """The parser of the backend's commands; :mod:`anatomic_hand.cli` adds the Blender ones."""
     p = argparse.ArgumentParser(prog="anatomic-hand", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
+    p.subcommands = sub
 
     r = sub.add_parser("reference", help="write the procedural reference hand")
     r.add_argument("--out", required=True, help="output folder")
@@ -114,21 +97,14 @@ def build_parser():
     w.add_argument("--units", choices=("mm", "cm", "m"), default="mm", help="units of mesh and skeleton")
     w.set_defaults(func=cmd_weights)
 
-    b = sub.add_parser("blend", help="write a .blend with the rigged hand (needs the bpy module)")
-    b.add_argument("--out", required=True, help=".blend file to write")
-    b.add_argument("--side", choices=("right", "left"), default="right")
-    b.add_argument("--no-bones", action="store_true", help="leave out the bone meshes")
-    b.add_argument("--landmarks", action="store_true", help="add the 22 landmarks as empties")
-    b.set_defaults(func=cmd_blend)
-
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")
     d.set_defaults(func=cmd_demo)
     return p
 
 
-def main(argv=None):
-    args = build_parser().parse_args(argv)
+def main(argv=None, parser=None):
+    args = (parser or build_parser()).parse_args(argv)
     try:
         args.func(args)
     except AnatomicHandError as e:

@@ -157,7 +157,7 @@ def test_finger_controls_and_poses_stay_in_limits():
 
 def test_blend_round_trip(tmp_path):
     path = tmp_path / "hand.blend"
-    r = subprocess.run([sys.executable, "-m", "anatomic_hand.backend.cli", "blend", "--out", str(path),
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "blend", "--out", str(path),
                         "--landmarks"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     bpy.ops.wm.open_mainfile(filepath=str(path))

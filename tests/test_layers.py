@@ -22,7 +22,8 @@ def test_backend_never_imports_blender_modules():
 
 
 def test_import_needs_no_blender():
-    code = "import sys, anatomic_hand, anatomic_hand.backend.cli; assert 'bpy' not in sys.modules; print('ok')"
+    code = ("import sys, anatomic_hand, anatomic_hand.backend.cli, anatomic_hand.cli, anatomic_hand.addon.headless; "
+            "assert 'bpy' not in sys.modules; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
