@@ -6,8 +6,17 @@ Importing it never needs Blender: the add-on (``.addon``, which uses bpy) is imp
 
 
 def register():
+    import os
+
+    import bpy
+
     from . import addon
 
+    try:  # installed as an extension: keep the reference-hand cache in the extension's user folder
+        os.environ.setdefault("ANATOMIC_HAND_CACHE",
+                              bpy.utils.extension_path_user(__package__, path="cache", create=True))
+    except ValueError:
+        pass  # a legacy add-on install: the default cache folder is used
     addon.register()
 
 
