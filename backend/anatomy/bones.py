@@ -37,26 +37,43 @@ def icosphere(subdivisions: int = 3):
     return v, f
 
 
-def long_bone(base, head, x_axis, r_base, r_shaft, r_head, flat=0.85, subdivisions=3):
-    """A long bone along base -> head: ends bulge into the articular base and head, the shaft is waisted.
+def long_bone(base, head, x_axis, r_base, r_shaft, r_head, flat=0.85, rings=28, sectors=16):
+    """A long bone along base -> head: a closed latitude-longitude tube whose meridian is a superellipse
+    (blunt, rounded ends) with a waisted shaft flaring into the articular base and head.
 
     ``x_axis`` is the bone's volar direction; the cross-section is ``flat`` times thinner along it.
     """
-    u, f = icosphere(subdivisions)
-    axis = np.asarray(head, float) - np.asarray(base, float)
+    base = np.asarray(base, float)
+    axis = np.asarray(head, float) - base
     length = np.linalg.norm(axis)
     y = axis / length
     x = np.asarray(x_axis, float) - np.dot(x_axis, y) * y
     x /= np.linalg.norm(x)
     z = np.cross(x, y)
-    s = u[:, 1]                                        # -1 at the base, +1 at the head
-    ring = (1.0 - np.abs(s) ** 3) ** (1.0 / 3.0)       # blunt ends
-    t = 0.5 * (s + 1.0)
-    end_radius = np.where(s < 0, r_base, r_head)
-    profile = r_shaft + (end_radius - r_shaft) * np.abs(s) ** 4
-    pts = (np.asarray(base, float) + np.outer(t * length, y)
-           + np.outer(ring * profile * u[:, 0] * flat, x) + np.outer(ring * profile * u[:, 2], z))
-    return pts, f
+    phi = np.linspace(0.0, np.pi, rings + 1)[1:-1]          # meridian angle, poles excluded
+    c, s = np.cos(phi), np.sin(phi)
+    p = 6.0                                                 # superellipse exponent: blunt ends
+    axial = 0.5 * length * (1.0 - np.sign(c) * np.abs(c) ** (2.0 / p))
+    end_radius = np.where(c > 0, r_base, r_head)
+    radius = (r_shaft + (end_radius - r_shaft) * np.abs(c) ** 2) * np.abs(s) ** (2.0 / p)
+    theta = 2.0 * np.pi * np.arange(sectors) / sectors
+    ring_pts = (base + axial[:, None, None] * y
+                + (radius[:, None] * np.cos(theta))[:, :, None] * flat * x
+                + (radius[:, None] * np.sin(theta))[:, :, None] * z)
+    verts = np.concatenate([base[None], ring_pts.reshape(-1, 3), (base + axis)[None]])
+    faces = []
+    n_r = len(phi)
+    ring = lambda i: 1 + i * sectors + np.arange(sectors)  # noqa: E731 - vertex ids of ring i
+    nxt = np.roll(np.arange(sectors), -1)
+    first, last = ring(0), ring(n_r - 1)
+    faces.append(np.stack([np.zeros(sectors, np.int64), first[nxt], first], 1))
+    for i in range(n_r - 1):
+        a, b = ring(i), ring(i + 1)
+        faces.append(np.stack([a, a[nxt], b[nxt]], 1))
+        faces.append(np.stack([a, b[nxt], b], 1))
+    top = len(verts) - 1
+    faces.append(np.stack([np.full(sectors, top), last, last[nxt]], 1))
+    return verts, np.concatenate(faces)[:, ::-1].astype(np.int64)   # outward facing
 
 
 def ellipsoid_mesh(centre, axes, semi, subdivisions=2):
