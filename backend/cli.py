@@ -58,6 +58,103 @@ def cmd_weights(args):
           f"in {time.perf_counter() - t0:.2f} s")
 
 
+def cmd_synth(args):
+    from . import io, synth
+    from .anatomy.reference import reference
+
+    ref = reference(args.side)
+    rng = np.random.default_rng(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for k in range(args.count):
+        subject = synth.make_subject(ref, rng, pose=args.pose)
+        scan = synth.simulate_scan(ref, subject, rng, noise_mm=args.noise_mm, holes=args.holes)
+        stem = out / f"scan_{k:03d}"
+        io.write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
+        io.write_json(Path(f"{stem}.landmarks.json"), io.landmark_file(scan.landmarks))
+        io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject))
+        print(f"{stem}.ply: {len(scan.vertices)} vertices, elbow {'in' if scan.has_elbow else 'not in'} the scan")
+
+
+def read_landmarks(path, units="mm"):
+    from . import io
+
+    data = io.read_json(path, "landmark file")
+    lms = data.get("landmarks") if isinstance(data, dict) else None
+    if not isinstance(lms, dict):
+        raise AnatomicHandError(f"{path}: expected {{'units': ..., 'landmarks': {{name: [x, y, z]}}}}")
+    factor = io.unit_factor(data.get("units", units) if data.get("units") in io.UNIT_TO_MM else units)
+    out = {}
+    for k, v in lms.items():
+        a = np.asarray(v, float)
+        if a.shape != (3,) or not np.isfinite(a).all():
+            raise AnatomicHandError(f"{path}: landmark {k!r} is not a finite [x, y, z]")
+        out[k] = a * factor
+    return out
+
+
+def cmd_fit(args):
+    import json
+    import shutil
+    import tempfile
+
+    from . import io
+    from .anatomy.reference import reference
+    from .registration import fit
+
+    v, f = io.read_mesh(args.scan, args.units)
+    lms = read_landmarks(args.landmarks, args.units)
+    ref = reference(args.side)
+    res = fit(ref, v, f, lms, elastic_stage=not args.no_elastic, articulated_stage=not args.elastic_only)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        faces = ref.skin_faces
+        io.write_ply(tmp / "articulated.ply", res.articulated, faces)
+        io.write_ply(tmp / "registered.ply", res.registered, faces)
+        io.write_ply(tmp / "normalised.ply", res.normalised, faces)
+        skel = ref.skeleton
+        io.write_json(tmp / "pose.json", {
+            "units": "mm", "root_rotation_rotvec": res.pose.root_rotation.tolist(),
+            "root_translation": res.pose.root_translation.tolist(), "global_scale": res.pose.global_scale,
+            "angles_deg": {n: round(float(np.degrees(a)), 6) for n, a in zip(skel.dof_names, res.pose.angles)},
+            "scales": {k: round(float(x), 6) for k, x in res.groups.items()}})
+        io.write_json(tmp / "joints.json", {"units": "mm", "joints": {k: np.round(x, 6).tolist()
+                                                                      for k, x in res.joints.items()}})
+        io.write_json(tmp / "landmarks.json", io.landmark_file(res.landmarks))
+        (tmp / "report.json").write_text(json.dumps(res.report, indent=1))
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    d = res.report["distances"]["model_to_scan"]
+    print(f"fit written to {out} in {res.report['seconds']:.1f} s; model-to-scan distance mean {d['mean']:.3f} mm")
+
+
+def evaluate(fit_dir, truth_path):
+    from . import io
+
+    truth = io.read_json(truth_path, "truth file")
+    lms = io.read_json(Path(fit_dir) / "landmarks.json", "fit landmarks")["landmarks"]
+    joints = io.read_json(Path(fit_dir) / "joints.json", "fit joints")["joints"]
+    lm_err = {k: float(np.linalg.norm(np.subtract(lms[k], v))) for k, v in truth["landmarks"].items() if k in lms}
+    jt_err = {k: float(np.linalg.norm(np.subtract(joints[k], v))) for k, v in truth["joints"].items() if k in joints}
+    return {"landmark_error_mm": {"mean": float(np.mean(list(lm_err.values()))), "per_landmark": lm_err},
+            "joint_error_mm": {"mean": float(np.mean(list(jt_err.values()))), "per_joint": jt_err}}
+
+
+def cmd_evaluate(args):
+    from . import io
+
+    ev = evaluate(args.fit_dir, args.truth)
+    io.write_json(Path(args.fit_dir) / "evaluation.json", ev)
+    print(f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joint-centre error "
+          f"{ev['joint_error_mm']['mean']:.2f} mm (written to {args.fit_dir}/evaluation.json)")
+
+
 def cmd_demo(args):
     from .anatomy.reference import reference
 
@@ -96,6 +193,32 @@ def build_parser():
     w.add_argument("--out", required=True, help="weights.npz to write")
     w.add_argument("--units", choices=("mm", "cm", "m"), default="mm", help="units of mesh and skeleton")
     w.set_defaults(func=cmd_weights)
+
+    s = sub.add_parser("synth", help="synthetic scans with ground truth")
+    s.add_argument("--count", type=int, default=1)
+    s.add_argument("--out", required=True)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--noise-mm", type=float, default=0.2)
+    s.add_argument("--holes", action="store_true")
+    s.add_argument("--pose", choices=("rest", "random"), default="rest")
+    s.add_argument("--side", choices=("right", "left"), default="right")
+    s.set_defaults(func=cmd_synth)
+
+    f = sub.add_parser("fit", help="register the reference onto a scan")
+    f.add_argument("scan")
+    f.add_argument("--landmarks", required=True)
+    f.add_argument("--out", required=True)
+    f.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
+    f.add_argument("--side", choices=("right", "left"), default="right")
+    stage = f.add_mutually_exclusive_group()
+    stage.add_argument("--elastic-only", action="store_true", help="skip the articulated stage (the baseline)")
+    stage.add_argument("--no-elastic", action="store_true", help="stop after the articulated stage")
+    f.set_defaults(func=cmd_fit)
+
+    e = sub.add_parser("evaluate", help="landmark and joint-centre errors of a fit against ground truth")
+    e.add_argument("fit_dir")
+    e.add_argument("truth")
+    e.set_defaults(func=cmd_evaluate)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

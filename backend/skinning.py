@@ -126,3 +126,14 @@ def unpose_vertices(state: PoseState, binding: SkinBinding, posed_vertices) -> n
     """Inverse skinning: rest-pose positions of posed vertices in the same topology (sec. 2.4)."""
     M = blended_transforms(state, binding)
     return np.linalg.solve(M[:, :, :3], (np.asarray(posed_vertices) - M[:, :, 3])[:, :, None])[:, :, 0]
+
+
+def subset(binding: SkinBinding, idx) -> SkinBinding:
+    """The binding of a subset of vertices (rows ``idx``), for posing only those."""
+    idx = np.asarray(idx)
+    w = binding.weights[idx]
+    other = binding.other[idx]
+    forearm = np.asarray(w[:, [binding.radius, binding.ulna]].sum(axis=1)).ravel()
+    keep = np.flatnonzero(forearm > 0)
+    return SkinBinding(w.tocsr(), binding.twist_t[idx], binding.radius, binding.ulna, binding.pivot,
+                       other.tocsr(), keep, forearm[keep])

@@ -1,0 +1,302 @@
+"""Hierarchical Levenberg-Marquardt fit of the articulated reference to a scan (paper 1 sec. 2.2, table 1).
+
+The parameters are split into groups (hand, arm, rigid, scaling, thumb, each finger) optimised in the
+order hand, arm, rigid, scaling, rigid, hand, arm, then each digit on its own; within a group the levels
+are optimised cumulatively (A, then A-B, then A-B-C). Each level minimises eq. 7 over the vertices of its
+relevant bones: point-to-plane distances (point-to-point for pronation) to normal-compatible closest scan
+points (72 degrees; 37 for scaling and arm), correspondences refreshed between LM runs. Joint angles are
+optimised through the dummy variables of :func:`..kinematics.from_dummy`, so they never leave their
+ranges; scale factors through their logarithms. The LM is scipy's (MINPACK) with a forward-difference
+Jacobian.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .. import geometry, kinematics, naming, skinning
+from ..anatomy.reference import Reference
+from ..rotations import matrix_to_rotvec, rotvec_to_matrix
+from .correspond import ScanIndex, match
+
+MAX_VERTICES_PER_LEVEL = 2500
+SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
+
+
+@dataclass(frozen=True)
+class Level:
+    dofs: tuple = ()             # (bone, dof label)
+    scales: tuple = ()           # scaling-group names
+    rigid: str = ""              # "", "full" (translation + rotation) or "roll" (about the root's y axis)
+    bones: tuple = ()            # relevant bones (base names); () = every vertex
+    max_angle: float = 72.0
+    point_to_point: bool = False
+
+
+@dataclass
+class Group:
+    name: str
+    levels: list = field(default_factory=list)
+
+
+def hierarchy() -> list[Group]:
+    """Paper 1 table 1 for this skeleton, in the optimisation order of sec. 2.2."""
+    pp = lambda ds: tuple(naming.proximal(d) for d in ds)  # noqa: E731
+    mc = lambda ds: tuple(naming.metacarpal(d) for d in ds)  # noqa: E731
+    palm_bones = mc((2, 3, 4, 5)) + pp((2, 3, 4, 5))
+    wrist = (("metacarpal3", "flexion"), ("metacarpal3", "ulnar_deviation"))
+    mcps = tuple((p, dof) for p in pp((2, 3, 4, 5)) for dof in ("flexion", "ulnar_deviation"))
+    hand = Group("hand", [Level(dofs=wrist, bones=palm_bones), Level(dofs=mcps, bones=pp((2, 3, 4, 5))),
+                          Level(rigid="roll", bones=palm_bones)])
+    arm = Group("arm", [Level(dofs=(("radius", "flexion"), ("radius", "ulnar_deviation")), bones=("ulna", "radius"),
+                              max_angle=37.0),
+                        Level(dofs=(("ulna", "pronation"),), bones=("humerus", "ulna"), max_angle=37.0,
+                              point_to_point=True),
+                        Level(dofs=(("humerus", "elbow_flexion"),), bones=("humerus",), max_angle=37.0)])
+    rigid = Group("rigid", [Level(rigid="full")])
+    scal = ("forearm:perp", "upper_arm:perp", "palm:perp") + tuple(f"digit{d}:perp" for d in naming.DIGITS)
+    scaling = Group("scaling", [Level(scales=scal, bones=("ulna", "radius", "humerus") + palm_bones, max_angle=37.0)])
+    thumb = Group("thumb", [
+        Level(dofs=(("metacarpal1", "flexion"), ("metacarpal1", "ulnar_deviation"), ("proximal1", "flexion")),
+              bones=("proximal1", "distal1")),
+        Level(dofs=(("distal1", "flexion"),), bones=("proximal1", "distal1")),
+        Level(dofs=(("metacarpal1", "axial_rotation"),),
+              scales=("metacarpal1:par", "digit1:par", "digit1:perp", "proximal1:par", "distal1:par"),
+              bones=("metacarpal1", "proximal1", "distal1")),
+    ])
+    fingers = []
+    for d in (2, 3, 4, 5):
+        cmc = tuple((naming.metacarpal(d), dof) for dof in ("flexion", "ulnar_deviation")) if d in (4, 5) else ()
+        joints = ((naming.proximal(d), "flexion"), (naming.proximal(d), "ulnar_deviation"),
+                  (naming.middle(d), "flexion"), (naming.distal(d), "flexion"))
+        bones = naming.phalanges(d)
+        fingers.append(Group(f"finger{d}", [
+            Level(dofs=cmc + joints, bones=bones),
+            Level(dofs=((naming.proximal(d), "axial_rotation"),),
+                  scales=(f"metacarpal{d}:par", f"digit{d}:par", f"digit{d}:perp")
+                  + tuple(f"{p}:par" for p in naming.phalanges(d)), bones=(naming.metacarpal(d),) + bones),
+        ]))
+    return [hand, arm, rigid, scaling, rigid, hand, arm, thumb] + fingers
+
+
+@dataclass
+class State:
+    """The fit's current parameters."""
+
+    angles: np.ndarray
+    groups: dict
+    rotation: np.ndarray      # root rotation matrix
+    translation: np.ndarray
+    global_scale: float
+
+    def pose(self, skel) -> kinematics.Pose:
+        return kinematics.Pose(angles=self.angles, root_rotation=matrix_to_rotvec(self.rotation),
+                               root_translation=self.translation, scales=kinematics.bone_scales(skel, self.groups),
+                               global_scale=self.global_scale)
+
+
+def dominant_bones(ref: Reference) -> np.ndarray:
+    return np.asarray(ref.weights.argmax(axis=1)).ravel()
+
+
+class LevelProblem:
+    """One level: parameter packing and residuals for fixed correspondences."""
+
+    def __init__(self, ref, state: State, level: Level, dof_idx):
+        self.ref, self.skel, self.level = ref, ref.skeleton, level
+        self.state = state
+        self.dof_idx = np.asarray(dof_idx, int)
+        self.lo, self.hi = self.skel.dof_min[self.dof_idx], self.skel.dof_max[self.dof_idx]
+        self.n_rigid = {"": 0, "roll": 1, "full": 6}[level.rigid]
+
+    def x0(self):
+        u = kinematics.to_dummy(self.state.angles[self.dof_idx], self.lo, self.hi, margin=1e-3)
+        ls = kinematics.to_dummy(np.log([self.state.groups.get(g, 1.0) for g in self.level.scales]), *SCALE_RANGE,
+                                 margin=1e-3)
+        return np.concatenate([u, ls, np.zeros(self.n_rigid)])
+
+    def apply(self, x) -> State:
+        nd, ns = len(self.dof_idx), len(self.level.scales)
+        angles = self.state.angles.copy()
+        angles[self.dof_idx] = kinematics.from_dummy(x[:nd], self.lo, self.hi)
+        groups = dict(self.state.groups)
+        for g, v in zip(self.level.scales, x[nd:nd + ns]):
+            groups[g] = float(np.exp(kinematics.from_dummy(v, *SCALE_RANGE)))
+        R, t = self.state.rotation, self.state.translation
+        r = x[nd + ns:]
+        if self.level.rigid == "roll":
+            y_axis = R @ self.skel.frames[0][1]
+            R = rotvec_to_matrix(y_axis * r[0]) @ R
+        elif self.level.rigid == "full":
+            t = t + r[:3]
+            R = rotvec_to_matrix(r[3:]) @ R
+        return State(angles, groups, R, t, self.state.global_scale)
+
+
+TRUNCATE_MM = 12.0
+
+
+def _search_energy(ref, skel, binding_sub, rest, index, state, max_angle=72.0):
+    """Mean truncated distance of the vertices to normal-compatible scan points (for coarse searches)."""
+    from .. import geometry as g
+
+    v = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding_sub, rest)
+    # normals from the full mesh are costly; the search compares candidates, so point-to-point suffices
+    d, _ = index.tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
+    del g
+    return float(np.minimum(d, TRUNCATE_MM).mean())
+
+
+def _candidates(skel, group_name):
+    """Coarse grids of joint angles tried before a group's LM: (dof indices, list of value vectors)."""
+    deg = np.radians
+    if group_name == "hand":
+        dofs = [skel.dof("metacarpal3", "flexion"), skel.dof("metacarpal3", "ulnar_deviation")]
+        return dofs, [np.array([deg(a), deg(b)]) for a in range(-60, 61, 15) for b in (-15, 0, 15, 30)]
+    if group_name == "arm":
+        dofs = [skel.dof("ulna", "pronation"), skel.dof("humerus", "elbow_flexion")]
+        return dofs, [np.array([deg(a), deg(b)]) for a in range(-75, 71, 15) for b in range(0, 141, 20)]
+    if group_name == "thumb":
+        dofs = [skel.dof("metacarpal1", "flexion"), skel.dof("metacarpal1", "ulnar_deviation"),
+                skel.dof("proximal1", "flexion"), skel.dof("distal1", "flexion")]
+        return dofs, [np.array([deg(a), deg(b), deg(c * 50), deg(c * 65)])
+                      for a in (-45, -25, -5, 10) for b in (-40, -25, -10, 5) for c in (0.0, 0.35, 0.7, 1.0)]
+    if group_name.startswith("finger"):
+        d = int(group_name[-1])
+        dofs = [skel.dof(naming.proximal(d), "flexion"), skel.dof(naming.proximal(d), "ulnar_deviation"),
+                skel.dof(naming.middle(d), "flexion"), skel.dof(naming.distal(d), "flexion")]
+        out = []
+        for mcp in (-20, 0, 20, 40, 60, 80):
+            for pip in (0, 25, 50, 75, 100):
+                for ab in (-12, 0, 12):
+                    out.append(np.array([deg(mcp), deg(ab), deg(pip), deg(pip * 2 / 3)]))
+        return dofs, out
+    return [], []
+
+
+def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True):
+    dofs, cands = _candidates(skel, group.name)
+    if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
+        dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
+        cands = [np.array([c]) for c in cands]
+    if not cands:
+        return state
+    bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
+    idx = _relevant_vertices(ref, skel, dom, bones)
+    sub = skinning.subset(binding, idx)
+    rest = ref.skin_vertices[idx]
+    best, best_e = state, _search_energy(ref, skel, sub, rest, index, state)
+    for values in cands:
+        angles = state.angles.copy()
+        angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
+        trial = State(angles, state.groups, state.rotation, state.translation, state.global_scale)
+        e = _search_energy(ref, skel, sub, rest, index, trial)
+        if e < best_e:
+            best, best_e = trial, e
+    return best
+
+
+def without_elbow(groups):
+    """The hierarchy for a scan without the elbow: the upper arm is not seen, so the elbow angle is not
+    fitted and the humerus is no relevant bone."""
+    out = []
+    for g in groups:
+        levels = []
+        for lv in g.levels:
+            if any(b == "humerus" and dof == "elbow_flexion" for b, dof in lv.dofs):
+                continue
+            levels.append(Level(dofs=lv.dofs, scales=tuple(x for x in lv.scales if x != "upper_arm:perp"),
+                                rigid=lv.rigid, bones=tuple(b for b in lv.bones if b != "humerus") or ("ulna",),
+                                max_angle=lv.max_angle, point_to_point=lv.point_to_point))
+        out.append(Group(g.name, levels))
+    return out
+
+
+def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
+                    log=None, has_elbow=True) -> tuple[State, list]:
+    """Run the whole hierarchy; returns the final state and a per-level report."""
+    skel = ref.skeleton
+    binding = ref.binding
+    dom = dominant_bones(ref)
+    report = []
+    searched = set()
+    groups = hierarchy() if has_elbow else without_elbow(hierarchy())
+    for group in groups:
+        if group.name not in searched:        # coarse search the first time a group comes up
+            state = _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow)
+            searched.add(group.name)
+        for k in range(1, len(group.levels) + 1):
+            levels = group.levels[:k]
+            merged = Level(
+                dofs=tuple(d for lv in levels for d in lv.dofs), scales=tuple(s for lv in levels for s in lv.scales),
+                rigid=next((lv.rigid for lv in reversed(levels) if lv.rigid), ""),
+                bones=tuple(dict.fromkeys(b for lv in levels for b in lv.bones)),
+                max_angle=min(lv.max_angle for lv in levels),
+                point_to_point=any(lv.point_to_point for lv in levels))
+            t0 = time.perf_counter()
+            state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev)
+            info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))
+            report.append(info)
+            if log:
+                log(info)
+    return state, report
+
+
+def _relevant_vertices(ref, skel, dom, bones):
+    if not bones:
+        idx = np.arange(len(ref.skin_vertices))
+    else:
+        ids = [skel.bone(b) for b in bones]
+        idx = np.flatnonzero(np.isin(dom, ids))
+    if len(idx) > MAX_VERTICES_PER_LEVEL:
+        idx = idx[np.linspace(0, len(idx) - 1, MAX_VERTICES_PER_LEVEL).astype(int)]
+    return idx
+
+
+def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev):
+    dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
+    idx = _relevant_vertices(ref, skel, dom, level.bones)
+    sub = skinning.subset(binding, idx)
+    rest = ref.skin_vertices[idx]
+    faces = ref.skin_faces
+    nfev = 0
+    cost = np.nan
+    n_matches = 0
+    for _ in range(outer_iterations):
+        full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
+        normals = geometry.vertex_normals(full, faces)[idx]
+        pts = full[idx]
+        rows, tgt, tn = match(index, pts, normals, level.max_angle, max_dist=30.0)
+        if len(rows) < 10:
+            break
+        d = np.linalg.norm(pts[rows] - tgt, axis=1)
+        cut = max(4.0 * np.median(d), 4.0)
+        keep = d <= cut
+        rows, tgt, tn = rows[keep], tgt[keep], tn[keep]
+        n_matches = len(rows)
+        prob = LevelProblem(ref, state, level, dof_idx)
+        sub_rows = skinning.subset(sub, rows)
+        rest_rows = rest[rows]
+
+        def residuals(x):
+            st = prob.apply(x)
+            v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub_rows, rest_rows)
+            if level.point_to_point:
+                return (v - tgt).ravel()
+            return np.einsum("ij,ij->i", v - tgt, tn)
+
+        x0 = prob.x0()
+        if len(x0) == 0:
+            break
+        m = len(rows) * (3 if level.point_to_point else 1)
+        method = "lm" if m >= len(x0) else "trf"
+        res = least_squares(residuals, x0, method=method, max_nfev=max_nfev * (len(x0) + 1), x_scale="jac")
+        nfev += res.nfev
+        state = prob.apply(res.x)
+        cost = float(np.sqrt(np.mean(res.fun ** 2)))
+    return state, {"parameters": len(dof_idx) + len(level.scales) + {"": 0, "roll": 1, "full": 6}[level.rigid],
+                   "vertices": int(len(idx)), "matches": int(n_matches), "evaluations": int(nfev),
+                   "rms_mm": round(cost, 4) if np.isfinite(cost) else None}

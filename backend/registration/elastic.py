@@ -1,0 +1,71 @@
+"""Elastic registration for dense correspondence (paper 1 sec. 2.3 and its ref. 23).
+
+A non-rigid ICP in the spirit of Amberg, Romdhani and Vetter (2007, "Optimal step nonrigid ICP"): the
+model's vertices X minimise
+
+    sum_i c_i |X_i - q_i|^2  +  lambda |L (X - X0)|^2  +  mu sum_l |X_l - p_l|^2
+
+with q_i the exact closest scan-surface points (normal-compatible, not on a hole's border, not far; c_i = 0
+otherwise, so vertices over holes follow the smoothness term), L the graph Laplacian of the reference
+topology acting on the displacement from the articulated fit X0, and p_l the scan's landmarks. The
+stiffness lambda follows a decreasing schedule, correspondences are refreshed at every step, and each
+step is one sparse linear solve with three right-hand sides.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .. import geometry
+from .correspond import ScanIndex, surface_match
+
+SCHEDULE = (60.0, 25.0, 10.0, 4.0, 2.0)
+ITERATIONS_PER_STEP = 2
+LANDMARK_WEIGHT = 2.0
+
+
+def graph_laplacian(faces, n):
+    A = geometry.adjacency(faces, n)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    return (sp.eye(n) - sp.diags(1.0 / np.maximum(deg, 1)) @ A).tocsr()
+
+
+def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=None, schedule=SCHEDULE,
+            iterations=ITERATIONS_PER_STEP, max_dist=8.0):
+    """Returns the registered vertices ``(n, 3)`` and a report."""
+    t0 = time.perf_counter()
+    X0 = np.asarray(X0, float)
+    n = len(X0)
+    L = graph_laplacian(faces, n)
+    LtL = (L.T @ L).tocsr()
+    lm_c = np.zeros(n)
+    lm_rhs = np.zeros((n, 3))
+    if landmark_ids is not None and len(landmark_ids):
+        np.add.at(lm_c, landmark_ids, LANDMARK_WEIGHT)
+        np.add.at(lm_rhs, landmark_ids, LANDMARK_WEIGHT * np.asarray(landmark_targets, float))
+    X = X0.copy()
+    steps = []
+    for lam in schedule:
+        for _ in range(iterations):
+            normals = geometry.vertex_normals(X, faces)
+            rows, q, _ = surface_match(index, X, normals, max_angle_deg=60.0, max_dist=max_dist)
+            if len(rows):
+                d = np.linalg.norm(X[rows] - q, axis=1)
+                keep = d <= max(3.0 * np.median(d), 1.0)
+                rows, q = rows[keep], q[keep]
+            c = np.zeros(n)
+            c[rows] = 1.0
+            rhs = np.zeros((n, 3))
+            rhs[rows] = q
+            A = (sp.diags(c + lm_c) + lam * LtL).tocsc()
+            b = rhs + lm_rhs + lam * (LtL @ X0)
+            X = splu(A).solve(b)
+            steps.append({"stiffness": lam, "matches": int(len(rows)),
+                          "rms_mm": round(float(np.sqrt(np.mean(np.sum((X[rows] - q) ** 2, axis=1)))), 4)
+                          if len(rows) else None})
+    flipped = int((np.einsum("ij,ij->i", geometry.face_normals(X, faces), geometry.face_normals(X0, faces)) < 0).sum())
+    return X, {"steps": steps, "iterations": len(steps), "flipped_faces": flipped,
+               "seconds": round(time.perf_counter() - t0, 3)}

@@ -1,0 +1,92 @@
+"""The whole fit of one scan: initialisation, articulated LM, elastic stage, pose normalisation, metrics."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import geometry, kinematics, naming, skinning
+from ..anatomy.reference import Reference
+from ..errors import MeshError
+from ..rotations import rotvec_to_matrix
+from ..synth import landmark_barycentrics, points_on, reference_joint_names
+from .articulated import State, fit_articulated
+from .correspond import ScanIndex
+from .elastic import elastic
+from .init import initial_pose
+
+
+@dataclass(frozen=True, eq=False)
+class FitResult:
+    pose: kinematics.Pose
+    groups: dict
+    articulated: np.ndarray       # (n, 3) reference topology, scan frame, after the LM stage
+    registered: np.ndarray        # after the elastic stage
+    normalised: np.ndarray        # pose-normalised, centred at its centre of gravity
+    joints: dict
+    landmarks: dict
+    report: dict
+
+
+def _distances(ref, registered, index: ScanIndex):
+    """Surface distances scan -> model and model -> scan: mean, median, 95th percentile, per region."""
+    faces = ref.skin_faces
+    q_model = geometry.MeshQuery(registered, faces)
+    _, d_sm, fid, _ = q_model.closest(index.vertices)
+    _, d_ms, _, _ = index.query.closest(registered)
+
+    def stats(d):
+        return {"mean": round(float(d.mean()), 4), "median": round(float(np.median(d)), 4),
+                "p95": round(float(np.percentile(d, 95)), 4)}
+
+    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    region = np.array([naming.collection_of(ref.skeleton.base_names[b]) for b in dom])
+    per_region = {r: stats(d_ms[region == r]) for r in np.unique(region)}
+    return {"scan_to_model": stats(d_sm), "model_to_scan": stats(d_ms), "model_to_scan_by_region": per_region}
+
+
+def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
+        log=None) -> FitResult:
+    """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
+    (elbow_pit when the elbow was scanned), in the scan's frame and units (mm)."""
+    v = np.asarray(scan_vertices, float)
+    f = np.asarray(scan_faces, np.int64)
+    if len(v) < 100 or len(f) < 100:
+        raise MeshError(f"the scan has only {len(v)} vertices and {len(f)} triangles: too little to fit")
+    t_start = time.perf_counter()
+    skel = ref.skeleton
+    index = ScanIndex.build(v, f)
+    pose0, groups0 = initial_pose(ref, landmarks)
+    state = State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
+                  translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
+    report = {"stages": {}}
+    t0 = time.perf_counter()
+    if articulated_stage:
+        state, levels = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks)
+        report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
+                                           "rms_mm": levels[-1]["rms_mm"] if levels else None,
+                                           "seconds": round(time.perf_counter() - t0, 3)}
+    pose = state.pose(skel)
+    st = kinematics.forward(skel, pose)
+    binding = ref.binding
+    articulated = skinning.pose_vertices(st, binding, ref.skin_vertices)
+    registered = articulated
+    if elastic_stage:
+        ids = [ref.landmark_vertices[n] for n in landmarks if n in ref.landmark_vertices]
+        tg = [landmarks[n] for n in landmarks if n in ref.landmark_vertices]
+        registered, erep = elastic(articulated, ref.skin_faces, index, np.array(ids, int), np.array(tg, float))
+        report["stages"]["elastic"] = erep
+    # pose normalisation (sec. 2.4): undo articulation and placement, keep the subject's proportions
+    rest_scaled = kinematics.forward(skel, kinematics.Pose(angles=np.zeros(skel.n_dofs), scales=pose.scales,
+                                                           global_scale=pose.global_scale))
+    unposed = skinning.unpose_vertices(st, binding, registered)
+    normalised = skinning.pose_vertices(rest_scaled, binding, unposed)
+    normalised = normalised - normalised.mean(axis=0)
+    names, fid, bary = landmark_barycentrics(ref)
+    lms = dict(zip(names, points_on(registered, ref.skin_faces, fid, bary)))
+    joints = {k: st.heads[b] for k, b in reference_joint_names(ref).items()}
+    report["distances"] = _distances(ref, registered, index)
+    report["seconds"] = round(time.perf_counter() - t_start, 3)
+    return FitResult(pose=pose, groups=state.groups, articulated=articulated, registered=registered,
+                     normalised=normalised, joints=joints, landmarks=lms, report=report)

@@ -1,0 +1,234 @@
+"""Synthetic population and scanner simulation: the ground truth for registration tests and the demo.
+
+A subject is the reference hand with anthropometric scaling (men and women, ANATOMY.md sizes, per-digit
+and per-phalanx variation, thickness), a smooth individual surface variation that bone scaling cannot
+express, a pose and a rigid placement. A scan of it is re-triangulated (different vertex count, order and
+density), noisy along the normals, has holes (between the fingers, random patches), a forearm cut at a
+random length (often above the elbow is missing), and a few outliers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import geometry, kinematics, naming, skinning
+from .anatomy.reference import Reference
+from .anatomy.tables import INIT_LANDMARKS
+
+# Population figures (ANATOMY.md): hand length men 190.2 / women 176.2 mm (Ibeachu 2011); breadth P50
+# men 85 (SD 5) / women 75 (SD 4) mm (Pheasant). The hand-length SD is an estimate (about 5% of the mean,
+# the usual coefficient of variation of hand length).
+HAND_LENGTH = {"male": (190.2, 9.5), "female": (176.2, 8.8)}
+HAND_BREADTH = {"male": (85.0, 5.0), "female": (75.0, 4.0)}
+# relative variation of the remaining factors (modelling estimates, standard deviations)
+VARIATION = {"digit:par": 0.03, "phalanx:par": 0.025, "metacarpal:par": 0.03, "digit:perp": 0.04,
+             "forearm:par": 0.04, "forearm:perp": 0.06, "upper_arm:perp": 0.06}
+SURFACE_BUMPS = 14            # smooth individual surface variation: Gaussian bumps along the normal ...
+SURFACE_AMPLITUDE_MM = 1.2    # ... with this standard deviation of height
+
+
+@dataclass(frozen=True, eq=False)
+class Subject:
+    """A synthetic person: the posed skin in reference topology (the noise-free truth) and its parameters."""
+
+    sex: str
+    pose: kinematics.Pose
+    group_scales: dict
+    rest_vertices: np.ndarray        # reference topology, rest pose, with scaling and surface variation
+    posed_vertices: np.ndarray       # the true surface
+    faces: np.ndarray
+    landmarks: dict                  # all 22 on the true surface
+    joints: dict                     # joint centres
+
+
+def reference_joint_names(ref: Reference) -> dict[str, int]:
+    """``joints.json`` names -> bone whose head is that joint centre."""
+    ix = ref.skeleton.bone
+    out = {"wrist": ix("wrist")}
+    for d in naming.DIGITS:
+        out[f"mcp{d}"] = ix(naming.proximal(d))
+    out["ip1"] = ix("distal1")
+    for d in (2, 3, 4, 5):
+        out[f"pip{d}"] = ix(naming.middle(d))
+        out[f"dip{d}"] = ix(naming.distal(d))
+    out["elbow"] = ix("humerus")
+    return out
+
+
+def landmark_barycentrics(ref: Reference):
+    """Face id and barycentric coordinates of each reference landmark on the reference skin."""
+    pts = np.array(list(ref.landmarks.values()))
+    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(pts)
+    return list(ref.landmarks), fid, bary
+
+
+def points_on(vertices, faces, fid, bary):
+    return np.einsum("ni,nij->nj", bary, vertices[faces[fid]])
+
+
+def sample_scales(ref: Reference, sex: str, rng) -> tuple[dict, float]:
+    """Scaling-group values and global scale of one subject."""
+    skel = ref.skeleton
+    length_ref = np.linalg.norm(ref.landmarks["tip3"] - skel.heads[skel.bone("wrist")])
+    breadth_ref = 83.0   # the reference's breadth at the metacarpal heads (tests check 80-90 mm)
+    g = rng.normal(*HAND_LENGTH[sex]) / length_ref
+    perp = (rng.normal(*HAND_BREADTH[sex]) / breadth_ref) / g
+    v = {}
+    v["palm:perp"] = perp
+    for d in naming.DIGITS:
+        v[f"digit{d}:par"] = rng.normal(1, VARIATION["digit:par"])
+        v[f"digit{d}:perp"] = perp * rng.normal(1, VARIATION["digit:perp"])
+        v[f"metacarpal{d}:par"] = rng.normal(1, VARIATION["metacarpal:par"])
+        for p in naming.phalanges(d):
+            v[f"{p}:par"] = rng.normal(1, VARIATION["phalanx:par"])
+    v["forearm:par"] = rng.normal(1, VARIATION["forearm:par"])
+    v["forearm:perp"] = rng.normal(1, VARIATION["forearm:perp"])
+    v["upper_arm:perp"] = rng.normal(1, VARIATION["upper_arm:perp"])
+    return {k: float(np.clip(x, 0.75, 1.3)) for k, x in v.items()}, float(g)
+
+
+def sample_pose(skel, rng, kind="random", spread=0.6) -> np.ndarray:
+    """Joint angles: zeros for ``rest``; for ``random``, uniform over the central ``spread`` of each range
+    (a scanned hand is held, not forced to its limits)."""
+    if kind == "rest":
+        return np.zeros(skel.n_dofs)
+    mid = 0.5 * (skel.dof_min + skel.dof_max)
+    half = 0.5 * spread * (skel.dof_max - skel.dof_min)
+    return rng.uniform(mid - half, mid + half)
+
+
+def surface_variation(ref: Reference, rng) -> np.ndarray:
+    """Smooth displacement ``(n, 3)`` along the rest normals: a sum of Gaussian bumps."""
+    v = ref.skin_vertices
+    normals = geometry.vertex_normals(v, ref.skin_faces)
+    centres = v[rng.choice(len(v), SURFACE_BUMPS, replace=False)]
+    radii = rng.uniform(15.0, 40.0, SURFACE_BUMPS)
+    heights = rng.normal(0.0, SURFACE_AMPLITUDE_MM, SURFACE_BUMPS)
+    d2 = ((v[:, None, :] - centres[None]) ** 2).sum(axis=2)
+    h = (heights * np.exp(-d2 / (2 * radii ** 2))).sum(axis=1)
+    return h[:, None] * normals
+
+
+def random_rotation(rng, max_angle=np.pi):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    return axis * rng.uniform(0, max_angle)
+
+
+def make_subject(ref: Reference, rng, pose="random", sex=None) -> Subject:
+    skel = ref.skeleton
+    sex = sex or ("male" if rng.random() < 0.5 else "female")
+    groups, g = sample_scales(ref, sex, rng)
+    scales = kinematics.bone_scales(skel, groups)
+    angles = sample_pose(skel, rng, pose)
+    p = kinematics.Pose(angles=angles, root_rotation=random_rotation(rng, 0.6),
+                        root_translation=rng.normal(0, 30, 3), scales=scales, global_scale=g)
+    rest = ref.skin_vertices + surface_variation(ref, rng)
+    state = kinematics.forward(skel, p)
+    binding = ref.binding
+    posed = skinning.pose_vertices(state, binding, rest)
+    names, fid, bary = landmark_barycentrics(ref)
+    lms = dict(zip(names, points_on(posed, ref.skin_faces, fid, bary)))
+    joints = {k: state.heads[b] for k, b in reference_joint_names(ref).items()}
+    return Subject(sex=sex, pose=p, group_scales=groups, rest_vertices=rest, posed_vertices=posed,
+                   faces=ref.skin_faces, landmarks=lms, joints=joints)
+
+
+@dataclass(frozen=True, eq=False)
+class Scan:
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict          # the initialisation landmarks, with annotation noise
+    has_elbow: bool
+
+
+def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=True,
+                  target_vertices=None, outliers=20, landmark_noise_mm=2.0) -> Scan:
+    """Scanner simulation of a subject (see module docstring)."""
+    from .meshops import subdivide_to_quads
+
+    import fast_simplification
+
+    sv, sf = subdivide_to_quads(subject.posed_vertices, subject.faces)
+    rv, _ = subdivide_to_quads(ref.skin_vertices, ref.skin_faces)          # rest positions, same topology
+    target = int(target_vertices or rng.integers(30000, 50000))
+    dv, df = fast_simplification.simplify(sv.astype(np.float64), sf.astype(np.int32),
+                                          target_count=2 * target)
+    dv = dv.astype(float)
+    df = df.astype(np.int64)
+    # where each scan vertex sits on the subject, in reference (rest) coordinates
+    _, _, fid, bary = geometry.MeshQuery(sv, sf).closest(dv)
+    rest_pos = points_on(rv, sf, fid, bary)
+    keep_face = np.ones(len(df), bool)
+    # forearm cut: keep the arm up to a random level (the elbow is at y ~ 255 mm in the rest frame)
+    cut = rng.uniform(150.0, 340.0)
+    face_y = rest_pos[df].mean(axis=1)[:, 1]
+    keep_face &= face_y < cut
+    has_elbow = cut > 275.0
+    if holes:
+        rest_face = rest_pos[df].mean(axis=1)
+        W = ref.weights
+        # between the fingers: the webs, where two digits share the skin (scanners do not see in there)
+        web = _web_vertices(ref)
+        web_pts = ref.skin_vertices[web]
+        from scipy.spatial import cKDTree
+
+        d_web, _ = cKDTree(web_pts).query(rest_face)
+        keep_face &= ~((d_web < 2.5) & (rng.random(len(df)) < 0.9))
+        # random patches
+        for _ in range(int(rng.integers(2, 6))):
+            c = rest_face[rng.integers(len(df))]
+            keep_face &= np.linalg.norm(rest_face - c, axis=1) > rng.uniform(4.0, 9.0)
+        del W
+    df = df[keep_face]
+    used = np.unique(df)
+    remap = -np.ones(len(dv), np.int64)
+    remap[used] = np.arange(len(used))
+    dv, df = dv[used], remap[df]
+    normals = geometry.vertex_normals(dv, df)
+    dv = dv + rng.normal(0.0, noise_mm, len(dv))[:, None] * normals
+    # outliers: small stray triangles a few millimetres off the surface
+    if outliers:
+        at = dv[rng.choice(len(dv), outliers)]
+        off = at + rng.normal(0, 1, (outliers, 3)) * rng.uniform(4.0, 15.0, (outliers, 1))
+        tri = off[:, None, :] + rng.normal(0, 0.7, (outliers, 3, 3))
+        df = np.concatenate([df, len(dv) + np.arange(3 * outliers).reshape(-1, 3)])
+        dv = np.concatenate([dv, tri.reshape(-1, 3)])
+    order = rng.permutation(len(dv))           # scanners know nothing of our vertex order
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    dv, df = dv[order], inv[df]
+    names = list(INIT_LANDMARKS) + (["elbow_pit"] if has_elbow else [])
+    lms = {n: subject.landmarks[n] + rng.normal(0, landmark_noise_mm / np.sqrt(3), 3) for n in names}
+    return Scan(vertices=dv, faces=df, landmarks=lms, has_elbow=has_elbow)
+
+
+def _web_vertices(ref: Reference) -> np.ndarray:
+    """Skin vertices shared by the proximal phalanges of two neighbouring digits (the finger webs)."""
+    skel = ref.skeleton
+    W = sp.csc_matrix(ref.weights)
+    out = []
+    for a, b in ((1, 2), (2, 3), (3, 4), (4, 5)):
+        wa = W[:, skel.bone(naming.proximal(a))].toarray().ravel()
+        wb = W[:, skel.bone(naming.proximal(b))].toarray().ravel()
+        out.append(np.flatnonzero((wa > 0.2) & (wb > 0.2)))
+    return np.unique(np.concatenate(out))
+
+
+def truth_dict(ref: Reference, subject: Subject) -> dict:
+    skel = ref.skeleton
+    return {
+        "units": "mm",
+        "landmarks": {k: np.round(v, 6).tolist() for k, v in subject.landmarks.items()},
+        "joints": {k: np.round(v, 6).tolist() for k, v in subject.joints.items()},
+        "params": {
+            "sex": subject.sex,
+            "angles_deg": {n: round(float(np.degrees(a)), 6) for n, a in zip(skel.dof_names, subject.pose.angles)},
+            "scales": {k: round(v, 6) for k, v in subject.group_scales.items()},
+            "global_scale": subject.pose.global_scale,
+            "root_rotation": subject.pose.root_rotation.tolist(),
+            "root_translation": subject.pose.root_translation.tolist(),
+        },
+    }

@@ -1,0 +1,91 @@
+"""Registration on synthetic scans with ground truth (rest-pose subjects; see issue 4 for random poses)."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from anatomic_hand.backend import geometry, synth
+from anatomic_hand.backend.registration import fit
+from anatomic_hand.backend.registration.init import initial_pose, similarity
+from anatomic_hand.backend.rotations import rotvec_to_matrix
+
+
+def test_similarity_is_exact(rng):
+    src = rng.normal(size=(5, 3)) * 40
+    R = rotvec_to_matrix(rng.normal(size=3))
+    dst = 1.1 * src @ R.T + [3, -4, 5]
+    s, R2, t = similarity(src, dst)
+    assert np.isclose(s, 1.1) and np.allclose(R2, R) and np.allclose(t, [3, -4, 5])
+
+
+def test_landmark_initialisation_places_the_hand(ref, rng):
+    subject = synth.make_subject(ref, rng, pose="rest")
+    pose, _ = initial_pose(ref, {k: subject.landmarks[k] for k in ("wrist_radial", "wrist_ulnar", "tip3")})
+    from anatomic_hand.backend import kinematics as K
+
+    heads = K.forward(ref.skeleton, pose).heads
+    assert np.linalg.norm(heads[0] - subject.joints["wrist"]) < 10.0
+
+
+def test_synthetic_scan_is_a_new_triangulation(ref):
+    rng = np.random.default_rng(5)
+    subject = synth.make_subject(ref, rng, pose="random")
+    scan = synth.simulate_scan(ref, subject, rng, holes=True)
+    assert len(scan.vertices) != len(ref.skin_vertices) and len(scan.vertices) > 15000
+    assert set(scan.landmarks) >= {"wrist_radial", "wrist_ulnar", "tip3"}
+    truth = synth.truth_dict(ref, subject)
+    assert len(truth["landmarks"]) == 22 and "elbow" in truth["joints"] and "pip3" in truth["joints"]
+    # all landmarks and joints stay within the joint ranges: angles inside
+    skel = ref.skeleton
+    assert np.all(subject.pose.angles >= skel.dof_min) and np.all(subject.pose.angles <= skel.dof_max)
+
+
+@pytest.fixture(scope="module")
+def rest_fit(ref):
+    rng = np.random.default_rng(3)
+    subject = synth.make_subject(ref, rng, pose="rest")
+    scan = synth.simulate_scan(ref, subject, rng, holes=True, noise_mm=0.2)
+    return subject, fit(ref, scan.vertices, scan.faces, scan.landmarks)
+
+
+def test_fit_of_a_rest_pose_scan(ref, rest_fit):
+    subject, res = rest_fit
+    lm = np.mean([np.linalg.norm(res.landmarks[k] - subject.landmarks[k]) for k in subject.landmarks])
+    jt = np.mean([np.linalg.norm(res.joints[k] - subject.joints[k]) for k in subject.joints])
+    _, d, _, _ = geometry.MeshQuery(subject.posed_vertices, subject.faces).closest(res.registered)
+    assert lm <= 2.0 and jt <= 2.0
+    assert np.median(d) <= 0.15
+    assert res.report["stages"]["elastic"]["flipped_faces"] == 0
+    skel = ref.skeleton
+    assert np.all(res.pose.angles >= skel.dof_min - 1e-12) and np.all(res.pose.angles <= skel.dof_max + 1e-12)
+
+
+def test_pose_normalisation_centres_and_keeps_shape(ref, rest_fit):
+    subject, res = rest_fit
+    assert np.allclose(res.normalised.mean(axis=0), 0, atol=1e-9)
+    # a rest-pose subject normalised equals its own rest shape up to placement
+    a = res.normalised
+    b = subject.rest_vertices * subject.pose.global_scale
+    s, _, _ = similarity(a, b)
+    assert abs(s - 1) < 0.05
+
+
+def test_fit_command_rejects_bad_input(tmp_path, ref):
+    empty = tmp_path / "empty.ply"
+    empty.write_text("ply\nformat ascii 1.0\nelement vertex 0\nelement face 0\n"
+                     "property list uchar int vertex_indices\nend_header\n")
+    lm = tmp_path / "lm.json"
+    lm.write_text(json.dumps({"units": "mm", "landmarks": {"tip3": [0, 0, 0]}}))
+    out = tmp_path / "fit"
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "fit", str(empty), "--landmarks", str(lm),
+                        "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and not out.exists()
+    from anatomic_hand.backend import io
+
+    io.write_ply(tmp_path / "hand.ply", ref.skin_vertices, ref.skin_faces)
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "fit", str(tmp_path / "hand.ply"), "--landmarks",
+                        str(lm), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "wrist_radial" in r.stderr and not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".fit")]
