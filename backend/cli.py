@@ -72,7 +72,8 @@ def cmd_synth(args):
         stem = out / f"scan_{k:03d}"
         io.write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
         io.write_json(Path(f"{stem}.landmarks.json"), io.landmark_file(scan.landmarks))
-        io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject))
+        io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject, scan))
+        io.write_ply(Path(f"{stem}.truth.ply"), subject.posed_vertices, subject.faces)   # noise-free surface
         print(f"{stem}.ply: {len(scan.vertices)} vertices, elbow {'in' if scan.has_elbow else 'not in'} the scan")
 
 
@@ -93,7 +94,8 @@ def read_landmarks(path, units="mm"):
     return out
 
 
-def cmd_fit(args):
+def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False):
+    """Fit one scan file and write the fit folder (nothing is left behind on failure). Returns the report."""
     import json
     import shutil
     import tempfile
@@ -102,11 +104,11 @@ def cmd_fit(args):
     from .anatomy.reference import reference
     from .registration import fit
 
-    v, f = io.read_mesh(args.scan, args.units)
-    lms = read_landmarks(args.landmarks, args.units)
-    ref = reference(args.side)
-    res = fit(ref, v, f, lms, elastic_stage=not args.no_elastic, articulated_stage=not args.elastic_only)
-    out = Path(args.out)
+    v, f = io.read_mesh(scan, units)
+    lms = read_landmarks(landmarks, units)
+    ref = reference(side)
+    res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
+    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -124,26 +126,128 @@ def cmd_fit(args):
                                                                       for k, x in res.joints.items()}})
         io.write_json(tmp / "landmarks.json", io.landmark_file(res.landmarks))
         (tmp / "report.json").write_text(json.dumps(res.report, indent=1))
+        with open(tmp / "observed.npz", "wb") as fh:
+            np.savez_compressed(fh, observed=res.observed)
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
-    d = res.report["distances"]["model_to_scan"]
-    print(f"fit written to {out} in {res.report['seconds']:.1f} s; model-to-scan distance mean {d['mean']:.3f} mm")
+    return res.report
+
+
+def cmd_fit(args):
+    report = fit_file(args.scan, args.landmarks, args.out, args.units, args.side, args.elastic_only, args.no_elastic)
+    d = report["distances"]["model_to_scan"]
+    print(f"fit written to {args.out} in {report['seconds']:.1f} s; model-to-scan distance median {d['median']:.3f} mm")
+
+
+def _batch_item(scan, landmarks, out, units, side, elastic_only):
+    """One fit-batch job (module-level, so processes and dask workers can import it)."""
+    try:
+        report = fit_file(scan, landmarks, out, units, side, elastic_only)
+        return {"scan": str(scan), "ok": True, "seconds": report["seconds"]}
+    except AnatomicHandError as e:
+        return {"scan": str(scan), "ok": False, "reason": str(e)}
+    except Exception as e:  # a batch records any failure of one scan and goes on with the rest
+        return {"scan": str(scan), "ok": False, "reason": f"{type(e).__name__}: {e}"}
+
+
+def batch_jobs(scans_dir, out_dir):
+    """(scan, landmarks, fit folder) of every scan in a folder that has no finished fit yet."""
+    scans_dir, out_dir = Path(scans_dir), Path(out_dir)
+    if not scans_dir.is_dir():
+        raise AnatomicHandError(f"{scans_dir} is not a folder")
+    jobs, done = [], 0
+    for scan in sorted(scans_dir.glob("*.ply")):
+        if scan.name.endswith(".truth.ply"):
+            continue
+        target = out_dir / scan.stem
+        if (target / "report.json").is_file():
+            done += 1
+            continue
+        jobs.append((scan, scans_dir / f"{scan.stem}.landmarks.json", target))
+    if not jobs and not done:
+        raise AnatomicHandError(f"no scans (*.ply) in {scans_dir}")
+    return jobs, done
+
+
+def _progress(k, n, item):
+    bar = "#" * int(30 * k / max(n, 1))
+    state = "ok" if item["ok"] else "FAILED"
+    print(f"\r[{bar:<30}] {k}/{n} {Path(item['scan']).name}: {state}", end="\n" if k == n else "",
+          file=sys.stderr, flush=True)
+
+
+def cmd_fit_batch(args):
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from . import io
+
+    jobs, done = batch_jobs(args.scans_dir, args.out)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = (args.units, args.side, args.elastic_only)
+    results = []
+    if args.scheduler:
+        try:
+            from dask.distributed import Client, as_completed as dask_completed
+        except ImportError:
+            raise AnatomicHandError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+        with Client(args.scheduler) as client:
+            futures = [client.submit(_batch_item, str(s), str(lm), str(t), *params, pure=False) for s, lm, t in jobs]
+            for k, fut in enumerate(dask_completed(futures), 1):
+                results.append(fut.result())
+                _progress(k, len(jobs), results[-1])
+    else:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            futures = [pool.submit(_batch_item, s, lm, t, *params) for s, lm, t in jobs]
+            for k, fut in enumerate(as_completed(futures), 1):
+                results.append(fut.result())
+                _progress(k, len(jobs), results[-1])
+    failures = [r for r in results if not r["ok"]]
+    previous = io.read_json(out / "failures.json", "failures") if (out / "failures.json").is_file() else []
+    kept = [f for f in previous if not (out / Path(f["scan"]).stem / "report.json").is_file()
+            and f["scan"] not in {r["scan"] for r in results}]
+    io.write_json(out / "failures.json", kept + [{"scan": r["scan"], "reason": r["reason"]} for r in failures])
+    print(f"fit-batch: {len(results) - len(failures)} fitted, {len(failures)} failed, {done} already done "
+          f"-> {out}" + (f" (see {out}/failures.json)" if failures else ""))
 
 
 def evaluate(fit_dir, truth_path):
-    from . import io
+    """Landmark, joint-centre and surface errors of a fit against a synthetic truth.
 
+    Landmarks and joints the scan cannot show (the elbow pit and elbow when the elbow was cut off) are
+    reported apart; the surface error is the distance of the registered vertices the scan saw to the
+    noise-free true surface (``*.truth.ply`` beside the truth file), when that file is there.
+    """
+    from . import geometry, io
+
+    fit_dir = Path(fit_dir)
     truth = io.read_json(truth_path, "truth file")
-    lms = io.read_json(Path(fit_dir) / "landmarks.json", "fit landmarks")["landmarks"]
-    joints = io.read_json(Path(fit_dir) / "joints.json", "fit joints")["joints"]
+    lms = io.read_json(fit_dir / "landmarks.json", "fit landmarks")["landmarks"]
+    joints = io.read_json(fit_dir / "joints.json", "fit joints")["joints"]
+    seen_elbow = truth.get("scan", {}).get("has_elbow", True)
     lm_err = {k: float(np.linalg.norm(np.subtract(lms[k], v))) for k, v in truth["landmarks"].items() if k in lms}
     jt_err = {k: float(np.linalg.norm(np.subtract(joints[k], v))) for k, v in truth["joints"].items() if k in joints}
-    return {"landmark_error_mm": {"mean": float(np.mean(list(lm_err.values()))), "per_landmark": lm_err},
-            "joint_error_mm": {"mean": float(np.mean(list(jt_err.values()))), "per_joint": jt_err}}
+    hidden = set() if seen_elbow else {"elbow_pit", "elbow"}
+
+    def summary(err):
+        seen = [v for k, v in err.items() if k not in hidden]
+        return {"mean": float(np.mean(seen)), "mean_all": float(np.mean(list(err.values()))), "per_item": err,
+                "not_in_scan": sorted(hidden & set(err))}
+
+    out = {"landmark_error_mm": summary(lm_err), "joint_error_mm": summary(jt_err)}
+    truth_mesh = Path(str(truth_path).replace(".truth.json", ".truth.ply"))
+    if truth_mesh.is_file() and (fit_dir / "observed.npz").is_file():
+        tv, tf = io.read_mesh(truth_mesh)
+        rv, _ = io.read_mesh(fit_dir / "registered.ply")
+        observed = np.load(fit_dir / "observed.npz")["observed"]
+        _, d, _, _ = geometry.MeshQuery(tv, tf).closest(rv[observed])
+        out["surface_error_mm"] = {"mean": float(d.mean()), "median": float(np.median(d)),
+                                   "p95": float(np.percentile(d, 95)), "observed_vertices": int(observed.sum())}
+    return out
 
 
 def cmd_evaluate(args):
@@ -151,8 +255,10 @@ def cmd_evaluate(args):
 
     ev = evaluate(args.fit_dir, args.truth)
     io.write_json(Path(args.fit_dir) / "evaluation.json", ev)
+    surf = ev.get("surface_error_mm")
     print(f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joint-centre error "
-          f"{ev['joint_error_mm']['mean']:.2f} mm (written to {args.fit_dir}/evaluation.json)")
+          f"{ev['joint_error_mm']['mean']:.2f} mm" + (f", surface error {surf['mean']:.3f} mm" if surf else "")
+          + f" (written to {args.fit_dir}/evaluation.json)")
 
 
 def cmd_demo(args):
@@ -214,6 +320,16 @@ def build_parser():
     stage.add_argument("--elastic-only", action="store_true", help="skip the articulated stage (the baseline)")
     stage.add_argument("--no-elastic", action="store_true", help="stop after the articulated stage")
     f.set_defaults(func=cmd_fit)
+
+    b = sub.add_parser("fit-batch", help="fit every scan of a folder (processes, or a dask cluster)")
+    b.add_argument("scans_dir")
+    b.add_argument("--out", required=True)
+    b.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    b.add_argument("--scheduler", default=None, help="address of a running dask.distributed scheduler")
+    b.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
+    b.add_argument("--side", choices=("right", "left"), default="right")
+    b.add_argument("--elastic-only", action="store_true")
+    b.set_defaults(func=cmd_fit_batch)
 
     e = sub.add_parser("evaluate", help="landmark and joint-centre errors of a fit against ground truth")
     e.add_argument("fit_dir")

@@ -259,3 +259,34 @@ def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:
             raise ValueError(f"scale {name} must be a positive number, got {value}")
         s[bones, comp] *= value
     return s
+
+
+def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:
+    """World direction ``(D, 3)`` of every DOF's rotation axis in the posed skeleton.
+
+    DOF m of bone j turns everything below j about ``Q_p N_j (prod_{m' < m} Rot(a_m', theta_m')) a_m``
+    through the joint centre ``h_j``; so d(point)/d(theta_m) = axis x (point - h_j) for every point bound to
+    j's subtree (used for analytic Jacobians).
+    """
+    N = neutral_rotations(skel)
+    root_R = rotvec_to_matrix(pose.root_rotation)
+    axes = np.zeros((skel.n_dofs, 3))
+    angles = np.asarray(pose.angles, float)
+    for b in np.unique(skel.dof_bone):
+        p = skel.parents[b]
+        M = (root_R if p < 0 else state.frames[p]) @ N[b]
+        for i in skel.dofs_of(b):
+            axes[i] = M @ skel.dof_axis[i]
+            M = M @ axis_angle(skel.dof_axis[i], angles[i])
+    return axes
+
+
+def descendants(skel: Skeleton) -> np.ndarray:
+    """``(B, B)`` bool: ``out[j, b]`` when b is j or below it."""
+    B = skel.n_bones
+    out = np.eye(B, dtype=bool)
+    for b in range(B - 1, -1, -1):  # children come after their parents: fill the tree bottom-up
+        p = skel.parents[b]
+        if p >= 0:
+            out[p] |= out[b]
+    return out

@@ -137,3 +137,35 @@ def subset(binding: SkinBinding, idx) -> SkinBinding:
     keep = np.flatnonzero(forearm > 0)
     return SkinBinding(w.tocsr(), binding.twist_t[idx], binding.radius, binding.ulna, binding.pivot,
                        other.tocsr(), keep, forearm[keep])
+
+
+def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):
+    """Posed vertices and the pieces of the blend, for analytic derivatives.
+
+    Returns ``(v, rows, bones, w, x, x_twist)``: ``v (n, 3)``; for every non-forearm weight entry its
+    vertex, bone, weight and the vertex moved rigidly with that bone ``x = F_b v^ + t_b``; and the twisted
+    forearm position ``x_twist (len(binding.forearm_idx), 3)`` (weighted by ``binding.forearm_w``).
+    """
+    v_rest = np.asarray(rest_vertices, float)
+    other = binding.other.tocoo()
+    rows, bones, w = other.row, other.col, other.data
+    x = np.einsum("kij,kj->ki", state.linear[bones], v_rest[rows]) + state.offsets[bones]
+    v = np.zeros_like(v_rest)
+    np.add.at(v, rows, w[:, None] * x)
+    idx = binding.forearm_idx
+    x_twist = np.zeros((len(idx), 3))
+    if len(idx):
+        r, u = binding.radius, binding.ulna
+        t = binding.twist_t[idx]
+        R_r, R_u = state.rotations[r], state.rotations[u]
+        rel = _rotvec(R_r.T @ R_u)
+        angle = np.linalg.norm(rel)
+        a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
+        wv = v_rest[idx] - binding.pivot
+        c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
+        y = wv * c + np.cross(a, wv) * s + np.outer(wv @ a, a) * (1.0 - c)
+        Sr = state.linear[r]
+        Su = state.linear[u] @ R_u.T @ R_r
+        x_twist = (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
+        v[idx] += binding.forearm_w[:, None] * x_twist
+    return v, rows, bones, w, x, x_twist

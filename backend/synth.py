@@ -217,10 +217,11 @@ def _web_vertices(ref: Reference) -> np.ndarray:
     return np.unique(np.concatenate(out))
 
 
-def truth_dict(ref: Reference, subject: Subject) -> dict:
+def truth_dict(ref: Reference, subject: Subject, scan: Scan | None = None) -> dict:
     skel = ref.skeleton
     return {
         "units": "mm",
+        "scan": {"has_elbow": bool(scan.has_elbow) if scan is not None else True},
         "landmarks": {k: np.round(v, 6).tolist() for k, v in subject.landmarks.items()},
         "joints": {k: np.round(v, 6).tolist() for k, v in subject.joints.items()},
         "params": {

@@ -89,3 +89,47 @@ def test_fit_command_rejects_bad_input(tmp_path, ref):
                         str(lm), "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 2 and "wrist_radial" in r.stderr and not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".fit")]
+
+
+def _fit_cli(*args):
+    return subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "fit", *map(str, args)], capture_output=True,
+                          text=True)
+
+
+def test_makehuman_fit_lands_on_its_landmarks(makehuman, tmp_path):
+    from conftest import MAKEHUMAN
+
+    out = tmp_path / "mh"
+    r = _fit_cli(MAKEHUMAN / "right_hand_mm.ply", "--landmarks", MAKEHUMAN / "right_hand_landmarks.json", "--out", out)
+    assert r.returncode == 0, r.stderr
+    ours = json.loads((out / "landmarks.json").read_text())["landmarks"]
+    given = json.loads((MAKEHUMAN / "right_hand_landmarks.json").read_text())["landmarks"]
+    err = [np.linalg.norm(np.subtract(ours[k], v)) for k, v in given.items()]
+    assert np.mean(err) <= 5.0
+
+
+def test_left_hand_given_as_right_and_non_hands(makehuman, tmp_path):
+    from anatomic_hand.backend import io
+    from conftest import MAKEHUMAN
+
+    v, f, *_ = makehuman
+    given = json.loads((MAKEHUMAN / "right_hand_landmarks.json").read_text())["landmarks"]
+    io.write_ply(tmp_path / "left.ply", v * [-1, 1, 1], f[:, ::-1])
+    (tmp_path / "left.json").write_text(json.dumps(
+        {"units": "mm", "landmarks": {k: (np.array(p) * [-1, 1, 1]).tolist() for k, p in given.items()}}))
+    r = _fit_cli(tmp_path / "left.ply", "--landmarks", tmp_path / "left.json", "--out", tmp_path / "o1")
+    assert r.returncode == 2 and "--side left" in r.stderr and not (tmp_path / "o1").exists()
+    # a sphere with landmarks on it
+    import trimesh
+
+    s = trimesh.creation.icosphere(4, radius=70.0)
+    io.write_ply(tmp_path / "sphere.ply", s.vertices, s.faces)
+    on = {"wrist_radial": [0, 0, 70.0], "wrist_ulnar": [0, 0, -70.0], "tip3": [0, -70.0, 0]}
+    (tmp_path / "s.json").write_text(json.dumps({"units": "mm", "landmarks": on}))
+    r = _fit_cli(tmp_path / "sphere.ply", "--landmarks", tmp_path / "s.json", "--out", tmp_path / "o2")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and not (tmp_path / "o2").exists()
+    # landmarks in metres but declared as mm
+    (tmp_path / "m.json").write_text(json.dumps(
+        {"units": "mm", "landmarks": {k: (np.array(p) / 1000).tolist() for k, p in given.items()}}))
+    r = _fit_cli(MAKEHUMAN / "right_hand_mm.ply", "--landmarks", tmp_path / "m.json", "--out", tmp_path / "o3")
+    assert r.returncode == 2 and "units" in r.stderr and not (tmp_path / "o3").exists()

@@ -6,8 +6,9 @@ are optimised cumulatively (A, then A-B, then A-B-C). Each level minimises eq. 7
 relevant bones: point-to-plane distances (point-to-point for pronation) to normal-compatible closest scan
 points (72 degrees; 37 for scaling and arm), correspondences refreshed between LM runs. Joint angles are
 optimised through the dummy variables of :func:`..kinematics.from_dummy`, so they never leave their
-ranges; scale factors through their logarithms. The LM is scipy's (MINPACK) with a forward-difference
-Jacobian.
+ranges; scale factors through bounded logarithms. The LM is scipy's (MINPACK); the Jacobian is analytic for
+the joint angles (a DOF turns its subtree about its world axis through its joint centre,
+:func:`..kinematics.dof_world_axes`) and by forward differences for the few scale and rigid parameters.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from ..rotations import matrix_to_rotvec, rotvec_to_matrix
 from .correspond import ScanIndex, match
 
 MAX_VERTICES_PER_LEVEL = 2500
+RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
 
@@ -30,7 +32,8 @@ SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6
 class Level:
     dofs: tuple = ()             # (bone, dof label)
     scales: tuple = ()           # scaling-group names
-    rigid: str = ""              # "", "full" (translation + rotation) or "roll" (about the root's y axis)
+    rigid: str = ""              # "", "full" (translation + rotation), "similarity" (and global scale)
+    #                              or "roll" (about the root's y axis)
     bones: tuple = ()            # relevant bones (base names); () = every vertex
     max_angle: float = 72.0
     point_to_point: bool = False
@@ -55,8 +58,13 @@ def hierarchy() -> list[Group]:
                               max_angle=37.0),
                         Level(dofs=(("ulna", "pronation"),), bones=("humerus", "ulna"), max_angle=37.0,
                               point_to_point=True),
-                        Level(dofs=(("humerus", "elbow_flexion"),), bones=("humerus",), max_angle=37.0)])
-    rigid = Group("rigid", [Level(rigid="full")])
+                        # with the elbow in the scan its shape also fixes the forearm's length (beyond the
+                        # paper, whose scans lacked the elbow: it set the length from the elbow pit only)
+                        Level(dofs=(("humerus", "elbow_flexion"),), scales=("forearm:par",), bones=("humerus",),
+                              max_angle=37.0)])
+    # table 1's "Root, M5": the palm and the forearm; the global scale rides along (the landmark
+    # initialisation's scale is rough when the middle finger is flexed)
+    rigid = Group("rigid", [Level(rigid="similarity", bones=mc((1, 2, 3, 4, 5)) + ("radius", "ulna"))])
     scal = ("forearm:perp", "upper_arm:perp", "palm:perp") + tuple(f"digit{d}:perp" for d in naming.DIGITS)
     scaling = Group("scaling", [Level(scales=scal, bones=("ulna", "radius", "humerus") + palm_bones, max_angle=37.0)])
     thumb = Group("thumb", [
@@ -110,13 +118,16 @@ class LevelProblem:
         self.state = state
         self.dof_idx = np.asarray(dof_idx, int)
         self.lo, self.hi = self.skel.dof_min[self.dof_idx], self.skel.dof_max[self.dof_idx]
-        self.n_rigid = {"": 0, "roll": 1, "full": 6}[level.rigid]
+        self.n_rigid = RIGID_PARAMETERS[level.rigid]
 
     def x0(self):
         u = kinematics.to_dummy(self.state.angles[self.dof_idx], self.lo, self.hi, margin=1e-3)
         ls = kinematics.to_dummy(np.log([self.state.groups.get(g, 1.0) for g in self.level.scales]), *SCALE_RANGE,
                                  margin=1e-3)
-        return np.concatenate([u, ls, np.zeros(self.n_rigid)])
+        rigid = np.zeros(self.n_rigid)
+        if self.level.rigid == "similarity":
+            rigid[6] = kinematics.to_dummy(0.0, *SCALE_RANGE)
+        return np.concatenate([u, ls, rigid])
 
     def apply(self, x) -> State:
         nd, ns = len(self.dof_idx), len(self.level.scales)
@@ -130,24 +141,16 @@ class LevelProblem:
         if self.level.rigid == "roll":
             y_axis = R @ self.skel.frames[0][1]
             R = rotvec_to_matrix(y_axis * r[0]) @ R
-        elif self.level.rigid == "full":
+        g = self.state.global_scale
+        if self.level.rigid in ("full", "similarity"):
             t = t + r[:3]
-            R = rotvec_to_matrix(r[3:]) @ R
-        return State(angles, groups, R, t, self.state.global_scale)
+            R = rotvec_to_matrix(r[3:6]) @ R
+        if self.level.rigid == "similarity":
+            g = g * float(np.exp(kinematics.from_dummy(r[6], *SCALE_RANGE)))
+        return State(angles, groups, R, t, g)
 
 
 TRUNCATE_MM = 12.0
-
-
-def _search_energy(ref, skel, binding_sub, rest, index, state, max_angle=72.0):
-    """Mean truncated distance of the vertices to normal-compatible scan points (for coarse searches)."""
-    from .. import geometry as g
-
-    v = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding_sub, rest)
-    # normals from the full mesh are costly; the search compares candidates, so point-to-point suffices
-    d, _ = index.tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
-    del g
-    return float(np.minimum(d, TRUNCATE_MM).mean())
 
 
 def _candidates(skel, group_name):
@@ -178,6 +181,14 @@ def _candidates(skel, group_name):
 
 
 def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True):
+    """Try a coarse grid of the group's main angles and keep the best (before its LM levels).
+
+    The score is the truncated model-to-scan distance of the group's vertices; for the digits also the
+    scan-to-model distance of the scan points around the digit, to the candidate digit or to the rest of
+    the model, so that a finger cannot hide on its neighbour's surface and leave its own uncovered.
+    """
+    from scipy.spatial import cKDTree
+
     dofs, cands = _candidates(skel, group.name)
     if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
         dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
@@ -188,14 +199,41 @@ def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True)
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
-    best, best_e = state, _search_energy(ref, skel, sub, rest, index, state)
-    for values in cands:
-        angles = state.angles.copy()
-        angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
-        trial = State(angles, state.groups, state.rotation, state.translation, state.global_scale)
-        e = _search_energy(ref, skel, sub, rest, index, trial)
-        if e < best_e:
-            best, best_e = trial, e
+    symmetric = group.name == "thumb" or group.name.startswith("finger")
+    if symmetric:
+        full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
+        others = np.ones(len(full), bool)
+        others[np.isin(dom, [skel.bone(b) for b in bones])] = False
+        base = full[~others].mean(axis=0)
+        reach = np.linalg.norm(full[~others] - base, axis=1).max() * 2.2
+        near = index.vertices[np.linalg.norm(index.vertices - base, axis=1) < reach]
+        d_rest = np.minimum(cKDTree(full[others]).query(near, k=1)[0], TRUNCATE_MM)
+
+    def score(st):
+        v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub, rest)
+        d, _ = index.tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
+        e = float(np.minimum(d, TRUNCATE_MM).mean())
+        if symmetric and len(near):
+            d_own = cKDTree(v).query(near, k=1, distance_upper_bound=TRUNCATE_MM)[0]
+            e += float(np.minimum(np.minimum(d_own, TRUNCATE_MM), d_rest).mean())
+        return e
+
+    def search(start, dofs, cands):
+        best, best_e = start, score(start)
+        for values in cands:
+            angles = start.angles.copy()
+            angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
+            trial = State(angles, start.groups, start.rotation, start.translation, start.global_scale)
+            e = score(trial)
+            if e < best_e:
+                best, best_e = trial, e
+        return best
+
+    best = search(state, dofs, cands)
+    if symmetric:
+        # the coupled grid ties the distal joint to its neighbour; real poses need not: refine it alone
+        last = dofs[-1]
+        best = search(best, [last], [np.array([np.radians(a)]) for a in range(-10, 91, 10)])
     return best
 
 
@@ -208,7 +246,8 @@ def without_elbow(groups):
         for lv in g.levels:
             if any(b == "humerus" and dof == "elbow_flexion" for b, dof in lv.dofs):
                 continue
-            levels.append(Level(dofs=lv.dofs, scales=tuple(x for x in lv.scales if x != "upper_arm:perp"),
+            levels.append(Level(dofs=lv.dofs, scales=tuple(x for x in lv.scales
+                                                           if x not in ("upper_arm:perp", "forearm:par")),
                                 rigid=lv.rigid, bones=tuple(b for b in lv.bones if b != "humerus") or ("ulna",),
                                 max_angle=lv.max_angle, point_to_point=lv.point_to_point))
         out.append(Group(g.name, levels))
@@ -258,6 +297,7 @@ def _relevant_vertices(ref, skel, dom, bones):
 
 def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev):
     dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
+    below = kinematics.descendants(skel)
     idx = _relevant_vertices(ref, skel, dom, level.bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
@@ -281,22 +321,57 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         sub_rows = skinning.subset(sub, rows)
         rest_rows = rest[rows]
 
+        def to_residual(dv):
+            return dv.reshape(len(dv), -1) if level.point_to_point else np.einsum("ij,ij->i", dv, tn)
+
         def residuals(x):
             st = prob.apply(x)
             v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub_rows, rest_rows)
-            if level.point_to_point:
-                return (v - tgt).ravel()
-            return np.einsum("ij,ij->i", v - tgt, tn)
+            return (v - tgt).ravel() if level.point_to_point else np.einsum("ij,ij->i", v - tgt, tn)
+
+        def jacobian(x):
+            """Analytic columns for the joint angles (through the dummy variables), forward differences
+            for the few scale and rigid parameters."""
+            st = prob.apply(x)
+            pose = st.pose(skel)
+            fk = kinematics.forward(skel, pose)
+            v, prow, pbone, pw, px, xt = skinning.pose_parts(fk, sub_rows, rest_rows)
+            axes = kinematics.dof_world_axes(skel, pose, fk)
+            nd = len(prob.dof_idx)
+            r0 = (v - tgt).ravel() if level.point_to_point else np.einsum("ij,ij->i", v - tgt, tn)
+            J = np.empty((len(r0), len(x)))
+            dtheta = kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
+            fi, fw, ft = sub_rows.forearm_idx, sub_rows.forearm_w, sub_rows.twist_t[sub_rows.forearm_idx]
+            for c, k in enumerate(prob.dof_idx):
+                j = skel.dof_bone[k]
+                sel = below[j][pbone]
+                P = np.zeros_like(v)
+                W = np.zeros(len(v))
+                np.add.at(P, prow[sel], pw[sel, None] * px[sel])
+                np.add.at(W, prow[sel], pw[sel])
+                if len(fi):
+                    share = ft * fw if j == sub_rows.ulna else (fw if below[j][sub_rows.radius] else None)
+                    if share is not None:
+                        P[fi] += share[:, None] * xt
+                        W[fi] += share
+                dv = np.cross(axes[k], P - W[:, None] * fk.heads[j])
+                J[:, c] = to_residual(dv).ravel() * dtheta[c]
+            for c in range(nd, len(x)):
+                h = 1e-6 * max(1.0, abs(x[c]))
+                xh = x.copy()
+                xh[c] += h
+                J[:, c] = (residuals(xh) - r0) / h
+            return J
 
         x0 = prob.x0()
         if len(x0) == 0:
             break
         m = len(rows) * (3 if level.point_to_point else 1)
         method = "lm" if m >= len(x0) else "trf"
-        res = least_squares(residuals, x0, method=method, max_nfev=max_nfev * (len(x0) + 1), x_scale="jac")
+        res = least_squares(residuals, x0, jac=jacobian, method=method, max_nfev=max_nfev, x_scale="jac")
         nfev += res.nfev
         state = prob.apply(res.x)
         cost = float(np.sqrt(np.mean(res.fun ** 2)))
-    return state, {"parameters": len(dof_idx) + len(level.scales) + {"": 0, "roll": 1, "full": 6}[level.rigid],
+    return state, {"parameters": len(dof_idx) + len(level.scales) + RIGID_PARAMETERS[level.rigid],
                    "vertices": int(len(idx)), "matches": int(n_matches), "evaluations": int(nfev),
                    "rms_mm": round(cost, 4) if np.isfinite(cost) else None}

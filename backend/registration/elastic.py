@@ -35,7 +35,8 @@ def graph_laplacian(faces, n):
 
 def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=None, schedule=SCHEDULE,
             iterations=ITERATIONS_PER_STEP, max_dist=8.0):
-    """Returns the registered vertices ``(n, 3)`` and a report."""
+    """Returns the registered vertices ``(n, 3)`` and a report (with ``observed``: the vertices matched to
+    the scan in the last step, where the scan saw the surface)."""
     t0 = time.perf_counter()
     X0 = np.asarray(X0, float)
     n = len(X0)
@@ -48,7 +49,10 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
         np.add.at(lm_rhs, landmark_ids, LANDMARK_WEIGHT * np.asarray(landmark_targets, float))
     X = X0.copy()
     steps = []
+    n0 = geometry.face_normals(X0, faces)
+    floor = 0.0
     for lam in schedule:
+        lam = max(lam, floor)
         for _ in range(iterations):
             normals = geometry.vertex_normals(X, faces)
             rows, q, _ = surface_match(index, X, normals, max_angle_deg=60.0, max_dist=max_dist)
@@ -60,12 +64,20 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
             c[rows] = 1.0
             rhs = np.zeros((n, 3))
             rhs[rows] = q
-            A = (sp.diags(c + lm_c) + lam * LtL).tocsc()
-            b = rhs + lm_rhs + lam * (LtL @ X0)
-            X = splu(A).solve(b)
+            for _attempt in range(4):   # never fold: a step that flips faces is redone stiffer
+                A = (sp.diags(c + lm_c) + lam * LtL).tocsc()
+                b = rhs + lm_rhs + lam * (LtL @ X0)
+                X_new = splu(A).solve(b)
+                if (np.einsum("ij,ij->i", geometry.face_normals(X_new, faces), n0) > 0).all():
+                    break
+                lam *= 2.0
+                floor = lam            # and the schedule does not go softer than that any more
+            X = X_new
             steps.append({"stiffness": lam, "matches": int(len(rows)),
                           "rms_mm": round(float(np.sqrt(np.mean(np.sum((X[rows] - q) ** 2, axis=1)))), 4)
                           if len(rows) else None})
+    observed = np.zeros(n, bool)
+    observed[rows] = True
     flipped = int((np.einsum("ij,ij->i", geometry.face_normals(X, faces), geometry.face_normals(X0, faces)) < 0).sum())
     return X, {"steps": steps, "iterations": len(steps), "flipped_faces": flipped,
-               "seconds": round(time.perf_counter() - t0, 3)}
+               "seconds": round(time.perf_counter() - t0, 3), "observed": observed}

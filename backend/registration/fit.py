@@ -14,7 +14,7 @@ from ..synth import landmark_barycentrics, points_on, reference_joint_names
 from .articulated import State, fit_articulated
 from .correspond import ScanIndex
 from .elastic import elastic
-from .init import initial_pose
+from .init import check_required, initial_pose
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,6 +24,7 @@ class FitResult:
     articulated: np.ndarray       # (n, 3) reference topology, scan frame, after the LM stage
     registered: np.ndarray        # after the elastic stage
     normalised: np.ndarray        # pose-normalised, centred at its centre of gravity
+    observed: np.ndarray          # (n,) bool: registered vertices the scan saw (matched in the elastic stage)
     joints: dict
     landmarks: dict
     report: dict
@@ -46,6 +47,50 @@ def _distances(ref, registered, index: ScanIndex):
     return {"scan_to_model": stats(d_sm), "model_to_scan": stats(d_ms), "model_to_scan_by_region": per_region}
 
 
+LANDMARK_MAX_OFF_SCAN_MM = 15.0
+HAND_MATCH_MM = 3.0           # a fitted hand's surface lies this close to the scan ...
+HAND_MIN_MATCHED = 0.5        # ... over at least this share of the hand (not the arm, which may be cut)
+
+
+def _check_landmarks_on_scan(index, landmarks):
+    for name, p in landmarks.items():
+        d = float(index.tree.query(np.asarray(p, float))[0])
+        if d > LANDMARK_MAX_OFF_SCAN_MM:
+            raise MeshError(f"landmark {name} is {d:.0f} mm from the scan: the landmarks and the scan must share "
+                            f"units and frame (check --units)")
+
+
+def hand_match_fraction(ref, index, vertices):
+    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    arm = [ref.skeleton.bone(b) for b in ("radius", "ulna", "humerus")]
+    hand = ~np.isin(dom, arm)
+    d, _ = index.tree.query(vertices[hand], k=1)
+    return float((d <= HAND_MATCH_MM).mean())
+
+
+def _check_is_a_hand(ref, index, articulated, landmarks):
+    matched = hand_match_fraction(ref, index, articulated)
+    if matched >= HAND_MIN_MATCHED:
+        return
+    # a mirror-image hand fits the other side's reference far better: say so
+    other = ref.mirrored()
+    try:
+        pose_m, _ = initial_pose(other, landmarks, index.vertices, index.normals)
+        st = State(pose_m.angles.copy(), {}, rotvec_to_matrix(pose_m.root_rotation), pose_m.root_translation,
+                   pose_m.global_scale)
+        mirrored, _ = fit_articulated(other, index, st, outer_iterations=1, max_nfev=10)
+        vm = skinning.pose_vertices(kinematics.forward(other.skeleton, mirrored.pose(other.skeleton)), other.binding,
+                                    other.skin_vertices)
+        if hand_match_fraction(other, index, vm) >= HAND_MIN_MATCHED:
+            raise MeshError(f"this looks like a {other.side} hand, not a {ref.side} one: pass --side {other.side}")
+    except MeshError:
+        raise
+    except Exception:
+        pass
+    raise MeshError(f"the scan does not look like a hand: after fitting, only {100 * matched:.0f}% of the reference "
+                    f"hand lies within {HAND_MATCH_MM:.0f} mm of it (check the landmarks and --side)")
+
+
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
         log=None) -> FitResult:
     """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
@@ -56,8 +101,10 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
         raise MeshError(f"the scan has only {len(v)} vertices and {len(f)} triangles: too little to fit")
     t_start = time.perf_counter()
     skel = ref.skeleton
+    check_required(landmarks)
     index = ScanIndex.build(v, f)
-    pose0, groups0 = initial_pose(ref, landmarks)
+    _check_landmarks_on_scan(index, landmarks)
+    pose0, groups0 = initial_pose(ref, landmarks, v, index.normals)
     state = State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
                   translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
     report = {"stages": {}}
@@ -71,11 +118,15 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     st = kinematics.forward(skel, pose)
     binding = ref.binding
     articulated = skinning.pose_vertices(st, binding, ref.skin_vertices)
+    if articulated_stage:
+        _check_is_a_hand(ref, index, articulated, landmarks)
     registered = articulated
+    observed = np.zeros(len(articulated), bool)
     if elastic_stage:
         ids = [ref.landmark_vertices[n] for n in landmarks if n in ref.landmark_vertices]
         tg = [landmarks[n] for n in landmarks if n in ref.landmark_vertices]
         registered, erep = elastic(articulated, ref.skin_faces, index, np.array(ids, int), np.array(tg, float))
+        observed = erep.pop("observed")
         report["stages"]["elastic"] = erep
     # pose normalisation (sec. 2.4): undo articulation and placement, keep the subject's proportions
     rest_scaled = kinematics.forward(skel, kinematics.Pose(angles=np.zeros(skel.n_dofs), scales=pose.scales,
@@ -89,4 +140,4 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     report["distances"] = _distances(ref, registered, index)
     report["seconds"] = round(time.perf_counter() - t_start, 3)
     return FitResult(pose=pose, groups=state.groups, articulated=articulated, registered=registered,
-                     normalised=normalised, joints=joints, landmarks=lms, report=report)
+                     normalised=normalised, observed=observed, joints=joints, landmarks=lms, report=report)

@@ -25,12 +25,46 @@ def similarity(src, dst):
     return s, R, md - s * R @ ms
 
 
-def initial_pose(ref: Reference, landmarks: dict) -> tuple[Pose, dict]:
-    """Pose (rigid + global scale) and scaling-group values from the scan's landmarks."""
+def forearm_axis(points, normals, wrist_mid, distal_hint, reach=(25.0, 110.0)):
+    """Unit direction from the wrist toward the elbow, from the scan on the proximal side of the wrist:
+    a tube's normals are perpendicular to its axis, so the axis is the normals' direction of least variance.
+    ``None`` when too little of the forearm is there."""
+    p = np.asarray(points, float) - wrist_mid
+    d = np.linalg.norm(p, axis=1)
+    hint = distal_hint / np.linalg.norm(distal_hint)
+    sel = (d > reach[0]) & (d < reach[1]) & (p @ hint < -0.3 * d)
+    if sel.sum() < 50:
+        return None
+    n = np.asarray(normals, float)[sel]
+    axis = np.linalg.eigh(n.T @ n)[1][:, 0]
+    return axis if axis @ p[sel].mean(0) > 0 else -axis
+
+
+def _frame(first, second):
+    """Rotation whose columns are ``first`` (normalised), the part of ``second`` orthogonal to it, and their
+    cross product."""
+    a = first / np.linalg.norm(first)
+    b = second - (second @ a) * a
+    b /= np.linalg.norm(b)
+    return np.column_stack([a, b, np.cross(a, b)])
+
+
+def check_required(landmarks: dict):
     missing = [n for n in REQUIRED if n not in landmarks]
     if missing:
         raise AnatomicHandError(f"the landmark file lacks {', '.join(missing)}; the fit needs "
                                 f"{', '.join(REQUIRED)} (and elbow_pit when the elbow was scanned)")
+
+
+def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals=None) -> tuple[Pose, dict]:
+    """Pose (rigid + global scale) and scaling-group values from the scan's landmarks.
+
+    With the scan's points, the orientation comes from the forearm (its axis from the points proximal to
+    the wrist, the radial-ulnar axis from the wrist landmarks), which a flexed middle finger cannot tilt;
+    the middle fingertip then only tells distal from proximal and gives the scale, unless the finger is
+    clearly flexed (its tip nearer the wrist than the wrist width predicts), when the wrist width does.
+    """
+    check_required(landmarks)
     skel = ref.skeleton
     src = np.array([ref.landmarks[n] for n in REQUIRED])
     dst = np.array([landmarks[n] for n in REQUIRED], float)
@@ -40,6 +74,18 @@ def initial_pose(ref: Reference, landmarks: dict) -> tuple[Pose, dict]:
         raise AnatomicHandError(f"the wrist landmarks are {wrist_scan:.1f} mm apart, implausible for a hand "
                                 f"(the reference's are {wrist_ref:.1f} mm): check the landmark units")
     s, R, t = similarity(src, dst)
+    if scan_points is not None and scan_normals is not None:
+        mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
+        axis_scan = forearm_axis(scan_points, scan_normals, mid_scan, dst[2] - mid_scan)
+        if axis_scan is not None:
+            r = skel.bone("radius")
+            axis_ref = ref.skeleton.frames[r][1]                     # toward the elbow
+            ru_ref, ru_scan = src[0] - src[1], dst[0] - dst[1]       # ulnar -> radial
+            R = _frame(axis_scan, ru_scan) @ _frame(axis_ref, ru_ref).T
+            s_width = wrist_scan / wrist_ref
+            s_length = np.linalg.norm(dst[2] - mid_scan) / np.linalg.norm(src[2] - mid_ref)
+            s = s_length if s_length >= 0.92 * s_width else s_width
+            t = mid_scan - s * R @ mid_ref
     h = skel.heads[skel.bone("wrist")]
     groups = {}
     if "elbow_pit" in landmarks:
