@@ -105,10 +105,15 @@ def _parent_to_bone(ob, arm, bp):
     ob.matrix_parent_inverse = _matrix(bp.tail_inverse)
 
 
+def _child_collection(collection, base, side):
+    sub = bpy.data.collections.new(naming.full_name(base, side))
+    collection.children.link(sub)
+    return sub
+
+
 def build_bone_meshes(plan, arm, collection):
     by_name = {bp.name: bp for bp in plan.bones}
-    sub = bpy.data.collections.new(naming.full_name("HandBones", plan.side))
-    collection.children.link(sub)
+    sub = _child_collection(collection, "HandBones", plan.side)
     out = []
     for name, (v, f) in plan.bone_meshes.items():
         me = bpy.data.meshes.new(name)
@@ -124,8 +129,7 @@ def build_bone_meshes(plan, arm, collection):
 
 def build_landmarks(plan, arm, collection):
     by_name = {bp.name: bp for bp in plan.bones}
-    sub = bpy.data.collections.new(naming.full_name("HandLandmarks", plan.side))
-    collection.children.link(sub)
+    sub = _child_collection(collection, "HandLandmarks", plan.side)
     out = []
     for name, (pos, bone) in plan.landmarks.items():
         e = bpy.data.objects.new(naming.full_name("lm_" + name, plan.side), None)

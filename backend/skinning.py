@@ -95,6 +95,24 @@ def _rotvec(R):
     return v * (angle / (2.0 * s))
 
 
+def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
+    """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map: the
+    radius' rotation followed by ``t`` of the pronation (SLERP), scaling blended linearly."""
+    idx = binding.forearm_idx
+    r, u = binding.radius, binding.ulna
+    t = binding.twist_t[idx]
+    R_r, R_u = state.rotations[r], state.rotations[u]
+    rel = _rotvec(R_r.T @ R_u)
+    angle = np.linalg.norm(rel)
+    a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
+    w = v_rest[idx] - binding.pivot
+    c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
+    y = w * c + np.cross(a, w) * s + np.outer(w @ a, a) * (1.0 - c)      # Rot(a, t angle) w
+    Sr = state.linear[r]                                                   # = S_r R_r
+    Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
+    return (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
+
+
 def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:
     """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist).
 
@@ -104,21 +122,8 @@ def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.n
     A = state.affine()
     M = (binding.other @ A.reshape(-1, 12)).reshape(-1, 3, 4)
     out = np.einsum("nij,nj->ni", M[:, :, :3], v) + M[:, :, 3]
-    idx = binding.forearm_idx
-    if len(idx):
-        r, u = binding.radius, binding.ulna
-        t = binding.twist_t[idx]
-        R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = _rotvec(R_r.T @ R_u)
-        angle = np.linalg.norm(rel)
-        a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-        w = v[idx] - binding.pivot
-        c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
-        y = w * c + np.cross(a, w) * s + np.outer(w @ a, a) * (1.0 - c)      # Rot(a, t angle) w
-        Sr = state.linear[r]                                                   # = S_r R_r
-        Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
-        twisted = (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
-        out[idx] += binding.forearm_w[:, None] * twisted
+    if len(binding.forearm_idx):
+        out[binding.forearm_idx] += binding.forearm_w[:, None] * _twisted(state, binding, v)
     return out
 
 
@@ -155,17 +160,6 @@ def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):
     idx = binding.forearm_idx
     x_twist = np.zeros((len(idx), 3))
     if len(idx):
-        r, u = binding.radius, binding.ulna
-        t = binding.twist_t[idx]
-        R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = _rotvec(R_r.T @ R_u)
-        angle = np.linalg.norm(rel)
-        a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-        wv = v_rest[idx] - binding.pivot
-        c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
-        y = wv * c + np.cross(a, wv) * s + np.outer(wv @ a, a) * (1.0 - c)
-        Sr = state.linear[r]
-        Su = state.linear[u] @ R_u.T @ R_r
-        x_twist = (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
+        x_twist = _twisted(state, binding, v_rest)
         v[idx] += binding.forearm_w[:, None] * x_twist
     return v, rows, bones, w, x, x_twist
