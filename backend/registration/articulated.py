@@ -62,9 +62,9 @@ def hierarchy() -> list[Group]:
                         # paper, whose scans lacked the elbow: it set the length from the elbow pit only)
                         Level(dofs=(("humerus", "elbow_flexion"),), scales=("forearm:par",), bones=("humerus",),
                               max_angle=37.0)])
-    # table 1's "Root, M5": the palm (the root carries no skin); the global scale rides along (the landmark
+    # table 1's "Root, M5": the palm and the forearm; the global scale rides along (the landmark
     # initialisation's scale is rough when the middle finger is flexed)
-    rigid = Group("rigid", [Level(rigid="similarity", bones=mc((2, 3, 4, 5)))])
+    rigid = Group("rigid", [Level(rigid="similarity", bones=mc((1, 2, 3, 4, 5)) + ("radius", "ulna"))])
     scal = ("forearm:perp", "upper_arm:perp", "palm:perp") + tuple(f"digit{d}:perp" for d in naming.DIGITS)
     scaling = Group("scaling", [Level(scales=scal, bones=("ulna", "radius", "humerus") + palm_bones, max_angle=37.0)])
     thumb = Group("thumb", [
@@ -196,13 +196,10 @@ def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True)
     if not cands:
         return state
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
-    if group.name == "hand":
-        # the palm alone: the proximal phalanges are still straight while the scan's may be flexed
-        bones = tuple(naming.metacarpal(d) for d in (2, 3, 4, 5))
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
-    symmetric = group.name in ("hand", "thumb") or group.name.startswith("finger")
+    symmetric = group.name == "thumb" or group.name.startswith("finger")
     if symmetric:
         full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
         others = np.ones(len(full), bool)
@@ -232,62 +229,11 @@ def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True)
                 best, best_e = trial, e
         return best
 
-    if group.name == "hand":
-        # wrist orientation and hand size together (coordinate descent): the landmark scale is rough
-        # when the middle finger is flexed, and a palm of the wrong size fits no orientation well
-        best = _search_wrist(ref, skel, state, score)
-        best = _search_scale(best, score)
-        best = _search_wrist(ref, skel, best, score)
-        return search(best, dofs, cands)
     best = search(state, dofs, cands)
-    if group.name != "hand":
+    if symmetric:
         # the coupled grid ties the distal joint to its neighbour; real poses need not: refine it alone
         last = dofs[-1]
         best = search(best, [last], [np.array([np.radians(a)]) for a in range(-10, 91, 10)])
-    return best
-
-
-def _search_wrist(ref, skel, state, score):
-    """Coarse search of the hand's orientation relative to the forearm: the root turns about the wrist
-    centre while the radius is turned back so that the forearm stays where it is; so the search covers
-    the sum of both joints' ranges (the hand's wrist DOFs alone may not reach the pose)."""
-    r = skel.bone("radius")
-    radius_dofs = list(skel.dofs_of(r))
-    fk = kinematics.forward(skel, state.pose(skel))
-    Q_radius = fk.frames[r]
-    N_r = kinematics.neutral_rotations(skel)[r]
-    axes_root = state.rotation @ kinematics.neutral_rotations(skel)[0]      # root frame in the world
-    best, best_e = state, score(state)
-    for flex in range(-80, 81, 10):
-        for dev in range(-40, 51, 10):
-            R = rotvec_to_matrix(axes_root[:, 2] * np.radians(flex)) @ rotvec_to_matrix(
-                axes_root[:, 0] * np.radians(dev))
-            rot = R @ state.rotation
-            Q_root = rot @ kinematics.neutral_rotations(skel)[0]
-            J = N_r.T @ Q_root.T @ Q_radius
-            angles = state.angles.copy()
-            angles[radius_dofs] = kinematics.decompose_joint(J, skel.dof_axis[radius_dofs])
-            if np.any(angles[radius_dofs] < skel.dof_min[radius_dofs]) or \
-                    np.any(angles[radius_dofs] > skel.dof_max[radius_dofs]):
-                continue
-            h = fk.heads[0]
-            trial = State(angles, state.groups, rot, state.translation, state.global_scale)
-            # turning the root about its own joint centre keeps the wrist in place
-            del h
-            e = score(trial)
-            if e < best_e:
-                best, best_e = trial, e
-    return best
-
-
-def _search_scale(state, score, factors=np.linspace(0.8, 1.3, 11)):
-    """The global scale (about the wrist) that scores best, from a grid of factors of the current one."""
-    best, best_e = state, score(state)
-    for f in factors:
-        trial = State(state.angles, state.groups, state.rotation, state.translation, state.global_scale * f)
-        e = score(trial)
-        if e < best_e:
-            best, best_e = trial, e
     return best
 
 
