@@ -8,11 +8,29 @@ import sys
 from .backend import cli as backend_cli
 
 
+def _demo_with_blender(args):
+    """The backend demo, then the rigged hand as a .blend when the bpy module is installed."""
+    from argparse import Namespace
+    from pathlib import Path
+
+    from .addon import headless
+
+    from .backend.errors import AnatomicHandError
+
+    backend_cli.cmd_demo(args)
+    try:
+        headless.cmd_blend(Namespace(out=str(Path(args.out) / "hand.blend"), side="right", no_bones=False,
+                                     landmarks=True))
+    except AnatomicHandError as e:      # no bpy module: the rest of the demo stands
+        print(f"demo: no hand.blend ({e})")
+
+
 def main(argv=None):
     parser = backend_cli.build_parser()
     from .addon import headless
 
     headless.add_commands(parser.subcommands)
+    parser.subcommands.choices["demo"].set_defaults(func=_demo_with_blender)
     return backend_cli.main(argv, parser)
 
 

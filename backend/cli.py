@@ -262,23 +262,37 @@ def cmd_evaluate(args):
 
 
 def cmd_demo(args):
+    """The built-in demo: both reference hands, a synthetic scan fitted and evaluated, and heat weights for
+    the shared MakeHuman hand when ../shared is there (the root CLI adds the rigged .blend)."""
+    from . import io, synth
     from .anatomy.reference import reference
+    from .weights import heat_weights
 
     out = Path(args.out)
     t0 = time.perf_counter()
     for side in ("right", "left"):
         write_reference(reference(side), out / f"reference_{side}")
-    print(f"demo: reference hands (right and left) in {out}/reference_right and {out}/reference_left "
+    print(f"demo: reference hands in {out}/reference_right and {out}/reference_left "
           f"({time.perf_counter() - t0:.1f} s)")
+    ref = reference("right")
+    rng = np.random.default_rng(2026)
+    subject = synth.make_subject(ref, rng, pose="rest")
+    scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
+    scans = out / "scans"
+    io.write_ply(scans / "scan_000.ply", scan.vertices, scan.faces)
+    io.write_json(scans / "scan_000.landmarks.json", io.landmark_file(scan.landmarks))
+    io.write_json(scans / "scan_000.truth.json", synth.truth_dict(ref, subject, scan))
+    io.write_ply(scans / "scan_000.truth.ply", subject.posed_vertices, subject.faces)
+    fit_file(scans / "scan_000.ply", scans / "scan_000.landmarks.json", out / "fit_000")
+    ev = evaluate(out / "fit_000", scans / "scan_000.truth.json")
+    io.write_json(out / "fit_000" / "evaluation.json", ev)
+    print(f"demo: a synthetic scan ({len(scan.vertices)} vertices) in {scans}, fitted into {out}/fit_000: "
+          f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joints {ev['joint_error_mm']['mean']:.2f} mm")
     shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"
     if shared.is_dir():
-        from . import io
-        from .weights import heat_weights
-
         v, f = io.read_mesh(shared / "right_hand_mm.ply")
         names, _p, heads, tails = io.read_skeleton_segments(shared / "right_arm_skeleton.json")
-        W = heat_weights(v, f, heads, tails)
-        io.write_weights(out / "makehuman_weights.npz", W, names)
+        io.write_weights(out / "makehuman_weights.npz", heat_weights(v, f, heads, tails), names)
         print(f"demo: heat-diffusion weights of the MakeHuman hand in {out}/makehuman_weights.npz")
 
 
