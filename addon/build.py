@@ -79,11 +79,17 @@ def build_armature(context, plan, collection):
     return arm
 
 
-def build_skin(plan, arm, collection):
-    me = bpy.data.meshes.new(plan.skin_name)
-    me.from_pydata(plan.skin_vertices.tolist(), [], plan.skin_faces.tolist())
+def _new_mesh(name, vertices, faces):
+    """A smooth-shaded mesh datablock from plan arrays."""
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(vertices.tolist(), [], faces.tolist())
     me.update()
     me.shade_smooth()
+    return me
+
+
+def build_skin(plan, arm, collection):
+    me = _new_mesh(plan.skin_name, plan.skin_vertices, plan.skin_faces)
     ob = bpy.data.objects.new(plan.skin_name, me)
     collection.objects.link(ob)
     ob.parent = arm
@@ -116,10 +122,7 @@ def build_bone_meshes(plan, arm, collection):
     sub = _child_collection(collection, "HandBones", plan.side)
     out = []
     for name, (v, f) in plan.bone_meshes.items():
-        me = bpy.data.meshes.new(name)
-        me.from_pydata(v.tolist(), [], f.tolist())
-        me.update()
-        me.shade_smooth()
+        me = _new_mesh(name, v, f)
         ob = bpy.data.objects.new(naming.full_name("bone_" + naming.split_name(name)[0], plan.side), me)
         sub.objects.link(ob)
         _parent_to_bone(ob, arm, by_name[name])
