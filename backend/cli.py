@@ -58,8 +58,18 @@ def cmd_weights(args):
           f"in {time.perf_counter() - t0:.2f} s")
 
 
-def cmd_synth(args):
+def write_synthetic_scan(stem: Path, ref, subject, scan):
+    """``stem.ply``, ``stem.landmarks.json``, ``stem.truth.json`` and ``stem.truth.ply`` (noise-free)."""
     from . import io, synth
+
+    io.write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
+    io.write_json(Path(f"{stem}.landmarks.json"), io.landmark_file(scan.landmarks))
+    io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject, scan))
+    io.write_ply(Path(f"{stem}.truth.ply"), subject.posed_vertices, subject.faces)
+
+
+def cmd_synth(args):
+    from . import synth
     from .anatomy.reference import reference
 
     ref = reference(args.side)
@@ -70,28 +80,8 @@ def cmd_synth(args):
         subject = synth.make_subject(ref, rng, pose=args.pose)
         scan = synth.simulate_scan(ref, subject, rng, noise_mm=args.noise_mm, holes=args.holes)
         stem = out / f"scan_{k:03d}"
-        io.write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
-        io.write_json(Path(f"{stem}.landmarks.json"), io.landmark_file(scan.landmarks))
-        io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject, scan))
-        io.write_ply(Path(f"{stem}.truth.ply"), subject.posed_vertices, subject.faces)   # noise-free surface
+        write_synthetic_scan(stem, ref, subject, scan)
         print(f"{stem}.ply: {len(scan.vertices)} vertices, elbow {'in' if scan.has_elbow else 'not in'} the scan")
-
-
-def read_landmarks(path, units="mm"):
-    from . import io
-
-    data = io.read_json(path, "landmark file")
-    lms = data.get("landmarks") if isinstance(data, dict) else None
-    if not isinstance(lms, dict):
-        raise AnatomicHandError(f"{path}: expected {{'units': ..., 'landmarks': {{name: [x, y, z]}}}}")
-    factor = io.unit_factor(data.get("units", units) if data.get("units") in io.UNIT_TO_MM else units)
-    out = {}
-    for k, v in lms.items():
-        a = np.asarray(v, float)
-        if a.shape != (3,) or not np.isfinite(a).all():
-            raise AnatomicHandError(f"{path}: landmark {k!r} is not a finite [x, y, z]")
-        out[k] = a * factor
-    return out
 
 
 def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False):
@@ -105,7 +95,7 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
     from .registration import fit
 
     v, f = io.read_mesh(scan, units)
-    lms = read_landmarks(landmarks, units)
+    lms = io.read_landmarks(landmarks, units)
     ref = reference(side)
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
     out = Path(out)
@@ -279,10 +269,7 @@ def cmd_demo(args):
     subject = synth.make_subject(ref, rng, pose="rest")
     scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
     scans = out / "scans"
-    io.write_ply(scans / "scan_000.ply", scan.vertices, scan.faces)
-    io.write_json(scans / "scan_000.landmarks.json", io.landmark_file(scan.landmarks))
-    io.write_json(scans / "scan_000.truth.json", synth.truth_dict(ref, subject, scan))
-    io.write_ply(scans / "scan_000.truth.ply", subject.posed_vertices, subject.faces)
+    write_synthetic_scan(scans / "scan_000", ref, subject, scan)
     fit_file(scans / "scan_000.ply", scans / "scan_000.landmarks.json", out / "fit_000")
     ev = evaluate(out / "fit_000", scans / "scan_000.truth.json")
     io.write_json(out / "fit_000" / "evaluation.json", ev)

@@ -142,6 +142,22 @@ def read_weights(path):
     return W, [str(b) for b in z["bones"]]
 
 
+def read_landmarks(path, units="mm") -> dict:
+    """A landmark file (ANATOMY.md schema) as name -> (3,) in mm; its own ``units`` wins over ``units``."""
+    data = read_json(path, "landmark file")
+    lms = data.get("landmarks") if isinstance(data, dict) else None
+    if not isinstance(lms, dict):
+        raise AnatomicHandError(f"{path}: expected {{'units': ..., 'landmarks': {{name: [x, y, z]}}}}")
+    factor = unit_factor(data.get("units", units) if data.get("units") in UNIT_TO_MM else units)
+    out = {}
+    for k, v in lms.items():
+        a = np.asarray(v, float)
+        if a.shape != (3,) or not np.isfinite(a).all():
+            raise AnatomicHandError(f"{path}: landmark {k!r} is not a finite [x, y, z]")
+        out[k] = a * factor
+    return out
+
+
 def landmark_file(points: dict, units="mm") -> dict:
     """The landmark-file schema of ANATOMY.md."""
     return {"units": units, "landmarks": {k: np.round(np.asarray(v, float), 6).tolist() for k, v in points.items()}}

@@ -169,7 +169,6 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
     has_elbow = cut > 275.0
     if holes:
         rest_face = rest_pos[df].mean(axis=1)
-        W = ref.weights
         # between the fingers: the webs, where two digits share the skin (scanners do not see in there)
         web = _web_vertices(ref)
         web_pts = ref.skin_vertices[web]
@@ -181,7 +180,6 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
         for _ in range(int(rng.integers(2, 6))):
             c = rest_face[rng.integers(len(df))]
             keep_face &= np.linalg.norm(rest_face - c, axis=1) > rng.uniform(4.0, 9.0)
-        del W
     df = df[keep_face]
     used = np.unique(df)
     remap = -np.ones(len(dv), np.int64)

@@ -203,15 +203,16 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     dmin, P = nearest(visible)
     has = np.isfinite(dmin)
     L, mass = cotangent_laplacian(wv, wf)
-    ncomp, label = connected_components(L != 0, directed=False)
+    _, label = connected_components(L != 0, directed=False)
+    blind = None      # nearest bones ignoring visibility, computed once when first needed
     in_face = np.zeros(n, bool)
     in_face[wf.ravel()] = True
     # pieces that see no bone (a ring's inside, a shell): bind them to their nearest bones
     for c in np.unique(label[in_face]):
         members = label == c
         if not (has & members & in_face).any():
-            d_all, P_all = nearest(np.ones_like(visible))
-            P[members], dmin[members] = P_all[members], d_all[members]
+            blind = blind or nearest(np.ones_like(visible))
+            P[members], dmin[members] = blind[1][members], blind[0][members]
             has[members] = True
     H = np.where(has & in_face, HEAT_C / np.where(has, dmin, 1.0) ** 2, 0.0)
     MH = mass * H
@@ -226,7 +227,8 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
         W[np.ix_(solve_rows, cols)] = lu.solve(np.ascontiguousarray(rhs[:, cols]))
     loose = ~in_face
     if loose.any():  # isolated vertices: nearest bone regardless of visibility
-        W[loose] = nearest(np.ones_like(visible))[1][loose]
+        blind = blind or nearest(np.ones_like(visible))
+        W[loose] = blind[1][loose]
     W = np.clip(W, 0.0, None)
     # locality (soft, so weights stay continuous): a bone keeps its heat where it is nearly as near as the
     # nearest bone, and the nearest bone's parent and children a little farther out

@@ -39,15 +39,4 @@ def rng():
     return np.random.default_rng(1234)
 
 
-def dominant_digit(ref):
-    """Digit (1-5) of each skin vertex's dominant bone, 0 for palm/arm bones."""
-    from anatomic_hand.backend import naming
-
-    W = ref.weights.toarray()
-    dom = W.argmax(axis=1)
-    digit_of_bone = np.array([naming.digit_of(b) or 0 for b in ref.skeleton.base_names])
-    is_phalanx = np.array([b.startswith(("proximal", "middle", "distal")) for b in ref.skeleton.base_names])
-    return np.where(is_phalanx[dom], digit_of_bone[dom], 0)
-
-
 os.environ.setdefault("PYTHONHASHSEED", "0")

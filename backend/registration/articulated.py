@@ -322,12 +322,13 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         rest_rows = rest[rows]
 
         def to_residual(dv):
-            return dv.reshape(len(dv), -1) if level.point_to_point else np.einsum("ij,ij->i", dv, tn)
+            """Point-to-point (flattened) or point-to-plane residuals of displacements ``(m, 3)``."""
+            return dv.ravel() if level.point_to_point else np.einsum("ij,ij->i", dv, tn)
 
         def residuals(x):
             st = prob.apply(x)
-            v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub_rows, rest_rows)
-            return (v - tgt).ravel() if level.point_to_point else np.einsum("ij,ij->i", v - tgt, tn)
+            return to_residual(skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub_rows,
+                                                      rest_rows) - tgt)
 
         def jacobian(x):
             """Analytic columns for the joint angles (through the dummy variables), forward differences
@@ -338,7 +339,7 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
             v, prow, pbone, pw, px, xt = skinning.pose_parts(fk, sub_rows, rest_rows)
             axes = kinematics.dof_world_axes(skel, pose, fk)
             nd = len(prob.dof_idx)
-            r0 = (v - tgt).ravel() if level.point_to_point else np.einsum("ij,ij->i", v - tgt, tn)
+            r0 = to_residual(v - tgt)
             J = np.empty((len(r0), len(x)))
             dtheta = kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
             fi, fw, ft = sub_rows.forearm_idx, sub_rows.forearm_w, sub_rows.twist_t[sub_rows.forearm_idx]
@@ -355,7 +356,7 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
                         P[fi] += share[:, None] * xt
                         W[fi] += share
                 dv = np.cross(axes[k], P - W[:, None] * fk.heads[j])
-                J[:, c] = to_residual(dv).ravel() * dtheta[c]
+                J[:, c] = to_residual(dv) * dtheta[c]
             for c in range(nd, len(x)):
                 h = 1e-6 * max(1.0, abs(x[c]))
                 xh = x.copy()
