@@ -11,7 +11,7 @@ from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
 from ..synth import landmark_barycentrics, points_on, reference_joint_names
-from .articulated import State, fit_articulated
+from .articulated import State, dominant_bones, fit_articulated
 from .correspond import ScanIndex
 from .elastic import elastic
 from .init import check_required, initial_pose
@@ -34,14 +34,14 @@ def _distances(ref, registered, index: ScanIndex):
     """Surface distances scan -> model and model -> scan: mean, median, 95th percentile, per region."""
     faces = ref.skin_faces
     q_model = geometry.MeshQuery(registered, faces)
-    _, d_sm, fid, _ = q_model.closest(index.vertices)
+    _, d_sm, _, _ = q_model.closest(index.vertices)
     _, d_ms, _, _ = index.query.closest(registered)
 
     def stats(d):
         return {"mean": round(float(d.mean()), 4), "median": round(float(np.median(d)), 4),
                 "p95": round(float(np.percentile(d, 95)), 4)}
 
-    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    dom = dominant_bones(ref)
     region = np.array([naming.collection_of(ref.skeleton.base_names[b]) for b in dom])
     per_region = {r: stats(d_ms[region == r]) for r in np.unique(region)}
     return {"scan_to_model": stats(d_sm), "model_to_scan": stats(d_ms), "model_to_scan_by_region": per_region}
@@ -61,7 +61,7 @@ def _check_landmarks_on_scan(index, landmarks):
 
 
 def hand_match_fraction(ref, index, vertices):
-    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    dom = dominant_bones(ref)
     arm = [ref.skeleton.bone(b) for b in ("radius", "ulna", "humerus")]
     hand = ~np.isin(dom, arm)
     d, _ = index.tree.query(vertices[hand], k=1)
@@ -72,7 +72,9 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
     matched = hand_match_fraction(ref, index, articulated)
     if matched >= HAND_MIN_MATCHED:
         return
-    # a mirror-image hand fits the other side's reference far better: say so
+    # a mirror-image hand fits the other side's reference far better: say so. The probe is a short fit;
+    # if it cannot even start (implausible landmarks for the mirrored hand, a degenerate solve) the scan is
+    # simply no hand of either side
     other = ref.mirrored()
     try:
         pose_m, _ = initial_pose(other, landmarks, index.vertices, index.normals)
@@ -81,12 +83,11 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
         mirrored, _ = fit_articulated(other, index, st, outer_iterations=1, max_nfev=10)
         vm = skinning.pose_vertices(kinematics.forward(other.skeleton, mirrored.pose(other.skeleton)), other.binding,
                                     other.skin_vertices)
-        if hand_match_fraction(other, index, vm) >= HAND_MIN_MATCHED:
-            raise MeshError(f"this looks like a {other.side} hand, not a {ref.side} one: pass --side {other.side}")
-    except MeshError:
-        raise
-    except Exception:
-        pass
+        other_fits = hand_match_fraction(other, index, vm) >= HAND_MIN_MATCHED
+    except (ValueError, np.linalg.LinAlgError):   # AnatomicHandError is a ValueError
+        other_fits = False
+    if other_fits:
+        raise MeshError(f"this looks like a {other.side} hand, not a {ref.side} one: pass --side {other.side}")
     raise MeshError(f"the scan does not look like a hand: after fitting, only {100 * matched:.0f}% of the reference "
                     f"hand lies within {HAND_MATCH_MM:.0f} mm of it (check the landmarks and --side)")
 
