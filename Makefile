@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 READY := $(VENV)/.ready-$(shell cat pyproject.toml requirements-dev.txt 2>/dev/null | sha1sum | cut -c1-8)
 
-.PHONY: demo test bench lint clean extension eval
+.PHONY: demo test bench lint clean extension eval eval-model
 
 $(READY): pyproject.toml requirements-dev.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (bpy 5.0 needs Python 3.11)"; exit 1; }
@@ -36,3 +36,6 @@ extension: $(READY)
 
 eval: $(READY)
 	$(PY) tools/eval_registration.py --count 20 --workers 2 --out eval
+
+eval-model: $(READY)
+	$(PY) tools/eval_model.py --poses 5 --workers 2 --out eval_model

@@ -19,8 +19,9 @@ def _demo_with_blender(args):
 
     backend_cli.cmd_demo(args)
     try:
+        model = Path(args.out) / "model.npz"
         headless.cmd_blend(Namespace(out=str(Path(args.out) / "hand.blend"), side="right", no_bones=False,
-                                     landmarks=True))
+                                     landmarks=True, shape_model=str(model) if model.is_file() else None))
     except AnatomicHandError as e:      # no bpy module: the rest of the demo stands
         print(f"demo: no hand.blend ({e})")
 

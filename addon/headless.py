@@ -25,7 +25,12 @@ def cmd_blend(args):
 
     t0 = time.perf_counter()
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    make_hand(bpy.context, args.side, with_bones=not args.no_bones, with_landmarks=args.landmarks)
+    arm = make_hand(bpy.context, args.side, with_bones=not args.no_bones, with_landmarks=args.landmarks)
+    model = getattr(args, "shape_model", None)
+    if model:
+        from .shape import add_shape_model
+
+        add_shape_model(bpy.context, arm, None if model == "builtin" else model)
     out = Path(args.out)
     with io.atomic_path(out) as tmp:
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
@@ -38,4 +43,6 @@ def add_commands(sub):
     b.add_argument("--side", choices=("right", "left"), default="right")
     b.add_argument("--no-bones", action="store_true", help="leave out the bone meshes")
     b.add_argument("--landmarks", action="store_true", help="add the 22 landmarks as empties")
+    b.add_argument("--shape-model", default=None, metavar="MODEL",
+                   help="add shape-key sliders from a model.npz (or 'builtin' for the built-in model)")
     b.set_defaults(func=cmd_blend)

@@ -117,3 +117,133 @@ def unregister():
     bpy.types.VIEW3D_MT_add.remove(menu_add)
     for c in reversed(_classes):
         bpy.utils.unregister_class(c)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Shape model
+# ---------------------------------------------------------------------------------------------------------
+def shaped_hand(context):
+    """The active Anatomic Hand armature if a shape model is loaded on it."""
+    from .shape import SHAPE_PROP
+
+    arm = hand_armature(context)
+    return arm if arm is not None and SHAPE_PROP in arm else None
+
+
+class ANATOMIC_HAND_OT_add_shape_model(bpy.types.Operator):
+    """Load a PCA shape model (model.npz from anatomic-hand model) onto the hand as shape-key sliders whose
+    skeleton follows the shape; without a file, the built-in model of the synthetic population"""
+
+    bl_idname = "anatomic_hand.add_shape_model"
+    bl_label = "Add Shape Model"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: bpy.props.StringProperty(name="Model", subtype="FILE_PATH", default="",
+                                       description="model.npz; empty for the built-in model")
+    filter_glob: bpy.props.StringProperty(default="*.npz", options={"HIDDEN"})
+    builtin: bpy.props.BoolProperty(name="Built-in Model", default=False,
+                                    description="Use the built-in model instead of a file", options={"SKIP_SAVE"})
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def invoke(self, context, event):
+        if self.builtin:
+            return self.execute(context)
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from .shape import add_shape_model
+
+        arm = hand_armature(context)
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        try:
+            add_shape_model(context, arm, None if self.builtin or not self.filepath else self.filepath)
+        except (AnatomicHandError, OSError) as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_reset_shape(bpy.types.Operator):
+    """Set every shape slider to 0 (the model's mean hand)"""
+
+    bl_idname = "anatomic_hand.reset_shape"
+    bl_label = "Reset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return shaped_hand(context) is not None
+
+    def execute(self, context):
+        from .shape import set_shape_values, sync_rig
+
+        arm = shaped_hand(context)
+        set_shape_values(arm, [])
+        sync_rig(context, arm)
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_random_shape(bpy.types.Operator):
+    """Set the shape sliders to a random plausible hand (independent normals, within +-3 SD)"""
+
+    bl_idname = "anatomic_hand.random_shape"
+    bl_label = "Random Hand"
+    bl_options = {"REGISTER", "UNDO"}
+
+    seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+    modes: bpy.props.IntProperty(name="Modes", default=10, min=1, description="Vary only the first modes")
+
+    @classmethod
+    def poll(cls, context):
+        return shaped_hand(context) is not None
+
+    def execute(self, context):
+        from ..backend import shape_model
+        from .shape import SHAPE_PROP, set_shape_values, sync_rig
+
+        arm = shaped_hand(context)
+        K = len(arm[SHAPE_PROP]["key_names"])
+        z = shape_model.truncated_normal(1, min(self.modes, K), self.seed)[0]
+        set_shape_values(arm, z.tolist())
+        sync_rig(context, arm)
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_fit_shape(bpy.types.Operator):
+    """Set the shape sliders to the selected registered mesh (registered.ply or normalised.ply of a fit,
+    in the reference's topology): its projection onto the model, in any placement"""
+
+    bl_idname = "anatomic_hand.fit_shape"
+    bl_label = "Fit to Selected Registered Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return shaped_hand(context) is not None and any(o.type == "MESH" for o in context.selected_objects)
+
+    def execute(self, context):
+        from .shape import fit_shape_to_mesh
+
+        arm = shaped_hand(context)
+        targets = [o for o in context.selected_objects if o.type == "MESH" and o.parent is not arm]
+        if not targets:
+            self.report({"ERROR"}, "Select a registered mesh (not the hand's own skin) together with the hand")
+            return {"CANCELLED"}
+        try:
+            p = fit_shape_to_mesh(context, arm, targets[0])
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Fitted {targets[0].name}: residual {p.residual_mm * 1000:.2f} mm")
+        return {"FINISHED"}
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_add_shape_model, ANATOMIC_HAND_OT_reset_shape, ANATOMIC_HAND_OT_random_shape,
+                       ANATOMIC_HAND_OT_fit_shape)

@@ -1,7 +1,7 @@
 """Sidebar panel (3D View > Sidebar > Anatomic Hand)."""
 import bpy
 
-from .operators import POSE_ITEMS, hand_armature
+from .operators import POSE_ITEMS, hand_armature, shaped_hand
 from .properties import DIGIT_PROPS
 
 
@@ -34,9 +34,49 @@ class ANATOMIC_HAND_PT_main(bpy.types.Panel):
             grid.operator("anatomic_hand.apply_pose", text=label).pose = ident
 
 
+class ANATOMIC_HAND_PT_shape(bpy.types.Panel):
+    """Shape-model sliders: one shape key per mode, in standard deviations."""
+
+    bl_label = "Shape Model"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Anatomic Hand"
+    bl_parent_id = "ANATOMIC_HAND_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def draw(self, context):
+        from .shape import SHAPE_PROP, hand_parts
+
+        layout = self.layout
+        row = layout.row(align=True)
+        row.operator("anatomic_hand.add_shape_model", text="Load Model...").builtin = False
+        row.operator("anatomic_hand.add_shape_model", text="Built-in Model").builtin = True
+        arm = shaped_hand(context)
+        if arm is None:
+            layout.label(text="No shape model on this hand yet")
+            return
+        skin, _, _ = hand_parts(arm)
+        key = skin.data.shape_keys
+        layout.label(text=f"{len(arm[SHAPE_PROP]['key_names'])} modes, from {arm[SHAPE_PROP]['source']}")
+        layout.template_list("MESH_UL_shape_keys", "anatomic_hand_shape", key, "key_blocks", skin,
+                             "active_shape_key_index", rows=8)
+        row = layout.row(align=True)
+        row.operator("anatomic_hand.reset_shape")
+        row.operator("anatomic_hand.random_shape")
+        layout.operator("anatomic_hand.fit_shape")
+
+
+_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape)
+
+
 def register():
-    bpy.utils.register_class(ANATOMIC_HAND_PT_main)
+    for c in _classes:
+        bpy.utils.register_class(c)
 
 
 def unregister():
-    bpy.utils.unregister_class(ANATOMIC_HAND_PT_main)
+    for c in reversed(_classes):
+        bpy.utils.unregister_class(c)

@@ -118,6 +118,7 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
         (tmp / "report.json").write_text(json.dumps(res.report, indent=1))
         with open(tmp / "observed.npz", "wb") as fh:
             np.savez_compressed(fh, observed=res.observed)
+        io.write_rest_skeleton(tmp / "normalised_skeleton.npz", res.rest_shape, skel.names)
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
@@ -251,6 +252,92 @@ def cmd_evaluate(args):
           + f" (written to {args.fit_dir}/evaluation.json)")
 
 
+def fit_dirs(paths) -> list[Path]:
+    """Fit folders among ``paths``: each path is a fit folder (it has ``normalised.ply``) or holds fit folders
+    (the output of ``fit-batch``)."""
+    out = []
+    for p in map(Path, paths):
+        if (p / "normalised.ply").is_file():
+            out.append(p)
+        elif p.is_dir():
+            found = sorted(d for d in p.iterdir() if (d / "normalised.ply").is_file())
+            if not found:
+                raise AnatomicHandError(f"{p} holds no fits (folders with normalised.ply from anatomic-hand fit)")
+            out.extend(found)
+        else:
+            raise AnatomicHandError(f"{p} is not a fit folder")
+    return out
+
+
+def cmd_model(args):
+    from . import io, shape_model
+    from .anatomy.reference import reference
+
+    t0 = time.perf_counter()
+    if args.fit_dirs:
+        shapes, sources = [], []
+        ref = reference(args.side)
+        for d in fit_dirs(args.fit_dirs):
+            shape, names = io.read_fit_shape(d)
+            if tuple(names) != ref.skeleton.names:
+                raise AnatomicHandError(f"{d} is a fit of a {names[0].rsplit('.', 1)[-1]} hand; pass --side to match")
+            shapes.append(shape)
+            sources.append(str(d))
+        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
+                                  variance=args.variance, sources=sources, seed=args.seed)
+    else:
+        from . import synth
+
+        ref = reference(args.side)
+        shapes = synth.population(ref, args.synthetic, args.seed)
+        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
+                                  variance=args.variance, seed=args.seed,
+                                  sources=[f"synthetic subject {k} (seed {args.seed})" for k in range(len(shapes))])
+    io.write_model(args.out, model)
+    comp = model.compactness()
+    print(f"shape model of {len(model.scores)} hands written to {args.out} in {time.perf_counter() - t0:.1f} s: "
+          f"{model.n_modes} modes, the first explains {100 * comp[0]:.1f}%, "
+          f"the first four {100 * comp[min(3, len(comp) - 1)]:.1f}%")
+
+
+def cmd_model_report(args):
+    from . import io, model_report
+
+    model = io.read_model(args.model)
+    rep = model_report.write_report(model, args.out)
+    q = rep["quality"]
+    gen = q.get("generalisation_mm", [])
+    five = f", generalisation with 5 modes {gen[min(5, len(gen) - 1)]:.2f} mm" if gen else ""
+    print(f"model report written to {args.out} (report.json, curves.svg, modes.png, modes.svg); "
+          f"{rep['n_modes']} modes{five}")
+
+
+def cmd_model_sample(args):
+    from . import io, shape_model
+
+    model = io.read_model(args.model)
+    z = shape_model.sample(model, args.count, args.seed, n_modes=args.modes)
+    out = Path(args.out)
+    for k, zk in enumerate(z):
+        io.write_ply(out / f"hand_{k:03d}.ply", model.instance(zk), model.faces)
+    hands = {f"hand_{k:03d}": np.round(zk, 6).tolist() for k, zk in enumerate(z)}
+    io.write_json(out / "coefficients.json", {"units": "standard deviations", "hands": hands})
+    print(f"{len(z)} random hands written to {out} (hand_NNN.ply, coefficients.json)")
+
+
+def cmd_model_project(args):
+    from . import io, shape_model
+
+    model = io.read_model(args.model)
+    v, _ = io.read_mesh(args.mesh, args.units)
+    p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)
+    io.write_json(args.out, {"units": "standard deviations", "coefficients": np.round(p.z, 6).tolist(),
+                             "residual_mm": p.residual_mm, "rotation": p.rotation.tolist(),
+                             "translation": p.translation.tolist()})
+    print(f"{args.mesh}: {model.n_modes} coefficients written to {args.out}; first three "
+          f"{', '.join(f'{x:+.2f}' for x in p.z[:3])} SD, residual {p.residual_mm:.2f} mm")
+
+
 def cmd_demo(args):
     """The built-in demo: both reference hands, a synthetic scan fitted and evaluated, and heat weights for
     the shared MakeHuman hand when ../shared is there (the root CLI adds the rigged .blend)."""
@@ -275,6 +362,15 @@ def cmd_demo(args):
     io.write_json(out / "fit_000" / "evaluation.json", ev)
     print(f"demo: a synthetic scan ({len(scan.vertices)} vertices) in {scans}, fitted into {out}/fit_000: "
           f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joints {ev['joint_error_mm']['mean']:.2f} mm")
+    from . import model_report, shape_model
+
+    t0 = time.perf_counter()
+    model = shape_model.builtin("right")
+    io.write_model(out / "model.npz", model)
+    model_report.write_report(model, out / "model_report")
+    print(f"demo: the built-in shape model ({len(model.scores)} synthetic hands, first mode "
+          f"{100 * model.compactness()[0]:.1f}%) in {out}/model.npz, its report in {out}/model_report "
+          f"({time.perf_counter() - t0:.1f} s)")
     shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"
     if shared.is_dir():
         v, f = io.read_mesh(shared / "right_hand_mm.ply")
@@ -336,6 +432,40 @@ def build_parser():
     e.add_argument("fit_dir")
     e.add_argument("truth")
     e.set_defaults(func=cmd_evaluate)
+
+    m = sub.add_parser("model", help="PCA shape model of pose-normalised fits (or of the synthetic population)")
+    m.add_argument("fit_dirs", nargs="*", help="fit folders, or folders of fits (fit-batch output); none: the "
+                                               "synthetic population")
+    m.add_argument("--out", required=True, help="model.npz to write")
+    keep = m.add_mutually_exclusive_group()
+    keep.add_argument("--modes", type=int, default=None, help="keep this many modes")
+    keep.add_argument("--variance", type=float, default=None, help="keep the modes explaining this fraction")
+    m.add_argument("--synthetic", type=int, default=50, help="population size when no fit folder is given")
+    m.add_argument("--seed", type=int, default=2026)
+    m.add_argument("--side", choices=("right", "left"), default="right")
+    m.set_defaults(func=cmd_model)
+
+    mr = sub.add_parser("model-report", help="figures and pictures of a shape model")
+    mr.add_argument("model")
+    mr.add_argument("--out", required=True, help="folder for report.json, curves.svg, modes.png, modes.svg")
+    mr.set_defaults(func=cmd_model_report)
+
+    ms = sub.add_parser("model-sample", help="random plausible hands from a shape model")
+    ms.add_argument("model")
+    ms.add_argument("--count", type=int, default=10)
+    ms.add_argument("--out", required=True)
+    ms.add_argument("--seed", type=int, default=0)
+    ms.add_argument("--modes", type=int, default=None, help="use only the first modes")
+    ms.set_defaults(func=cmd_model_sample)
+
+    mp = sub.add_parser("model-project", help="coefficients of a registered mesh in a shape model")
+    mp.add_argument("model")
+    mp.add_argument("mesh", help="a mesh in the reference topology (registered.ply or normalised.ply)")
+    mp.add_argument("--out", required=True, help="coefficients JSON to write")
+    mp.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
+    mp.add_argument("--modes", type=int, default=None)
+    mp.add_argument("--no-align", action="store_true", help="the mesh is already in the model's frame")
+    mp.set_defaults(func=cmd_model_project)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

@@ -44,6 +44,9 @@ def atomic_path(path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes private files; the result gets the usual mode
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -161,3 +164,67 @@ def read_landmarks(path, units="mm") -> dict:
 def landmark_file(points: dict, units="mm") -> dict:
     """The landmark-file schema of ANATOMY.md."""
     return {"units": units, "landmarks": {k: np.round(np.asarray(v, float), 6).tolist() for k, v in points.items()}}
+
+
+def write_npz(path, **arrays):
+    """A compressed ``.npz`` written atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def _read_npz(path, what, required):
+    path = Path(path)
+    if not path.is_file():
+        raise AnatomicHandError(f"{what} {path} does not exist")
+    try:
+        z = np.load(path, allow_pickle=False)
+        data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as e:
+        raise AnatomicHandError(f"{what} {path} is not a readable .npz file: {e}") from None
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise AnatomicHandError(f"{what} {path} lacks {', '.join(missing)}: is it the right kind of file?")
+    return data
+
+
+def write_rest_skeleton(path, shape, bone_names):
+    """``normalised_skeleton.npz`` of a fit: the pose-normalised skeleton (heads, tails, affine per bone)."""
+    write_npz(path, bones=np.array(list(bone_names)), heads=shape.heads, tails=shape.tails, affine=shape.affine,
+              units=np.array("mm"))
+
+
+def read_fit_shape(fit_dir):
+    """The pose-normalised shape of a fit folder as ``(RestShape, bone names)``."""
+    from .skinning import RestShape
+
+    fit_dir = Path(fit_dir)
+    v, _ = read_mesh(fit_dir / "normalised.ply")
+    z = _read_npz(fit_dir / "normalised_skeleton.npz", "fit skeleton", ("bones", "heads", "tails", "affine"))
+    shape = RestShape(vertices=v, heads=z["heads"].astype(float), tails=z["tails"].astype(float),
+                      affine=z["affine"].astype(float))
+    return shape, [str(b) for b in z["bones"]]
+
+
+MODEL_ARRAYS = ("mean", "modes", "variances", "faces", "skeleton_mean", "skeleton_modes", "scores")
+
+
+def write_model(path, model):
+    """``model.npz``: the arrays of a :class:`~.shape_model.ShapeModel` plus its metadata as JSON."""
+    meta = {"format": "anatomic-hand shape model", "version": 1, "units": "mm", "side": model.side,
+            "bone_names": list(model.bone_names), "total_variance": model.total_variance,
+            "sources": list(model.sources), "quality": model.quality}
+    write_npz(path, meta=np.array(json.dumps(meta)),
+              **{k: getattr(model, k) for k in MODEL_ARRAYS})
+
+
+def read_model(path):
+    from .shape_model import ShapeModel
+
+    z = _read_npz(path, "shape model", MODEL_ARRAYS + ("meta",))
+    meta = json.loads(str(z["meta"]))
+    if meta.get("format") != "anatomic-hand shape model":
+        raise AnatomicHandError(f"{path} is not an anatomic-hand shape model (make one with anatomic-hand model)")
+    return ShapeModel(side=meta["side"], bone_names=tuple(meta["bone_names"]),
+                      total_variance=float(meta["total_variance"]), sources=tuple(meta["sources"]),
+                      quality=meta["quality"], **{k: z[k] for k in MODEL_ARRAYS})

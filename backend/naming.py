@@ -84,3 +84,8 @@ def collection_of(base: str) -> str:
     if d is None or (base == metacarpal(3)):
         return "Wrist"
     return DIGIT_NAMES[d].capitalize()
+
+
+def shape_key(k: int) -> str:
+    """Name of the shape key of shape-model mode k (0-based): ``"Shape 01"``."""
+    return f"Shape {k + 1:02d}"

@@ -149,9 +149,9 @@ def _tail_inverse(matrix, head, tail):
     return tuple(map(tuple, np.linalg.inv(M)))
 
 
-def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
-    """The whole plan for "Add > Anatomic Hand"."""
-    skel = ref.skeleton
+def bone_plans(skel: Skeleton, side: str) -> tuple[list, list]:
+    """Bone plans of a skeleton, parents first, with the forearm twist chain; returns ``(plans, twist chain
+    names from the radius to the ulna)``."""
     names = skel.names
     bones = []
     for b in range(skel.n_bones):
@@ -172,7 +172,7 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
     step = (tail - head) / TWIST_SEGMENTS
     twist_names = [names[r]]
     for k in range(1, TWIST_SEGMENTS):
-        name = naming.full_name(f"forearm_twist{k}", ref.side)
+        name = naming.full_name(f"forearm_twist{k}", side)
         M = np.array(ulna_plan.matrix)
         M[:3, 3] = to_blender(head + k * step)
         bones.append(BonePlan(
@@ -183,7 +183,14 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
             tail_inverse=_tail_inverse(M, None, to_blender(head + (k + 0.5) * step))))
         twist_names.append(name)
     twist_names.append(names[u])
+    return bones, twist_names
 
+
+def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
+    """The whole plan for "Add > Anatomic Hand"."""
+    skel = ref.skeleton
+    names = skel.names
+    bones, twist_names = bone_plans(skel, ref.side)
     groups = _vertex_groups(ref, twist_names)
     bone_meshes = {}
     if with_bones:
@@ -225,3 +232,98 @@ def _vertex_groups(ref: Reference, twist_names) -> dict:
         if sel.any():
             groups[name] = [idx[sel], w[sel]]
     return {k: (np.asarray(v[0]), np.asarray(v[1])) for k, v in groups.items()}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Shape model in Blender: shape keys, and the skeleton of every shape (issue "PCA shape-key sliders")
+# ---------------------------------------------------------------------------------------------------------
+SLIDER_RANGE = (-3.0, 3.0)     # standard deviations
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeKeyPlan:
+    """Shape keys of a shape model on the rigged hand, all in Blender metres in the hand's frame.
+
+    ``basis (n, 3)`` the skin at the model's mean; ``deltas (K, n, 3)`` one standard deviation of each mode;
+    the same for each bone mesh (``bone_mesh_basis``/``bone_mesh_deltas``, by bone name) and the landmark
+    vertices. ``skeleton_mean (B, 18)`` and ``skeleton_modes (K, B, 18)`` (mm, per standard deviation; see
+    :mod:`.shape_model`) give every shape its own skeleton through :func:`shaped_bone_plans`.
+    """
+
+    side: str
+    key_names: tuple
+    slider_range: tuple
+    basis: np.ndarray
+    deltas: np.ndarray
+    bone_mesh_basis: dict
+    bone_mesh_deltas: dict
+    skeleton_mean: np.ndarray
+    skeleton_modes: np.ndarray
+    landmark_basis: dict
+    landmark_deltas: dict
+
+
+def shape_key_plan(model, ref: Reference) -> ShapeKeyPlan:
+    """Plan for "Add Shape Model": the model moved into the reference's frame (its mean skeleton's wrist on
+    the reference's wrist) and expressed per standard deviation."""
+    from .errors import AnatomicHandError
+
+    if model.side != ref.side:
+        raise AnatomicHandError(f"the shape model is of a {model.side} hand and the rig of a {ref.side} one")
+    if model.mean.shape != ref.skin_vertices.shape or tuple(model.bone_names) != ref.skeleton.names:
+        raise AnatomicHandError("the shape model was built on another reference (vertex count or bones differ); "
+                                "rebuild it from fits of this version's reference")
+    skel = ref.skeleton
+    root = skel.bone("wrist")
+    offset = skel.heads[root] - model.skeleton_mean[root, 0:3]
+    y_mean = model.skeleton_mean.copy()
+    y_mean[:, 0:3] += offset
+    y_mean[:, 3:6] += offset
+    y_mean[:, [9, 13, 17]] += offset                 # translation column of each bone's 3x4 affine map
+    y_modes = model.skeleton_modes * model.sd[:, None, None]
+    deltas_mm = model.modes * model.sd[:, None, None]
+    bone_basis, bone_deltas = {}, {}
+    for base, (v, _) in ref.bones.items():
+        b = skel.bone(base)
+        A = y_mean[b, 6:18].reshape(3, 4)
+        dA = y_modes[:, b, 6:18].reshape(-1, 3, 4)
+        name = naming.full_name(base, ref.side)
+        bone_basis[name] = to_blender(v @ A[:, :3].T + A[:, 3])
+        bone_deltas[name] = to_blender(np.einsum("kij,nj->kni", dA[:, :, :3], v) + dA[:, None, :, 3])
+    lm_ids = {k: int(i) for k, i in ref.landmark_vertices.items()}
+    basis = to_blender(model.mean + offset)
+    deltas = to_blender(deltas_mm)
+    return ShapeKeyPlan(
+        side=ref.side, key_names=tuple(naming.shape_key(k) for k in range(model.n_modes)), slider_range=SLIDER_RANGE,
+        basis=basis, deltas=deltas, bone_mesh_basis=bone_basis, bone_mesh_deltas=bone_deltas,
+        skeleton_mean=y_mean, skeleton_modes=y_modes,
+        landmark_basis={k: basis[i] for k, i in lm_ids.items()},
+        landmark_deltas={k: deltas[:, i] for k, i in lm_ids.items()})
+
+
+def shaped_skeleton(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> Skeleton:
+    """The skeleton of the shape with coefficients ``z`` (standard deviations): joint centres and tails from
+    the model, bone frames of the reference (scaling moves joints along fixed bone directions, so a linear
+    combination of shapes keeps every bone's direction)."""
+    from dataclasses import replace
+
+    z = np.asarray(z, float).ravel()
+    modes = np.asarray(skeleton_modes, float).reshape(-1, skel.n_bones, 18)
+    y = np.asarray(skeleton_mean, float).reshape(skel.n_bones, 18) + np.tensordot(z, modes[:len(z)], axes=1)
+    return replace(skel, heads=y[:, 0:3].copy(), tails=y[:, 3:6].copy(), index={})
+
+
+def shaped_bone_plans(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> list:
+    """Bone plans (heads, tails, rest matrices, twist chain) for the shape with coefficients ``z``."""
+    return bone_plans(shaped_skeleton(skel, skeleton_mean, skeleton_modes, z), skel.side)[0]
+
+
+def shaped_points(basis, deltas, z) -> np.ndarray:
+    """``basis + sum_k z_k deltas_k`` for points carried by shape keys (the landmarks)."""
+    z = np.asarray(z, float).ravel()
+    return np.asarray(basis, float) + np.tensordot(z, np.asarray(deltas, float)[:len(z)], axes=1)
+
+
+def key_positions(basis, deltas) -> np.ndarray:
+    """Absolute positions ``(K, n, 3) float32`` of each shape key (Blender stores keys as positions)."""
+    return (np.asarray(basis, float)[None] + np.asarray(deltas, float)).astype(np.float32)

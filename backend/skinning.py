@@ -163,3 +163,37 @@ def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):
         x_twist = _twisted(state, binding, v_rest)
         v[idx] += binding.forearm_w[:, None] * x_twist
     return v, rows, bones, w, x, x_twist
+
+
+@dataclass(frozen=True, eq=False)
+class RestShape:
+    """A subject's shape in the rest pose (paper 1 sec. 2.4), centred at the skin's centre of gravity.
+
+    ``vertices (n, 3)`` the skin in reference topology; ``heads``/``tails (B, 3)`` its skeleton; ``affine
+    (B, 3, 4)`` the map ``[F_b | t_b]`` of each bone from the reference's rest to this shape's rest (it carries
+    the bone meshes along). Millimetres.
+    """
+
+    vertices: np.ndarray
+    heads: np.ndarray
+    tails: np.ndarray
+    affine: np.ndarray
+
+    def skeleton_vector(self) -> np.ndarray:
+        """``(B, 18)``: head, tail and the 12 affine entries of each bone (the layout of the shape model)."""
+        return np.concatenate([self.heads, self.tails, self.affine.reshape(len(self.heads), 12)], axis=1)
+
+
+def rest_shape(skel: Skeleton, binding: SkinBinding, unposed_vertices, scales, global_scale) -> RestShape:
+    """Pose normalisation's last step: skin vertices unposed to the reference rest (``unposed_vertices``,
+    e.g. from :func:`unpose_vertices`) are given the subject's proportions (bone ``scales (B, 2)`` and the
+    global scale) in the rest pose, and everything is centred at the skin's centre of gravity."""
+    from .kinematics import Pose, forward, tails
+
+    state = forward(skel, Pose(angles=np.zeros(skel.n_dofs), scales=scales, global_scale=global_scale))
+    v = pose_vertices(state, binding, unposed_vertices)
+    centre = v.mean(axis=0)
+    affine = state.affine()
+    affine[:, :, 3] -= centre
+    return RestShape(vertices=v - centre, heads=state.heads - centre, tails=tails(skel, state) - centre,
+                     affine=affine)

@@ -136,6 +136,70 @@ def make_subject(ref: Reference, rng, pose="random", sex=None) -> Subject:
                    faces=ref.skin_faces, landmarks=lms, joints=joints)
 
 
+def repose(ref: Reference, subject: Subject, angles, root_rotation=None) -> Subject:
+    """The same person in another pose (joint angles ``(D,)``; the placement is kept unless given)."""
+    p = subject.pose.with_(angles=np.asarray(angles, float),
+                           **({} if root_rotation is None else {"root_rotation": np.asarray(root_rotation, float)}))
+    state = kinematics.forward(ref.skeleton, p)
+    posed = skinning.pose_vertices(state, ref.binding, subject.rest_vertices)
+    names, fid, bary = landmark_barycentrics(ref)
+    return Subject(sex=subject.sex, pose=p, group_scales=subject.group_scales, rest_vertices=subject.rest_vertices,
+                   posed_vertices=posed, faces=subject.faces,
+                   landmarks=dict(zip(names, points_on(posed, ref.skin_faces, fid, bary))),
+                   joints={k: state.heads[b] for k, b in reference_joint_names(ref).items()})
+
+
+# Generating factors of a controlled population (:func:`population` with ``factors``): each moves a set of
+# scaling groups together by a relative standard deviation (modelling choices, of the size of VARIATION).
+GENERATING_FACTORS = {
+    "size": ("global", 0.05),
+    "breadth": ("perp", 0.05),
+    "finger_length": ("digit_par", 0.04),
+    "forearm_length": ("forearm:par", 0.05),
+}
+
+
+def _factor_scales(ref: Reference, factors, rng) -> tuple[dict, float]:
+    g = 1.0
+    v: dict[str, float] = {}
+    for name in factors:
+        try:
+            what, sd = GENERATING_FACTORS[name]
+        except KeyError:
+            raise ValueError(f"unknown generating factor {name!r}; known: {', '.join(GENERATING_FACTORS)}") from None
+        x = float(np.clip(rng.normal(1.0, sd), 0.8, 1.2))
+        if what == "global":
+            g = x
+        elif what == "perp":
+            v["palm:perp"] = x
+            v.update({f"digit{d}:perp": x for d in naming.DIGITS})
+        elif what == "digit_par":
+            v.update({f"digit{d}:par": x for d in naming.DIGITS})
+        else:
+            v[what] = x
+    return v, g
+
+
+def population(ref: Reference, count: int, rng, factors=None) -> list:
+    """Pose-normalised shapes (:class:`~.skinning.RestShape`) of ``count`` synthetic people: what a perfect
+    fit of their scans gives, so the built-in shape model needs no fitting. With ``factors`` (names of
+    :data:`GENERATING_FACTORS`) only those vary and there is no individual surface variation: a population
+    with a known number of generating factors."""
+    rng = np.random.default_rng(rng)
+    skel = ref.skeleton
+    binding = ref.binding
+    out = []
+    for _ in range(int(count)):
+        if factors is None:
+            groups, g = sample_scales(ref, "male" if rng.random() < 0.5 else "female", rng)
+            rest = ref.skin_vertices + surface_variation(ref, rng)
+        else:
+            groups, g = _factor_scales(ref, factors, rng)
+            rest = ref.skin_vertices
+        out.append(skinning.rest_shape(skel, binding, rest, kinematics.bone_scales(skel, groups), g))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Scan:
     vertices: np.ndarray

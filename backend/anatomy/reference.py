@@ -211,7 +211,7 @@ _SOURCES = ("anatomy/layout.py", "anatomy/tables.py", "anatomy/skeleton.py", "an
             "anatomy/bones.py", "anatomy/reference.py", "geometry.py", "weights.py")
 
 
-def _cache_key() -> str:
+def cache_key() -> str:
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for rel in _SOURCES:
@@ -264,7 +264,7 @@ def reference(side: str = "right") -> Reference:
     """The reference hand, memoised; set ``ANATOMIC_HAND_CACHE=off`` to skip the disk cache."""
     naming.check_side(side)
     use_disk = os.environ.get("ANATOMIC_HAND_CACHE", "") != "off"
-    path = cache_dir() / f"reference-{_cache_key()}.npz"
+    path = cache_dir() / f"reference-{cache_key()}.npz"
     right = None
     if use_disk and path.exists():
         try:

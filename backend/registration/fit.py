@@ -24,6 +24,7 @@ class FitResult:
     articulated: np.ndarray       # (n, 3) reference topology, scan frame, after the LM stage
     registered: np.ndarray        # after the elastic stage
     normalised: np.ndarray        # pose-normalised, centred at its centre of gravity
+    rest_shape: skinning.RestShape  # the same with the subject's skeleton (what the shape model learns)
     observed: np.ndarray          # (n,) bool: registered vertices the scan saw (matched in the elastic stage)
     joints: dict
     landmarks: dict
@@ -130,15 +131,13 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
         observed = erep.pop("observed")
         report["stages"]["elastic"] = erep
     # pose normalisation (sec. 2.4): undo articulation and placement, keep the subject's proportions
-    rest_scaled = kinematics.forward(skel, kinematics.Pose(angles=np.zeros(skel.n_dofs), scales=pose.scales,
-                                                           global_scale=pose.global_scale))
     unposed = skinning.unpose_vertices(st, binding, registered)
-    normalised = skinning.pose_vertices(rest_scaled, binding, unposed)
-    normalised = normalised - normalised.mean(axis=0)
+    shape = skinning.rest_shape(skel, binding, unposed, pose.scales, pose.global_scale)
     names, fid, bary = landmark_barycentrics(ref)
     lms = dict(zip(names, points_on(registered, ref.skin_faces, fid, bary)))
     joints = {k: st.heads[b] for k, b in reference_joint_names(ref).items()}
     report["distances"] = _distances(ref, registered, index)
     report["seconds"] = round(time.perf_counter() - t_start, 3)
     return FitResult(pose=pose, groups=state.groups, articulated=articulated, registered=registered,
-                     normalised=normalised, observed=observed, joints=joints, landmarks=lms, report=report)
+                     normalised=shape.vertices, rest_shape=shape, observed=observed, joints=joints, landmarks=lms,
+                     report=report)

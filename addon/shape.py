@@ -1,0 +1,249 @@
+"""Shape-model sliders on the rigged hand: one shape key per mode (one standard deviation, slider -3 ... +3)
+on the skin and, driven by it, on every bone mesh; the armature's rest skeleton follows the slider values.
+
+How the rig follows the shape: the model gives each shape its own joint centres (backend ``rig.shaped_bone_plans``).
+:func:`sync_rig` rewrites the armature's rest bones for the current slider values (Edit mode, then back) and
+re-seats the bone meshes and landmarks. In the interface a depsgraph handler notices a slider change and
+runs it from a timer; headless scripts (no event loop, so no timers) call :func:`sync_rig` themselves, as
+``anatomic-hand`` commands do. Pose channels are relative to the rest, so a posed hand keeps its pose.
+
+Everything stored in the .blend (custom property ``anatomic_hand_shape`` on the armature), so the sliders and
+the rig keep working after the file is reopened, without the model file.
+"""
+from __future__ import annotations
+
+import bpy
+from bpy.app.handlers import persistent
+from mathutils import Matrix
+
+from ..backend import naming
+from ..backend.errors import AnatomicHandError
+from .build import PROP_OWNER
+
+SHAPE_PROP = "anatomic_hand_shape"
+
+
+def hand_parts(arm):
+    """``(skin, bone meshes {bone name: object}, landmarks {name: empty})`` of an Anatomic Hand armature."""
+    skin, bones, landmarks = None, {}, {}
+    side = arm[PROP_OWNER]
+    for ob in arm.children_recursive:
+        if ob.type == "MESH" and any(m.type == "ARMATURE" and m.object == arm for m in ob.modifiers):
+            skin = ob
+        elif ob.parent_type == "BONE" and ob.type == "MESH":
+            bones[ob.parent_bone] = ob
+        elif ob.parent_type == "BONE" and ob.type == "EMPTY":
+            base, _ = naming.split_name(ob.name)
+            if base.startswith("lm_"):
+                landmarks[naming.full_name(base[3:], side)] = ob
+    if skin is None:
+        raise AnatomicHandError(f"{arm.name} has no skin mesh with an Armature modifier")
+    return skin, bones, landmarks
+
+
+def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None):
+    """Replace the object's shape keys by Basis + one key per mode; with ``driver_key`` the mode keys are
+    driven by the keys of the same name there (a bone mesh following the skin)."""
+    from ..backend import rig
+
+    me = ob.data
+    positions = rig.key_positions(basis, deltas)
+    if me.shape_keys is not None:
+        ob.shape_key_clear()
+    me.vertices.foreach_set("co", basis.astype("float32").ravel())
+    me.update()
+    ob.shape_key_add(name="Basis", from_mix=False)
+    for k, name in enumerate(names):
+        kb = ob.shape_key_add(name=name, from_mix=False)
+        kb.data.foreach_set("co", positions[k].ravel())
+        kb.slider_min, kb.slider_max = slider_range
+        kb.value = 0.0
+        if driver_key is not None:
+            fc = kb.driver_add("value")
+            fc.driver.type = "AVERAGE"
+            var = fc.driver.variables.new()
+            var.type = "SINGLE_PROP"
+            var.targets[0].id_type = "KEY"
+            var.targets[0].id = driver_key
+            var.targets[0].data_path = f'key_blocks["{name}"].value'
+
+
+def add_shape_model(context, arm, model_path=None):
+    """Load a shape model (a ``model.npz``, or the built-in one) onto a rigged hand. Object mode."""
+    from ..backend import io, rig, shape_model
+    from ..backend.anatomy.reference import reference
+
+    side = arm[PROP_OWNER]
+    model = io.read_model(model_path) if model_path else shape_model.builtin(side)
+    plan = rig.shape_key_plan(model, reference(side))
+    skin, bone_obs, lm_obs = hand_parts(arm)
+    _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range)
+    key = skin.data.shape_keys
+    for name, ob in bone_obs.items():
+        if name in plan.bone_mesh_basis:
+            _set_keys(ob, plan.key_names, plan.bone_mesh_basis[name], plan.bone_mesh_deltas[name],
+                      plan.slider_range, driver_key=key)
+    lm_names = [n for n in plan.landmark_basis if n in lm_obs]
+    arm[SHAPE_PROP] = {
+        "source": str(model_path or "built-in synthetic population"),
+        "key_names": list(plan.key_names),
+        "skeleton_mean": plan.skeleton_mean.ravel().tolist(),
+        "skeleton_modes": plan.skeleton_modes.ravel().tolist(),
+        "landmark_names": lm_names,
+        "landmark_basis": [float(x) for n in lm_names for x in plan.landmark_basis[n]],
+        "landmark_deltas": [float(x) for n in lm_names for x in plan.landmark_deltas[n].ravel()],
+        "applied": [],
+    }
+    sync_rig(context, arm, force=True)
+    return skin
+
+
+def shape_values(arm):
+    """Current slider values (standard deviations), in mode order."""
+    skin, _, _ = hand_parts(arm)
+    blocks = skin.data.shape_keys.key_blocks
+    return [float(blocks[n].value) if n in blocks else 0.0 for n in arm[SHAPE_PROP]["key_names"]]
+
+
+def set_shape_values(arm, values):
+    skin, _, _ = hand_parts(arm)
+    blocks = skin.data.shape_keys.key_blocks
+    names = arm[SHAPE_PROP]["key_names"]
+    for k, name in enumerate(names):
+        blocks[name].value = float(values[k]) if k < len(values) else 0.0
+
+
+def _arrays(data, name, shape):
+    import numpy as np
+
+    return np.asarray(data[name], float).reshape(shape)
+
+
+def sync_rig(context, arm, force=False) -> bool:
+    """Give the armature the rest skeleton of the current slider values; True when it changed anything.
+
+    Switches the armature into Edit mode and back (restoring the active object and its mode); may not be
+    called while the armature is being edited.
+    """
+    from ..backend import rig
+    from ..backend.anatomy.reference import reference
+
+    data = arm.get(SHAPE_PROP)
+    if data is None:
+        return False
+    z = shape_values(arm)
+    if not force and list(data["applied"]) == z:
+        return False
+    if arm.mode == "EDIT":
+        return False
+    skel = reference(arm[PROP_OWNER]).skeleton
+    K = len(data["key_names"])
+    plans = rig.shaped_bone_plans(skel, _arrays(data, "skeleton_mean", (-1, 18)),
+                                  _arrays(data, "skeleton_modes", (K, -1, 18)), z)
+    by_name = {bp.name: bp for bp in plans}
+    view_layer = context.view_layer
+    previous, previous_mode = view_layer.objects.active, arm.mode
+    if previous is not None and previous is not arm and previous.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        for eb in arm.data.edit_bones:
+            bp = by_name.get(eb.name)
+            if bp is not None:
+                eb.head, eb.tail = bp.head, bp.tail
+                eb.matrix = Matrix([list(r) for r in bp.matrix])
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    _, bone_obs, lm_obs = hand_parts(arm)
+    for name, ob in bone_obs.items():
+        if name in by_name:
+            ob.matrix_parent_inverse = Matrix([list(r) for r in by_name[name].tail_inverse])
+    names = list(data["landmark_names"])
+    if names:
+        pos = rig.shaped_points(_arrays(data, "landmark_basis", (len(names), 3)),
+                                _arrays(data, "landmark_deltas", (len(names), K, 3)).transpose(1, 0, 2), z)
+        for n, p in zip(names, pos):
+            ob = lm_obs[n]
+            ob.matrix_parent_inverse = Matrix([list(r) for r in by_name[ob.parent_bone].tail_inverse])
+            ob.location = tuple(p)
+    data["applied"] = z
+    view_layer.objects.active = previous if previous is not None else arm
+    if previous is arm and previous_mode != "OBJECT":
+        bpy.ops.object.mode_set(mode=previous_mode)
+    return True
+
+
+def shaped_armatures(scene):
+    return [ob for ob in scene.objects if ob.type == "ARMATURE" and SHAPE_PROP in ob]
+
+
+_pending = {"scheduled": False}
+
+
+def _deferred_sync():
+    _pending["scheduled"] = False
+    context = bpy.context
+    if context.scene is None:
+        return None
+    for arm in shaped_armatures(context.scene):
+        try:
+            sync_rig(context, arm)
+        except (AnatomicHandError, RuntimeError):
+            pass  # the armature is in a state that cannot be edited now; the next change tries again
+    return None
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph):
+    """Schedule a rig rebuild when a shape slider has moved (see the module docstring)."""
+    if _pending["scheduled"] or bpy.app.background:
+        return
+    for arm in shaped_armatures(scene):
+        try:
+            changed = list(arm[SHAPE_PROP]["applied"]) != shape_values(arm)
+        except (AnatomicHandError, KeyError, AttributeError):
+            continue
+        if changed:
+            _pending["scheduled"] = True
+            bpy.app.timers.register(_deferred_sync, first_interval=0.05)
+            return
+
+
+def register():
+    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+
+
+def unregister():
+    if on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
+
+
+def fit_shape_to_mesh(context, arm, mesh_object):
+    """Set the sliders to a mesh in the reference topology (its projection onto the shape keys, after a rigid
+    alignment) and rebuild the rig; returns the backend's Projection (residual in metres)."""
+    import numpy as np
+
+    from ..backend import shape_model
+
+    skin, _, _ = hand_parts(arm)
+    me = mesh_object.data
+    n = len(skin.data.vertices)
+    if len(me.vertices) != n:
+        raise AnatomicHandError(f"{mesh_object.name} has {len(me.vertices)} vertices; a registered mesh of this "
+                                f"hand has {n} (registered.ply or normalised.ply from anatomic-hand fit)")
+    blocks = skin.data.shape_keys.key_blocks
+    names = arm[SHAPE_PROP]["key_names"]
+    basis = np.empty(3 * n, np.float32)
+    blocks["Basis"].data.foreach_get("co", basis)
+    keys = np.empty((len(names), 3 * n), np.float32)
+    for k, name in enumerate(names):
+        blocks[name].data.foreach_get("co", keys[k])
+    co = np.empty(3 * n, np.float32)
+    me.vertices.foreach_get("co", co)
+    world = np.array(mesh_object.matrix_world)
+    p = shape_model.project_from_keys(basis.reshape(n, 3), keys.reshape(len(names), n, 3), co.reshape(n, 3), world)
+    set_shape_values(arm, p.z.tolist())
+    sync_rig(context, arm)
+    return p

@@ -1,0 +1,165 @@
+"""The PCA shape model (paper 1 sec. 2.5): exactness, ordering, files, known factors, the CLI."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from anatomic_hand.backend import io, kinematics, shape_model, skinning, synth
+from anatomic_hand.backend.errors import AnatomicHandError
+from anatomic_hand.backend.rotations import rotvec_to_matrix
+
+
+@pytest.fixture(scope="module")
+def population(ref):
+    return synth.population(ref, 12, 7)
+
+
+@pytest.fixture(scope="module")
+def model(ref, population):
+    return shape_model.build(population, ref.skin_faces, ref.skeleton.names, seed=1)
+
+
+def test_all_modes_reconstruct_every_training_shape_and_its_skeleton(model, population):
+    assert model.n_modes == len(population) - 1
+    for s in population:
+        p = shape_model.project(model, s.vertices, align=False)
+        assert np.abs(p.instance - s.vertices).max() < 1e-6
+        heads, tails, affine = model.skeleton(p.z)
+        assert np.abs(heads - s.heads).max() < 1e-6 and np.abs(tails - s.tails).max() < 1e-6
+        assert np.abs(affine - s.affine).max() < 1e-9
+
+
+def test_zero_modes_give_the_mean(model, population):
+    assert np.allclose(model.instance(), np.mean([s.vertices for s in population], axis=0), atol=1e-9)
+    heads, _, _ = model.skeleton(np.zeros(3))
+    assert np.allclose(heads, np.mean([s.heads for s in population], axis=0), atol=1e-9)
+
+
+def test_modes_are_orthonormal_and_ordered(model):
+    F = model.modes.reshape(model.n_modes, -1)
+    assert np.allclose(F @ F.T, np.eye(model.n_modes), atol=1e-9)
+    assert np.all(np.diff(model.variances) <= 0) and model.variances[-1] > 0
+    assert np.isclose(model.compactness()[-1], 1.0)
+    # +1 SD of the first mode grows the hand (the sign convention)
+    big = model.instance([1.0])
+    assert np.linalg.norm(big, axis=1).mean() > np.linalg.norm(model.mean, axis=1).mean()
+
+
+def test_scale_dominates_the_first_mode(model, population):
+    size = [np.sqrt((s.vertices ** 2).sum(axis=1).mean()) for s in population]
+    assert abs(np.corrcoef(model.scores[:, 0], size)[0, 1]) > 0.9
+    assert model.compactness()[0] > 0.5
+
+
+def test_known_number_of_generating_factors_is_recovered(ref):
+    shapes = synth.population(ref, 15, 3, factors=("size", "breadth", "finger_length"))
+    m = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, quality=False)
+    share = m.variances / m.total_variance
+    assert m.n_modes == 3 or share[3] < 1e-8
+    assert np.isclose(m.compactness()[2], 1.0, atol=1e-8) and share[2] > 1e-4
+
+
+def test_file_round_trip(model, tmp_path):
+    io.write_model(tmp_path / "m.npz", model)
+    back = io.read_model(tmp_path / "m.npz")
+    for k in io.MODEL_ARRAYS:
+        assert np.array_equal(getattr(back, k), getattr(model, k)), k
+    assert back.bone_names == model.bone_names and back.quality == model.quality
+    (tmp_path / "bad.npz").write_bytes(b"not a model")
+    with pytest.raises(AnatomicHandError):
+        io.read_model(tmp_path / "bad.npz")
+
+
+def test_projection_undoes_a_rigid_placement_and_sampling_stays_in_range(model, population):
+    R = rotvec_to_matrix([0.3, -0.2, 0.5])
+    moved = population[2].vertices @ R.T + [40.0, -3.0, 12.0]
+    p = shape_model.project(model, moved)
+    assert p.residual_mm < 1e-4 and np.abs(p.instance - population[2].vertices).max() < 1e-3
+    z = shape_model.sample(model, 200, 5)
+    assert z.shape == (200, model.n_modes) and np.abs(z).max() <= 3.0
+    with pytest.raises(AnatomicHandError):
+        shape_model.project(model, moved[:-1])
+
+
+def test_quality_figures(model):
+    q = model.quality
+    gen = q["generalisation_mm"]
+    assert len(gen) == q["n_training"] - 1 and gen[0] > gen[-1] > 0
+    spec = q["specificity_mm"]
+    assert spec["modes"][0] == 1 and all(0 < s < 10 for s in spec["surface_mm"])
+    assert all(s <= v + 1e-9 for s, v in zip(spec["surface_mm"], spec["vertex_mm"]))
+
+
+def test_exact_pose_normalisation_leaks_no_pose(ref, model):
+    """One subject in several poses, normalised with its true pose: the pose leaves no trace in the shape."""
+    skel, binding = ref.skeleton, ref.binding
+    rng = np.random.default_rng(8)
+    subject = synth.make_subject(ref, rng, pose="random")
+    shapes = []
+    for _ in range(3):
+        pose = subject.pose.with_(angles=synth.sample_pose(skel, rng))
+        st = kinematics.forward(skel, pose)
+        posed = skinning.pose_vertices(st, binding, subject.rest_vertices)
+        unposed = skinning.unpose_vertices(st, binding, posed)
+        shapes.append(skinning.rest_shape(skel, binding, unposed, pose.scales, pose.global_scale).vertices)
+    assert shape_model.pose_leakage(model, shapes) < 1e-12
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_model_commands_on_fit_folders(ref, population, tmp_path):
+    fits = tmp_path / "fits"
+    for k, s in enumerate(population[:5]):       # fit folders as anatomic-hand fit writes them
+        io.write_ply(fits / f"f{k}" / "normalised.ply", s.vertices, ref.skin_faces)
+        io.write_rest_skeleton(fits / f"f{k}" / "normalised_skeleton.npz", s, ref.skeleton.names)
+    r = cli("model", fits, "--out", tmp_path / "model.npz", "--variance", "0.99")
+    assert r.returncode == 0, r.stderr
+    m = io.read_model(tmp_path / "model.npz")
+    assert len(m.scores) == 5 and m.compactness()[-1] >= 0.99 - 1e-9
+    r = cli("model-report", tmp_path / "model.npz", "--out", tmp_path / "report")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert rep["n_training"] == 5 and "generalisation_mm" in rep["quality"]
+    png = (tmp_path / "report" / "modes.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 10000
+    assert "<polyline" in (tmp_path / "report" / "curves.svg").read_text()
+    r = cli("model-sample", tmp_path / "model.npz", "--count", 2, "--out", tmp_path / "samples")
+    assert r.returncode == 0 and (tmp_path / "samples" / "hand_001.ply").is_file()
+    r = cli("model-project", tmp_path / "model.npz", fits / "f3" / "normalised.ply", "--out", tmp_path / "c.json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "c.json").read_text())["residual_mm"] < 1.0   # 99% of the variance kept
+    # bad input: a folder without fits, a mesh of another topology
+    r = cli("model", tmp_path / "samples", "--out", tmp_path / "x.npz")
+    assert r.returncode == 2 and "no fits" in r.stderr and not (tmp_path / "x.npz").exists()
+    import trimesh
+
+    ball = trimesh.creation.icosphere(3, radius=80.0)
+    io.write_ply(tmp_path / "ball.ply", ball.vertices, ball.faces)
+    r = cli("model-project", tmp_path / "model.npz", tmp_path / "ball.ply", "--out", tmp_path / "c2.json")
+    assert r.returncode == 2 and "reference topology" in r.stderr and not (tmp_path / "c2.json").exists()
+
+
+def test_builtin_model_is_the_synthetic_population(ref):
+    m = shape_model.builtin("right")
+    assert len(m.scores) == shape_model.BUILTIN_POPULATION and m.n_modes == shape_model.BUILTIN_POPULATION - 1
+    assert m.compactness()[0] > 0.8 and m.compactness()[3] > 0.95       # paper 1: > 90% and > 97%
+    assert {"generalisation_mm", "specificity_mm", "compactness"} <= set(m.quality)
+    again = shape_model.builtin("right")                                 # from the disk cache
+    assert np.array_equal(again.modes, m.modes)
+    left = shape_model.builtin("left")
+    assert left.side == "left" and np.allclose(left.variances, m.variances, rtol=1e-6)
+
+
+def test_mirrored_model_is_the_model_of_the_mirrored_population(ref, ref_left):
+    right = shape_model.build(synth.population(ref, 4, 9), ref.skin_faces, ref.skeleton.names, quality=False)
+    left = shape_model.build(synth.population(ref_left, 4, 9), ref_left.skin_faces, ref_left.skeleton.names,
+                             side="left", quality=False)
+    m = shape_model.mirrored(right)
+    assert m.bone_names == left.bone_names and np.array_equal(m.faces, left.faces)
+    assert np.allclose(m.mean, left.mean, atol=1e-9) and np.allclose(m.modes, left.modes, atol=1e-7)
+    assert np.allclose(m.skeleton_mean, left.skeleton_mean, atol=1e-9)
+    assert np.allclose(m.skeleton_modes, left.skeleton_modes, atol=1e-6)
