@@ -24,25 +24,10 @@ def cmd_reference(args):
 
 
 def write_reference(ref, out: Path):
-    """The reference folder layout that every other command and the add-on read."""
-    from . import io, naming
+    """The reference folder layout that every other command and the add-on read (:mod:`.reference_files`)."""
+    from .reference_files import write_reference as write
 
-    skel = ref.skeleton
-    out.mkdir(parents=True, exist_ok=True)
-    io.write_ply(out / "skin.ply", ref.skin_vertices, ref.skin_faces)
-    io.write_ply(out / "skin_low.ply", ref.low_vertices, ref.low_faces)
-    for base, (v, f) in ref.bones.items():
-        io.write_ply(out / "bones" / f"{naming.full_name(base, ref.side)}.ply", v, f)
-    data = skel.to_dict()
-    for b, name in enumerate(skel.names):
-        data["bones"][name]["mass_kg"] = round(float(ref.masses_kg[b]), 6)
-    io.write_json(out / "skeleton.json", data)
-    io.write_json(out / "landmarks.json", io.landmark_file(ref.landmarks))
-    io.write_json(out / "feature_points.json", io.landmark_file(ref.feature_points))
-    io.write_weights(out / "weights.npz", ref.weights, skel.names)
-    with io.atomic_path(out / "embedding.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, faces=ref.embedding_faces, coords=ref.embedding_coords)
+    write(ref, out)
 
 
 def cmd_weights(args):
@@ -338,6 +323,107 @@ def cmd_model_project(args):
           f"{', '.join(f'{x:+.2f}' for x in p.z[:3])} SD, residual {p.residual_mm:.2f} mm")
 
 
+def cmd_muscles(args):
+    from .muscles import geometric, table
+
+    for m in table.PSEUDO_MUSCLES:
+        acts = ", ".join(f"{a.bone}:{a.label}{'+' if a.sign > 0 else '-'} {a.lever_mm:g} mm" for a in m.actions)
+        geo = " [geometric]" if m.id in geometric.REFERENCE_MUSCLES else ""
+        print(f"{m.id}{geo}: l0 {m.rest_length_mm:g} mm, {m.relative_tension:g}% ({m.tension_source}); {acts}")
+
+
+def _reference_for(path, side):
+    """``(reference, muscle grids or None)``: the built-in reference, or a folder in the reference layout
+    (``reference --out``, ``warp --out``)."""
+    from .anatomy.reference import reference
+
+    if path is None:
+        return reference(side), None
+    from .reference_files import read_reference
+
+    ref, grids = read_reference(path)
+    return ref, (grids or None)
+
+
+def bones_document(ref, anim) -> dict:
+    """``bones.json``: every bone's rotation per frame (Blender pose-bone Euler angles, YXZ mode, and the joint
+    angles they come from)."""
+    from . import rig
+
+    skel = ref.skeleton
+    eulers = [rig.euler_from_angles(skel, a) for a in anim.angles]
+    return {"fps": anim.fps, "frames": anim.frames.tolist(), "rotation_mode": rig.EULER_MODE,
+            "bones": {name: [list(np.round(e[name], 7)) for e in eulers] for name in eulers[0]},
+            "angles_deg": {n: np.round(np.degrees(anim.angles[:, k]), 5).tolist()
+                           for k, n in enumerate(skel.dof_names)},
+            "contraction": {m: np.round(anim.contraction[:, i], 6).tolist() for i, m in enumerate(anim.muscle_ids)}}
+
+
+def write_animation(ref, anim, out: Path):
+    """``bones.json``, ``skin.pc2`` (the high-res skin in Blender's frame and metres, as the rig's skin mesh
+    holds it) and ``report.json``."""
+    from . import io, rig
+
+    io.write_json(out / "bones.json", bones_document(ref, anim))
+    io.write_pc2(out / "skin.pc2", rig.to_blender(anim.skin.reshape(-1, 3)).reshape(anim.skin.shape),
+                 start_frame=float(anim.frames[0]))
+    io.write_json(out / "report.json", anim.report)
+
+
+def cmd_animate(args):
+    from . import io
+    from .muscles import animate, keys, table
+
+    ref, grids = _reference_for(args.reference, args.side)
+    k = keys.parse_keys(io.read_json(args.keys, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES])
+    if args.frames is not None and args.frames < 1:
+        raise AnatomicHandError("--frames must be at least 1")
+
+    def progress(i, n):
+        bar = "#" * int(30 * i / n)
+        print(f"\r[{bar:<30}] frame {i}/{n}", end="\n" if i == n else "", file=sys.stderr, flush=True)
+
+    anim = animate.simulate(ref, k, frames=args.frames, progress=progress, grids=grids)
+    out = Path(args.out)
+    write_animation(ref, anim, out)
+    r = anim.report
+    print(f"{r['frames']} frames written to {out} (bones.json, skin.pc2, report.json): simulated at "
+          f"{r['fps_simulated']:.0f} frames/s, range violation {r['max_range_violation_deg']:.3g} deg, "
+          f"max spring strain {r['max_spring_strain']:.3f}")
+
+
+def cmd_solve_contractions(args):
+    from . import controls, io
+    from .muscles import pseudo, solve
+
+    ref, _ = _reference_for(args.reference, args.side)
+    skel = ref.skeleton
+    if args.preset:
+        angles = controls.pose_angles(skel, args.preset)
+    else:
+        if not args.pose:
+            raise AnatomicHandError("give a POSE.json or --preset rest|fist|point|pinch|spread")
+        data = io.read_json(args.pose, "pose file")
+        given = data.get("angles_deg") if isinstance(data, dict) else None
+        if not isinstance(given, dict):
+            raise AnatomicHandError(f"{args.pose}: expected {{'angles_deg': {{'<bone>:<dof>': degrees}}}} "
+                                    f"(the pose.json of anatomic-hand fit works)")
+        unknown = [n for n in given if n not in skel.dof_names]
+        if unknown:
+            raise AnatomicHandError(f"{args.pose}: unknown DOFs {unknown[:3]}; names look like {skel.dof_names[11]}")
+        angles = np.array([np.radians(given.get(n, 0.0)) for n in skel.dof_names])
+    system = pseudo.build_system(skel, ref.masses_kg)
+    sol = solve.solve(system, angles)
+    doc = {"muscles": {m: round(float(c), 6) for m, c in zip(system.ids, sol.contraction) if c > 1e-4},
+           "settled_angles_deg": {n: round(float(np.degrees(a)), 4) for n, a in zip(skel.dof_names, sol.settled)},
+           "max_error_deg": sol.settled_error_deg, "mean_error_deg": sol.mean_error_deg,
+           "unreachable_dofs": list(sol.unreachable), "effort": float((sol.contraction ** 2).sum())}
+    io.write_json(args.out, doc)
+    print(f"contractions of {len(doc['muscles'])} muscles written to {args.out}: the hand settles within "
+          f"{sol.mean_error_deg:.1f} deg of the target on average (largest {sol.settled_error_deg:.1f} deg)"
+          + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))
+
+
 def cmd_demo(args):
     """The built-in demo: both reference hands, a synthetic scan fitted and evaluated, and heat weights for
     the shared MakeHuman hand when ../shared is there (the root CLI adds the rigged .blend)."""
@@ -466,6 +552,25 @@ def build_parser():
     mp.add_argument("--modes", type=int, default=None)
     mp.add_argument("--no-align", action="store_true", help="the mesh is already in the model's frame")
     mp.set_defaults(func=cmd_model_project)
+
+    mu = sub.add_parser("muscles", help="list the pseudo muscles (paper 2 table 1) and their ids")
+    mu.set_defaults(func=cmd_muscles)
+
+    an = sub.add_parser("animate", help="muscle-driven animation of keyframed contractions")
+    an.add_argument("keys", help='keyframe JSON: {"fps": 24, "keys": [{"frame": 1, "muscles": {id: value}}]}')
+    an.add_argument("--out", required=True, help="folder for bones.json, skin.pc2, report.json")
+    an.add_argument("--reference", default=None, help="a reference folder (reference --out or warp --out)")
+    an.add_argument("--frames", type=int, default=None, help="number of frames (default: first to last key)")
+    an.add_argument("--side", choices=("right", "left"), default="right")
+    an.set_defaults(func=cmd_animate)
+
+    sc = sub.add_parser("solve-contractions", help="minimal-effort contractions that hold a target pose")
+    sc.add_argument("pose", nargs="?", help="pose JSON {'angles_deg': {'<bone>:<dof>': degrees}}")
+    sc.add_argument("--preset", choices=("rest", "fist", "point", "pinch", "spread"), default=None)
+    sc.add_argument("--out", required=True, help="contractions JSON to write")
+    sc.add_argument("--reference", default=None)
+    sc.add_argument("--side", choices=("right", "left"), default="right")
+    sc.set_defaults(func=cmd_solve_contractions)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

@@ -228,3 +228,40 @@ def read_model(path):
     return ShapeModel(side=meta["side"], bone_names=tuple(meta["bone_names"]),
                       total_variance=float(meta["total_variance"]), sources=tuple(meta["sources"]),
                       quality=meta["quality"], **{k: z[k] for k in MODEL_ARRAYS})
+
+
+def write_pc2(path, frames, start_frame=1.0, sample_rate=1.0):
+    """A point cache (``.pc2``, what Blender's Mesh Cache modifier reads): ``frames (F, n, 3)`` float32 in the
+    mesh's own coordinates; header ``POINTCACHE2\\0``, version 1, point count, start frame, sample rate, count."""
+    import struct
+
+    data = np.ascontiguousarray(np.asarray(frames, np.float32))
+    if data.ndim != 3 or data.shape[2] != 3 or not np.isfinite(data).all():
+        raise AnatomicHandError("a point cache needs finite (frames, points, 3) positions")
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, data.shape[1], float(start_frame), float(sample_rate),
+                                                   data.shape[0]))
+            fh.write(data.tobytes())
+
+
+def read_pc2(path):
+    """``(frames (F, n, 3) float32, start_frame, sample_rate)`` of a ``.pc2`` file."""
+    import struct
+
+    raw = Path(path).read_bytes()
+    if raw[:12] != b"POINTCACHE2\0":
+        raise AnatomicHandError(f"{path} is not a PC2 point cache")
+    _, n, start, rate, count = struct.unpack("<iiffi", raw[12:32])
+    return np.frombuffer(raw[32:], np.float32).reshape(count, n, 3), start, rate
+
+
+def read_muscle_grids(path, n_vertices, bone_names):
+    """A muscle-grid JSON ``{"muscles": {id: {"grid", "thickness_mm", "skin_distance_mm", "bones"}}}``."""
+    from .muscles.geometric import grid_from_dict
+
+    data = read_json(path, "muscle grid file")
+    muscles = data.get("muscles") if isinstance(data, dict) else None
+    if not isinstance(muscles, dict) or not muscles:
+        raise AnatomicHandError(f"{path}: expected {{'muscles': {{id: {{'grid': [[vertex ids]], ...}}}}}}")
+    return tuple(grid_from_dict(k, v, n_vertices, bone_names) for k, v in muscles.items())

@@ -1,0 +1,179 @@
+"""The muscle-driven animation loop (paper 2 sec. 3.1 and 4): for each frame, the pseudo muscles move the bones,
+the bones and the geometric muscles move the skin's attachments, the mass-spring skin follows, and the
+high-resolution skin follows the mechanical one through the embedding.
+
+:class:`Simulator` runs frame by frame (so the add-on can show progress and cancel); :func:`simulate` runs it
+to the end and returns an :class:`Animation`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import geometry, kinematics, skinning
+from ..anatomy.reference import Reference
+from . import geometric, pseudo
+from . import skin as spring_skin
+from .keys import ContractionKeys
+
+PSEUDO_SUBSTEPS_PER_SECOND = 240     # pseudo-muscle time step (s^-1); a frame takes whole substeps
+
+
+@dataclass(frozen=True, eq=False)
+class MechanicalSkin:
+    """The mesh the mass-spring system runs on: rest ``vertices`` (mm), ``faces`` and its skin ``weights``."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    weights: sp.csr_matrix
+
+
+def transfer_weights(ref: Reference, points) -> sp.csr_matrix:
+    """Skin weights at points on (or near) the reference skin: the high-res weights blended barycentrically at
+    each point's closest point."""
+    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(points)
+    W = ref.weights.tocsr()
+    tri = ref.skin_faces[fid]
+    n = len(points)
+    rows = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(n), 3), tri.ravel())), shape=(n, W.shape[0]))
+    out = (rows @ W).tocsr()
+    out.data[out.data < 1e-6] = 0.0
+    out.eliminate_zeros()
+    return sp.diags(1.0 / np.asarray(out.sum(axis=1)).ravel()) @ out
+
+
+def mechanical_skin(ref: Reference) -> MechanicalSkin:
+    return MechanicalSkin(ref.low_vertices, ref.low_faces, transfer_weights(ref, ref.low_vertices))
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    frame: float
+    angles: np.ndarray          # (D,) radians
+    contraction: np.ndarray     # (M,)
+    low: np.ndarray             # (n_low, 3) mm, the mechanical skin after the mass-spring step
+    high: np.ndarray | None     # (n_high, 3) mm, or None when the mechanical skin is not the reference's
+    strain: float
+    inverted: int
+
+
+@dataclass(frozen=True, eq=False)
+class Animation:
+    fps: float
+    frames: np.ndarray          # (F,) frame numbers
+    muscle_ids: tuple
+    contraction: np.ndarray     # (F, M)
+    angles: np.ndarray          # (F, D)
+    skin: np.ndarray            # (F, n_high, 3) mm
+    report: dict
+
+
+class Simulator:
+    """Frame-by-frame simulation of contraction keys on a reference hand (see the module docstring)."""
+
+    def __init__(self, ref: Reference, keys: ContractionKeys, frames=None, mech: MechanicalSkin | None = None,
+                 grids=None, attach_hz=spring_skin.ATTACH_HZ, edge_hz=spring_skin.EDGE_HZ):
+        self.ref = ref
+        self.skel = ref.skeleton
+        self.keys = keys
+        self.system = pseudo.build_system(self.skel, ref.masses_kg)
+        self.mech = mech or mechanical_skin(ref)
+        self.is_reference_mesh = mech is None
+        self.binding = skinning.bind(self.skel, self.mech.vertices, self.mech.weights)
+        grids = grids if grids else geometric.reference_grids(self.skel, self.mech.vertices,
+                                                                          self.mech.faces)
+        self.muscles = geometric.fit_muscles(grids, self.skel, self.mech.vertices, self.mech.faces, self.mech.weights,
+                                             ref.bones)
+        self.geo_index = np.array([self.system.index(m) if m in self.system.ids else -1 for m in self.muscles.ids])
+        self.springs = spring_skin.build(self.mech.vertices, self.mech.faces, attach_hz, edge_hz)
+        first, last = keys.first_frame, keys.last_frame
+        self.frame_numbers = np.arange(first, last + 1) if frames is None else np.arange(first, first + int(frames))
+        self.dt = 1.0 / keys.fps
+        self.n_pseudo = max(1, int(np.ceil(PSEUDO_SUBSTEPS_PER_SECOND * self.dt)))
+        self.state = pseudo.PseudoState.rest(self.skel)
+        self.skin_state = None
+        self.anchors = None
+        self.max_violation = 0.0
+        self.max_strain = 0.0
+        self.max_anchor_strain = 0.0
+        self.max_inverted = 0
+
+    def _anchors(self, angles, contraction):
+        pose = kinematics.Pose.rest(self.skel).with_(angles=angles)
+        lbs = skinning.pose_vertices(kinematics.forward(self.skel, pose), self.binding, self.mech.vertices)
+        geo_c = np.where(self.geo_index >= 0, contraction[np.maximum(self.geo_index, 0)], 0.0)
+        push = self.muscles.push(geo_c)
+        normals = geometry.vertex_normals(lbs, self.mech.faces)
+        return (lbs + push[:, None] * normals) * 0.001
+
+    def __iter__(self):
+        return self
+
+    def __len__(self):
+        return len(self.frame_numbers)
+
+    def __next__(self) -> Frame:
+        k = getattr(self, "_k", 0)
+        if k >= len(self.frame_numbers):
+            raise StopIteration
+        self._k = k + 1
+        f = float(self.frame_numbers[k])
+        ids = self.system.ids
+        if k == 0:
+            c_now = self.keys.evaluate(ids, [f])[0]
+        else:
+            sub = f - 1 + (np.arange(1, self.n_pseudo + 1) / self.n_pseudo)
+            cs = self.keys.evaluate(ids, sub)
+            h = self.dt / self.n_pseudo
+            J = pseudo.frame_inertias(self.system, self.state.angles)
+            for c in cs:
+                self.state = pseudo.step(self.system, self.state, c, h, J)
+            c_now = cs[-1]
+        skel = self.skel
+        viol = np.maximum(np.maximum(self.state.angles - skel.dof_max, skel.dof_min - self.state.angles), 0.0)
+        self.max_violation = max(self.max_violation, float(np.degrees(viol.max())))
+        anchors = self._anchors(self.state.angles, c_now)
+        if self.skin_state is None:
+            self.skin_state = spring_skin.SkinState(anchors.copy(), np.zeros_like(anchors))
+        else:
+            self.skin_state = spring_skin.advance(self.springs, self.skin_state, self.anchors, anchors, self.dt)
+        self.anchors = anchors
+        low = self.skin_state.x * 1000.0
+        strain = spring_skin.max_strain(self.springs, self.skin_state.x)
+        n_ref = geometry.face_normals(anchors, self.mech.faces)
+        n_now = geometry.face_normals(self.skin_state.x, self.mech.faces)
+        inverted = int((np.einsum("ij,ij->i", n_now, n_ref) < 0).sum())
+        self.max_strain = max(self.max_strain, strain)
+        self.max_anchor_strain = max(self.max_anchor_strain, spring_skin.max_strain(self.springs, anchors))
+        self.max_inverted = max(self.max_inverted, inverted)
+        high = self.ref.high_from_low(low) if self.is_reference_mesh else None
+        return Frame(frame=f, angles=self.state.angles.copy(), contraction=c_now, low=low, high=high, strain=strain,
+                     inverted=inverted)
+
+    def report(self, seconds) -> dict:
+        n = len(self.frame_numbers)
+        return {"fps": self.keys.fps, "frames": n, "seconds": round(seconds, 3),
+                "fps_simulated": round(n / max(seconds, 1e-9), 2),
+                "max_range_violation_deg": self.max_violation, "max_spring_strain": round(self.max_strain, 6),
+                "max_strain_of_skinning_alone": round(self.max_anchor_strain, 6),
+                "max_inverted_triangles": self.max_inverted, "nodes": len(self.mech.vertices),
+                "springs": int(len(self.springs.edges)), "skin_substeps_per_frame": self.springs.substeps(self.dt),
+                "pseudo_substeps_per_frame": self.n_pseudo, "geometric_muscles": list(self.muscles.ids)}
+
+
+def simulate(ref: Reference, keys: ContractionKeys, frames=None, progress=None, grids=None) -> Animation:
+    """Run every frame; ``progress(k, n)`` is called after each."""
+    sim = Simulator(ref, keys, frames, grids=grids)
+    t0 = time.perf_counter()
+    out = []
+    for k, fr in enumerate(sim, 1):
+        out.append(fr)
+        if progress:
+            progress(k, len(sim))
+    seconds = time.perf_counter() - t0
+    return Animation(fps=keys.fps, frames=np.array([f.frame for f in out]), muscle_ids=sim.system.ids,
+                     contraction=np.stack([f.contraction for f in out]), angles=np.stack([f.angles for f in out]),
+                     skin=np.stack([f.high for f in out]), report=sim.report(seconds))

@@ -1,0 +1,89 @@
+"""Keyframed contractions (paper 2 sec. 3.1): values in [0, 1] keyed at arbitrary frames, interpolated by a
+smooth spline and evaluated at the frame rate.
+
+The spline is the monotone piecewise-cubic Hermite interpolant (PCHIP, Fritsch-Carlson) of each muscle's
+keys: C1-smooth, it never overshoots its keys, so contractions keyed in [0, 1] stay in [0, 1]. Before the
+first key and after the last a muscle holds its value; a muscle never keyed stays at 0.
+
+File: ``{"fps": 24, "keys": [{"frame": 1, "muscles": {"<muscle_id>": 0.8, ...}}, ...]}``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import AnatomicHandError
+
+
+@dataclass(frozen=True, eq=False)
+class ContractionKeys:
+    """``fps``; per keyed muscle id, its key ``frames`` and ``values`` (ascending frames)."""
+
+    fps: float
+    muscles: dict            # id -> (frames (k,), values (k,))
+
+    @property
+    def first_frame(self) -> int:
+        return int(min(f[0] for f, _ in self.muscles.values())) if self.muscles else 1
+
+    @property
+    def last_frame(self) -> int:
+        return int(max(f[-1] for f, _ in self.muscles.values())) if self.muscles else 1
+
+    def evaluate(self, muscle_ids, frames) -> np.ndarray:
+        """Contractions ``(len(frames), M)`` at (possibly fractional) frames, in ``muscle_ids`` order."""
+        from scipy.interpolate import PchipInterpolator
+
+        frames = np.atleast_1d(np.asarray(frames, float))
+        out = np.zeros((len(frames), len(muscle_ids)))
+        for j, mid in enumerate(muscle_ids):
+            if mid not in self.muscles:
+                continue
+            f, v = self.muscles[mid]
+            if len(f) == 1:
+                out[:, j] = v[0]
+                continue
+            out[:, j] = PchipInterpolator(f, v, extrapolate=False)(np.clip(frames, f[0], f[-1]))
+        return np.clip(out, 0.0, 1.0)
+
+
+def parse_keys(data, known_ids) -> ContractionKeys:
+    """Validate a keyframe document (see the module docstring) against the known muscle ids."""
+    if not isinstance(data, dict) or not isinstance(data.get("keys"), list):
+        raise AnatomicHandError('a keyframe file is {"fps": 24, "keys": [{"frame": 1, "muscles": {id: value}}]}')
+    fps = data.get("fps", 24)
+    if not isinstance(fps, (int, float)) or not 1 <= fps <= 1000:
+        raise AnatomicHandError(f"fps must be a number between 1 and 1000, got {fps!r}")
+    known = set(known_ids)
+    per: dict[str, dict[float, float]] = {}
+    for k, key in enumerate(data["keys"]):
+        if not isinstance(key, dict) or "frame" not in key or not isinstance(key.get("muscles"), dict):
+            raise AnatomicHandError(f"key {k}: needs a 'frame' and a 'muscles' mapping")
+        frame = key["frame"]
+        if not isinstance(frame, (int, float)) or not np.isfinite(frame):
+            raise AnatomicHandError(f"key {k}: frame must be a number, got {frame!r}")
+        for mid, value in key["muscles"].items():
+            if mid not in known:
+                close = [m for m in known if mid.split("_")[0] in m][:3]
+                raise AnatomicHandError(f"key {k}: unknown muscle {mid!r}" + (f" (did you mean {', '.join(close)}?)"
+                                                                              if close else ""))
+            if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise AnatomicHandError(f"key {k}: contraction of {mid} must be in [0, 1], got {value!r}")
+            per.setdefault(mid, {})[float(frame)] = float(value)
+    if not per:
+        raise AnatomicHandError("the keyframe file keys no muscle")
+    muscles = {}
+    for mid, fv in per.items():
+        f = np.array(sorted(fv))
+        muscles[mid] = (f, np.array([fv[x] for x in f]))
+    return ContractionKeys(fps=float(fps), muscles=muscles)
+
+
+def keys_document(fps, frames_values: dict) -> dict:
+    """The keyframe document for ``{muscle id: [(frame, value), ...]}``."""
+    by_frame: dict[float, dict] = {}
+    for mid, pairs in frames_values.items():
+        for f, v in pairs:
+            by_frame.setdefault(float(f), {})[mid] = round(float(v), 6)
+    return {"fps": fps, "keys": [{"frame": f, "muscles": m} for f, m in sorted(by_frame.items())]}

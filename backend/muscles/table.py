@@ -1,0 +1,190 @@
+"""The pseudo muscles of paper 2 table 1 as data: fibre resting length, the joint DOFs each moves, and the
+lever arm at each, plus each muscle's maximum force as a relative tension.
+
+Sources:
+- ``l0`` and lever arms ``r``: Albrecht, Haber, Seidel 2003, table 1 (after Brand & Hollister 1999 and An et
+  al. 1983). Rows the table gives once for four digits ("analogous") are expanded here with the same values,
+  so its rows make 42 muscles. Three slips of the printed table are corrected after standard anatomy
+  (e.g. Putz & Pabst, paper 2 ref. 35): flexor digiti minimi brevis acts on the little finger's MCP (the table
+  says index); "dorsal interosseus VI" is the fourth, which abducts the ring finger, not the little finger
+  (the little finger's abductor is abductor digiti minimi; without the fourth dorsal interosseus nothing in
+  the table could turn the ring finger ulnarly against the flexors' radial pull).
+- relative tension (% of the summed tension of all muscles studied): Brand, Beach & Thompson 1981 (J Hand
+  Surg 6:209-219), the source paper 2 names; figures as transcribed from that table into secondary
+  literature, not checked against the original here. Lumbricals and interossei not in that study are
+  estimates of the same order as their neighbours (marked ``estimate``).
+- absolute scale: relative tension is proportional to physiological cross-section; at a specific tension of
+  about 40 N/cm^2 (Zajac 1989 range 20-100) and the flexor carpi ulnaris' cross-section of about 3.4 cm^2
+  (Lieber et al. 1992) at 6.7%, 100% corresponds to about 2,000 N. An estimate stated so it can be replaced:
+  only ratios of forces shape the motion's end state, the scale sets its speed.
+
+DOF mapping to this project's skeleton (signs: + = the DOF's positive direction, see anatomy/tables.py):
+wrist flex./ext. -> metacarpal3 flexion +/-; wrist add. (ulnar) / abd. (radial) -> ulnar_deviation +/-;
+finger MCP/PIP/DIP flex./ext. -> flexion +/-; MCP ab/adduction is relative to the middle finger (index
+adduction = ulnar +, ring and little adduction = radial -; "radial"/"ulnar" as printed; the middle finger's
+plain "add."/"abd." taken as radial/ulnar, an estimate); thumb CMC ext. (radial abduction) -> metacarpal1
+flexion -, add. -> ulnar_deviation +, abd. (palmar) -> ulnar_deviation -, opp. -> axial_rotation +; thumb
+MCP and IP -> proximal1 / distal1 flexion; little CMC opp. -> metacarpal5 flexion +.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .. import naming
+
+F_TOTAL_N = 2000.0          # force of 100% relative tension (estimate, see the module docstring)
+FRICTION = 0.015            # paper 2 sec. 4.1.1, joint friction coefficient mu (N m s / rad here)
+FIBRE_MIN, FIBRE_MAX = 0.6, 1.6     # l / l0 limits (paper 2, after Brand & Hollister)
+SOURCE_TABLE = "albrecht2003 table 1"
+SOURCE_TENSION = "brand1981"
+
+DIGIT_SUFFIX = {2: "index", 3: "middle", 4: "ring", 5: "little"}
+
+
+@dataclass(frozen=True)
+class Action:
+    """One lever arm: the muscle turns ``dof`` (``bone:label``) in direction ``sign`` with lever ``lever_mm``."""
+
+    bone: str
+    label: str
+    sign: int
+    lever_mm: float
+
+
+@dataclass(frozen=True)
+class PseudoMuscle:
+    id: str                  # full anatomical name in snake_case, digit last
+    name: str
+    rest_length_mm: float    # fibre resting length l0
+    relative_tension: float  # % (Brand et al. 1981) or estimate
+    actions: tuple
+    tension_source: str = SOURCE_TENSION
+    digit: int | None = None  # the digit it belongs to in the Blender panel (None: wrist)
+
+
+def _wrist(flex=0.0, ext=0.0, add=0.0, abd=0.0):
+    out = []
+    if flex:
+        out.append(Action("metacarpal3", "flexion", +1, flex))
+    if ext:
+        out.append(Action("metacarpal3", "flexion", -1, ext))
+    if add:
+        out.append(Action("metacarpal3", "ulnar_deviation", +1, add))
+    if abd:
+        out.append(Action("metacarpal3", "ulnar_deviation", -1, abd))
+    return out
+
+
+def _toward_middle(d: int) -> int:
+    """Sign of ulnar_deviation that brings digit d toward the middle finger (adduction)."""
+    return +1 if d == 2 else -1
+
+
+def _finger(d, mcp_flex=0.0, mcp_ext=0.0, add=0.0, abd=0.0, pip=0.0, dip=0.0, radial=0.0, ulnar=0.0):
+    """Finger actions; ``pip``/``dip`` positive = flexion lever, negative = extension lever."""
+    out = []
+    if mcp_flex:
+        out.append(Action(naming.proximal(d), "flexion", +1, mcp_flex))
+    if mcp_ext:
+        out.append(Action(naming.proximal(d), "flexion", -1, mcp_ext))
+    s_add = _toward_middle(d) if d != 3 else -1
+    if add:
+        out.append(Action(naming.proximal(d), "ulnar_deviation", s_add, add))
+    if abd:
+        out.append(Action(naming.proximal(d), "ulnar_deviation", -s_add, abd))
+    if radial:
+        out.append(Action(naming.proximal(d), "ulnar_deviation", -1, radial))
+    if ulnar:
+        out.append(Action(naming.proximal(d), "ulnar_deviation", +1, ulnar))
+    if pip:
+        out.append(Action(naming.middle(d), "flexion", 1 if pip > 0 else -1, abs(pip)))
+    if dip:
+        out.append(Action(naming.distal(d), "flexion", 1 if dip > 0 else -1, abs(dip)))
+    return out
+
+
+def _thumb(cmc_ext=0.0, cmc_add=0.0, cmc_abd=0.0, cmc_opp=0.0, mcp=0.0, ip=0.0):
+    """Thumb actions; ``mcp``/``ip`` positive = flexion lever, negative = extension lever."""
+    out = []
+    if cmc_ext:
+        out.append(Action("metacarpal1", "flexion", -1, cmc_ext))
+    if cmc_add:
+        out.append(Action("metacarpal1", "ulnar_deviation", +1, cmc_add))
+    if cmc_abd:
+        out.append(Action("metacarpal1", "ulnar_deviation", -1, cmc_abd))
+    if cmc_opp:
+        out.append(Action("metacarpal1", "axial_rotation", +1, cmc_opp))
+    if mcp:
+        out.append(Action("proximal1", "flexion", 1 if mcp > 0 else -1, abs(mcp)))
+    if ip:
+        out.append(Action("distal1", "flexion", 1 if ip > 0 else -1, abs(ip)))
+    return out
+
+
+def _m(id_, name, l0, tension, actions, digit=None, source=SOURCE_TENSION):
+    return PseudoMuscle(id_, name, float(l0), float(tension), tuple(actions), source, digit)
+
+
+def _build():
+    rows = [
+        _m("flexor_carpi_radialis", "flexor carpi radialis", 52, 4.1, _wrist(flex=17.5, abd=10.5)),
+        _m("palmaris_longus", "palmaris longus", 50, 1.2, _wrist(flex=21, abd=1.5)),
+        _m("flexor_carpi_ulnaris", "flexor carpi ulnaris", 42, 6.7, _wrist(flex=18.5, add=15)),
+        _m("extensor_carpi_radialis_longus", "extensor carpi radialis longus", 93, 3.5, _wrist(ext=10, abd=21)),
+        _m("extensor_carpi_radialis_brevis", "extensor carpi radialis brevis", 61, 4.2, _wrist(ext=13, abd=24)),
+        _m("extensor_carpi_ulnaris", "extensor carpi ulnaris", 45, 4.5, _wrist(ext=6, add=25)),
+    ]
+    fds = {2: 2.0, 3: 3.4, 4: 2.0, 5: 0.9}
+    fdp = {2: 2.7, 3: 3.4, 4: 3.0, 5: 2.8}
+    ed = {2: 1.0, 3: 1.9, 4: 1.7, 5: 0.9}
+    for d, suffix in DIGIT_SUFFIX.items():
+        if d == 2:
+            rows.append(_m(f"flexor_digitorum_superficialis_{suffix}", f"flexor digitorum superficialis ({suffix})", 72,
+                           fds[d], _wrist(flex=15, add=3) + _finger(d, mcp_flex=11.9, add=3, pip=6.2), d))
+        else:
+            rows.append(_m(f"flexor_digitorum_superficialis_{suffix}", f"flexor digitorum superficialis ({suffix})", 70,
+                           fds[d], _wrist(flex=15, add=3.0) + _finger(d, mcp_flex=11.9, add=1.7, pip=6.2), d))
+        rows.append(_m(f"flexor_digitorum_profundus_{suffix}", f"flexor digitorum profundus ({suffix})", 66, fdp[d],
+                       _wrist(flex=6, add=13) + _finger(d, mcp_flex=11.1, add=6, pip=7.9, dip=4.1), d))
+        rows.append(_m(f"extensor_digitorum_{suffix}", f"extensor digitorum ({suffix})", 55, ed[d],
+                       _wrist(ext=13, add=7.5) + _finger(d, mcp_ext=8.6, abd=0.2, pip=-2.8, dip=-2.2), d))
+    rows += [
+        _m("extensor_digiti_minimi", "extensor digiti minimi", 59, 1.0,
+           _wrist(ext=13, add=7.5) + _finger(5, mcp_ext=8.6, pip=-2.6, dip=-1.9), 5),
+        _m("extensor_indicis", "extensor indicis", 55, 1.0,
+           _wrist(flex=1.4, abd=0.4) + _finger(2, mcp_ext=9, add=1.3, pip=-2.6, dip=-1.9), 2),
+        _m("flexor_pollicis_longus", "flexor pollicis longus", 59, 2.7,
+           _wrist(flex=5, abd=13) + _thumb(cmc_add=10, cmc_opp=10, mcp=7.5, ip=5.5), 1),
+        _m("extensor_pollicis_longus", "extensor pollicis longus", 57, 1.3,
+           _wrist(ext=9, abd=10.5) + _thumb(cmc_ext=5, cmc_add=10, mcp=-2.5, ip=-2), 1),
+        _m("abductor_pollicis_longus", "abductor pollicis longus", 46, 3.1,
+           _wrist(flex=7.4, abd=24) + _thumb(cmc_ext=0.5), 1),
+        _m("extensor_pollicis_brevis", "extensor pollicis brevis", 43, 0.8,
+           _wrist(flex=3.2, abd=23) + _thumb(cmc_ext=4.5, cmc_abd=3, mcp=-3), 1),
+        _m("abductor_pollicis_brevis", "abductor pollicis brevis", 37, 1.1, _thumb(cmc_opp=3.5, cmc_abd=7.5, mcp=1), 1),
+        _m("flexor_pollicis_brevis", "flexor pollicis brevis", 36, 1.3, _thumb(cmc_opp=9, cmc_add=1, mcp=7), 1),
+        _m("opponens_pollicis", "opponens pollicis", 24, 1.9, _thumb(cmc_opp=4, cmc_add=8.5), 1),
+        _m("adductor_pollicis", "adductor pollicis", 36, 3.0, _thumb(cmc_opp=4.5, cmc_add=9, mcp=7), 1),
+        _m("abductor_digiti_minimi", "abductor digiti minimi", 40, 1.4,
+           [Action("metacarpal5", "flexion", +1, 6)] + _finger(5, abd=4, pip=-2.5, dip=-2), 5),
+        _m("flexor_digiti_minimi_brevis", "flexor digiti minimi brevis", 34, 0.4,
+           [Action("metacarpal5", "flexion", +1, 6)] + _finger(5, mcp_flex=4, abd=4), 5),
+        _m("opponens_digiti_minimi", "opponens digiti minimi", 34, 2.0, [Action("metacarpal5", "flexion", +1, 6)], 5),
+    ]
+    lumbrical_l0 = {2: 55, 3: 66, 4: 60, 5: 49}
+    lumbrical_mcp = {2: 9.3, 3: 5.0, 4: 5.0, 5: 5.0}
+    for k, d in enumerate((2, 3, 4, 5), 1):
+        rows.append(_m(f"lumbrical_{k}", f"lumbrical {k}", lumbrical_l0[d], 0.2 if k < 3 else 0.1,
+                       _finger(d, mcp_flex=lumbrical_mcp[d], radial=4.8, pip=-1.8, dip=-0.7), d, "estimate"))
+    for k, d in enumerate((2, 4, 5), 1):
+        rows.append(_m(f"palmar_interosseus_{k}", f"palmar interosseus {k}", 15, {1: 1.3, 2: 1.0, 3: 0.9}[k],
+                       _finger(d, mcp_flex=6.6, add=5.8, dip=-2.6, pip=-1.6), d, "estimate"))
+    dorsal = ((2, {"abd": 6.1}), (3, {"radial": 6.1}), (3, {"ulnar": 6.1}), (4, {"abd": 6.1}))
+    for k, (d, ab) in enumerate(dorsal, 1):
+        rows.append(_m(f"dorsal_interosseus_{k}", f"dorsal interosseus {k}", 25, {1: 3.2, 2: 2.5, 3: 2.0, 4: 1.7}[k],
+                       _finger(d, mcp_flex=3.7, pip=-2.6, dip=-1.6, **ab), d, "estimate"))
+    return tuple(rows)
+
+
+PSEUDO_MUSCLES = _build()
+BY_ID = {m.id: m for m in PSEUDO_MUSCLES}

@@ -1,0 +1,83 @@
+"""The reference folder layout (``anatomic-hand reference --out``, also what ``warp --out`` writes), read back
+into a :class:`~.anatomy.reference.Reference` so every command takes a warped hand as it takes the reference.
+
+Files: ``skin.ply``, ``skin_low.ply``, ``embedding.npz``, ``bones/<bone>.ply``, ``skeleton.json`` (with each
+bone's ``mass_kg``), ``landmarks.json``, ``feature_points.json``, ``weights.npz``, ``muscles.json`` (the
+geometric muscles' grids on ``skin_low.ply``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import io, naming
+from .anatomy.reference import Reference
+from .anatomy.skeleton import Skeleton
+from .errors import AnatomicHandError
+
+REQUIRED = ("skin.ply", "skin_low.ply", "embedding.npz", "skeleton.json", "landmarks.json", "feature_points.json",
+            "weights.npz")
+
+
+def write_reference(ref: Reference, out, grids=None):
+    """Write the layout (atomically per file); ``grids`` default to the reference's geometric muscles."""
+    from .muscles.geometric import reference_grids
+
+    out = Path(out)
+    skel = ref.skeleton
+    out.mkdir(parents=True, exist_ok=True)
+    io.write_ply(out / "skin.ply", ref.skin_vertices, ref.skin_faces)
+    io.write_ply(out / "skin_low.ply", ref.low_vertices, ref.low_faces)
+    for base, (v, f) in ref.bones.items():
+        io.write_ply(out / "bones" / f"{naming.full_name(base, ref.side)}.ply", v, f)
+    data = skel.to_dict()
+    for b, name in enumerate(skel.names):
+        data["bones"][name]["mass_kg"] = round(float(ref.masses_kg[b]), 6)
+    io.write_json(out / "skeleton.json", data)
+    io.write_json(out / "landmarks.json", io.landmark_file(ref.landmarks))
+    io.write_json(out / "feature_points.json", io.landmark_file(ref.feature_points))
+    io.write_weights(out / "weights.npz", ref.weights, skel.names)
+    io.write_npz(out / "embedding.npz", faces=ref.embedding_faces, coords=ref.embedding_coords)
+    if grids is None:
+        grids = reference_grids(skel, ref.low_vertices, ref.low_faces)
+    io.write_json(out / "muscles.json", {"mesh": "skin_low.ply", "muscles": {g.id: g.to_dict() for g in grids}})
+
+
+def read_reference(folder) -> tuple[Reference, tuple]:
+    """``(Reference, muscle grids)`` of a reference folder."""
+    folder = Path(folder)
+    missing = [f for f in REQUIRED if not (folder / f).is_file()]
+    if missing:
+        raise AnatomicHandError(f"{folder} is not a reference folder (missing {', '.join(missing)}); make one with "
+                                f"anatomic-hand reference --out or anatomic-hand warp --out")
+    sk = io.read_json(folder / "skeleton.json", "skeleton file")
+    try:
+        skel = Skeleton.from_dict(sk)
+    except (KeyError, TypeError, ValueError) as e:
+        raise AnatomicHandError(f"{folder}/skeleton.json is not a full skeleton file: {e}") from None
+    sv, sf = io.read_mesh(folder / "skin.ply")
+    lv, lf = io.read_mesh(folder / "skin_low.ply")
+    emb = np.load(folder / "embedding.npz")
+    W, names = io.read_weights(folder / "weights.npz")
+    if tuple(names) != skel.names or W.shape[0] != len(sv):
+        raise AnatomicHandError(f"{folder}: weights.npz does not match skin.ply and skeleton.json")
+    bones = {}
+    for name in skel.names:
+        p = folder / "bones" / f"{name}.ply"
+        if p.is_file():
+            bones[naming.split_name(name)[0]] = io.read_mesh(p, check_size=False)
+    lms = io.read_landmarks(folder / "landmarks.json")
+    fps = io.read_landmarks(folder / "feature_points.json")
+    from scipy.spatial import cKDTree
+
+    _, lm_vid = cKDTree(sv).query(np.array(list(lms.values())))
+    masses = np.array([float(sk["bones"][n].get("mass_kg", 0.0)) for n in skel.names])
+    ref = Reference(side=skel.side, skeleton=skel, skin_vertices=sv, skin_faces=sf, low_vertices=lv, low_faces=lf,
+                    embedding_faces=emb["faces"], embedding_coords=emb["coords"], bones=bones, weights=W.tocsr(),
+                    landmarks=lms, landmark_vertices={k: int(i) for k, i in zip(lms, lm_vid)}, feature_points=fps,
+                    masses_kg=masses)
+    grids = ()
+    if (folder / "muscles.json").is_file():
+        grids = io.read_muscle_grids(folder / "muscles.json", len(lv), skel.base_names + skel.names)
+    return ref, grids
