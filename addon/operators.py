@@ -247,3 +247,112 @@ class ANATOMIC_HAND_OT_fit_shape(bpy.types.Operator):
 
 _classes = _classes + (ANATOMIC_HAND_OT_add_shape_model, ANATOMIC_HAND_OT_reset_shape, ANATOMIC_HAND_OT_random_shape,
                        ANATOMIC_HAND_OT_fit_shape)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Muscles
+# ---------------------------------------------------------------------------------------------------------
+class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
+    """Simulate the keyed muscle contractions over the scene's frame range: bone rotations become keyframes in
+    the armature's Action, the skin a point cache under a Mesh Cache modifier (Esc cancels)"""
+
+    bl_idname = "anatomic_hand.bake_muscles"
+    bl_label = "Bake Muscles"
+    bl_options = {"REGISTER", "UNDO"}
+
+    _timer = None
+    _bake = None
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def _start(self, context):
+        from .muscles import MuscleBake
+
+        try:
+            self._bake = MuscleBake(context, hand_armature(context))
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return False
+        return True
+
+    def execute(self, context):            # headless / scripts: run to the end
+        if not self._start(context):
+            return {"CANCELLED"}
+        for _ in range(self._bake.total):
+            self._bake.step()
+        path = self._bake.finish()
+        self.report({"INFO"}, f"Baked {self._bake.total} frames; skin cache {path}")
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        if not self._start(context):
+            return {"CANCELLED"}
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        self._timer = wm.event_timer_add(0.001, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        wm = context.window_manager
+        if event.type == "ESC":
+            self._bake.cancel()
+            self._end(context)
+            self.report({"WARNING"}, "Muscle bake cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if event.type == "TIMER":
+            fraction = self._bake.step()
+            wm.progress_update(fraction)
+            context.workspace.status_text_set(f"Baking muscles: frame {len(self._bake.frames)}/{self._bake.total} "
+                                              f"(Esc to cancel)")
+            if fraction >= 1.0:
+                path = self._bake.finish()
+                self._end(context)
+                self.report({"INFO"}, f"Baked {self._bake.total} frames; skin cache {path}")
+                return {"FINISHED"}
+        return {"RUNNING_MODAL"}
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        context.workspace.status_text_set(None)
+
+
+class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
+    """Set the muscle sliders to the minimal-effort contractions that hold a preset pose, and key them at the
+    current frame"""
+
+    bl_idname = "anatomic_hand.muscle_preset"
+    bl_label = "Muscle Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    pose: bpy.props.EnumProperty(name="Pose", items=POSE_ITEMS, default="FIST")
+    key: bpy.props.BoolProperty(name="Insert Keyframes", default=True)
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def execute(self, context):
+        from ..backend import controls
+        from ..backend.muscles import pseudo, solve
+        from .muscles import set_contractions
+
+        arm = hand_armature(context)
+        from ..backend.anatomy.reference import reference
+
+        ref = reference(arm[PROP_OWNER])
+        system = pseudo.build_system(ref.skeleton, ref.masses_kg)
+        sol = solve.solve(system, controls.pose_angles(ref.skeleton, self.pose.lower()))
+        set_contractions(arm, dict(zip(system.ids, sol.contraction.tolist())),
+                         frame=context.scene.frame_current if self.key else None)
+        self.report({"INFO"}, f"{self.pose.capitalize()}: the muscles hold it within {sol.mean_error_deg:.0f} deg "
+                              f"on average")
+        return {"FINISHED"}
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_bake_muscles, ANATOMIC_HAND_OT_muscle_preset)

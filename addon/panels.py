@@ -69,7 +69,42 @@ class ANATOMIC_HAND_PT_shape(bpy.types.Panel):
         layout.operator("anatomic_hand.fit_shape")
 
 
-_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape)
+class ANATOMIC_HAND_PT_muscles(bpy.types.Panel):
+    """One keyframeable contraction slider per pseudo muscle, grouped by digit, and the bake."""
+
+    bl_label = "Muscles"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Anatomic Hand"
+    bl_parent_id = "ANATOMIC_HAND_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+    def draw(self, context):
+        from ..backend.muscles import table
+        from .muscles import GROUPS, MUSCLE_PROP, group_of
+
+        layout = self.layout
+        arm = hand_armature(context)
+        props = getattr(arm, MUSCLE_PROP)
+        row = layout.row(align=True)
+        row.operator("anatomic_hand.bake_muscles", icon="REC")
+        grid = layout.grid_flow(columns=3, align=True)
+        for ident, label, _ in POSE_ITEMS:
+            grid.operator("anatomic_hand.muscle_preset", text=label).pose = ident
+        for group in GROUPS:
+            box = layout.box()
+            box.label(text=group)
+            col = box.column(align=True)
+            for m in table.PSEUDO_MUSCLES:
+                if group_of(m) == group:
+                    col.prop(props, m.id, slider=True)
+
+
+_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape, ANATOMIC_HAND_PT_muscles)
 
 
 def register():

@@ -43,3 +43,15 @@ def torus(centre, axis, major, minor, n_major=24, n_minor=10):
     ij1 = ((i + 1) % n_major) * n_minor + (j + 1) % n_minor
     faces = np.concatenate([np.stack([idx, i1, ij1], -1).reshape(-1, 3), np.stack([idx, ij1, j1], -1).reshape(-1, 3)])
     return pts.reshape(-1, 3), faces
+
+
+def subdivide_triangles(vertices, faces):
+    """Midpoint subdivision: every triangle becomes four (no smoothing); vertex count V + E."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    m01, m12, m20 = (inv.ravel().reshape(3, -1) + len(v))
+    a, b, c = f.T
+    nv = np.concatenate([v, v[uniq].mean(axis=1)])
+    return nv, np.concatenate([np.stack(t, 1) for t in ((a, m01, m20), (b, m12, m01), (c, m20, m12), (m01, m12, m20))])

@@ -2,6 +2,8 @@
 
 * reference hand build (cold, no cache) - target under 10 s
 * one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 2 ms
+* the muscle animation's frames per second at 1,500 nodes / 4,500 springs (target >= 60) and at 4 and 16
+  times the nodes
 * heat-diffusion weights on the MakeHuman hand subdivided once (10,997 vertices), against Blender's own
   automatic weights on the same mesh when bpy is installed (ratio printed)
 """
@@ -126,10 +128,43 @@ def bench_blender_weights():
     return t
 
 
+def bench_muscles():
+    """Frames per second of the muscle simulation (pseudo + geometric muscles + mass-spring skin) on the
+    mechanical skin, and how the frame time grows with 4 and 16 times the nodes (midpoint subdivision)."""
+    from anatomic_hand.backend import controls, meshops
+    from anatomic_hand.backend.anatomy.reference import reference
+    from anatomic_hand.backend.muscles import animate, keys, pseudo, solve
+
+    ref = reference("right")
+    system = pseudo.build_system(ref.skeleton, ref.masses_kg)
+    sol = solve.solve(system, controls.pose_angles(ref.skeleton, "fist"))
+    frames = 48
+    pairs = {m: [(1, 0.0), (24, float(c)), (frames, 0.0)] for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
+    k = keys.parse_keys(keys.keys_document(24, pairs), system.ids)
+    v, f = ref.low_vertices, ref.low_faces
+    base = None
+    for factor in (1, 4, 16):
+        mech = animate.MechanicalSkin(v, f, animate.transfer_weights(ref, v))
+        for with_high in ((True, False) if factor == 1 else (False,)):
+            sim = animate.Simulator(ref, k, mech=None if with_high else mech)
+            t0 = time.perf_counter()
+            for _ in sim:
+                pass
+            per = (time.perf_counter() - t0) / len(sim)
+            if not with_high and base is None:
+                base = per
+            what = ("with the 13,792-vertex skin" if with_high
+                    else f"{len(v):6d} nodes, {len(sim.springs.edges):6d} springs")
+            print(f"muscle animation, {what}: {1 / per:7.1f} frames/s ({per * 1000:6.2f} ms/frame"
+                  + (f", {per / base:4.1f} x the 1,500-node frame)" if not with_high else ")"))
+        v, f = meshops.subdivide_triangles(v, f)       # 4 x the nodes for the next round
+
+
 def main():
     os.environ.setdefault("ANATOMIC_HAND_CACHE", str(ROOT / ".venv" / "cache"))
     bench_reference()
     bench_pose()
+    bench_muscles()
     ours = bench_weights()
     theirs = bench_blender_weights() if MAKEHUMAN.is_dir() else None
     if ours and theirs:

@@ -75,7 +75,9 @@ class Simulator:
     """Frame-by-frame simulation of contraction keys on a reference hand (see the module docstring)."""
 
     def __init__(self, ref: Reference, keys: ContractionKeys, frames=None, mech: MechanicalSkin | None = None,
-                 grids=None, attach_hz=spring_skin.ATTACH_HZ, edge_hz=spring_skin.EDGE_HZ):
+                 grids=None, attach_hz=spring_skin.ATTACH_HZ, edge_hz=spring_skin.EDGE_HZ, start=None):
+        """Frames run from ``start`` (default: the first key) for ``frames`` frames (default: to the last key);
+        the hand is at rest at the first frame."""
         self.ref = ref
         self.skel = ref.skeleton
         self.keys = keys
@@ -89,7 +91,8 @@ class Simulator:
                                              ref.bones)
         self.geo_index = np.array([self.system.index(m) if m in self.system.ids else -1 for m in self.muscles.ids])
         self.springs = spring_skin.build(self.mech.vertices, self.mech.faces, attach_hz, edge_hz)
-        first, last = keys.first_frame, keys.last_frame
+        first = keys.first_frame if start is None else int(start)
+        last = max(keys.last_frame, first)
         self.frame_numbers = np.arange(first, last + 1) if frames is None else np.arange(first, first + int(frames))
         self.dt = 1.0 / keys.fps
         self.n_pseudo = max(1, int(np.ceil(PSEUDO_SUBSTEPS_PER_SECOND * self.dt)))

@@ -1,0 +1,182 @@
+"""Muscles in Blender: one keyframeable contraction slider per pseudo muscle (``Object.anatomic_hand_muscles``),
+and "Bake Muscles", which simulates the keyed contractions with the backend (:mod:`..backend.muscles`) and
+writes the bones' rotations as keyframes into an Action and the skin into a point cache read by a Mesh Cache
+modifier.
+
+:class:`MuscleBake` does the work frame by frame, so the modal operator can show progress and be cancelled
+(nothing is left behind then); :func:`bake_muscles` runs it to the end (headless use).
+"""
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import bpy
+
+from ..backend import naming
+from ..backend.errors import AnatomicHandError
+from ..backend.muscles import table
+from .build import PROP_OWNER
+
+MUSCLE_PROP = "anatomic_hand_muscles"
+GROUPS = ("Wrist",) + tuple(naming.DIGIT_NAMES[d].capitalize() for d in naming.DIGITS)
+CACHE_MODIFIER = "Muscle Skin Cache"
+
+
+def group_of(m) -> str:
+    return "Wrist" if m.digit is None else naming.DIGIT_NAMES[m.digit].capitalize()
+
+
+def _make_group_class():
+    annotations = {m.id: bpy.props.FloatProperty(
+        name=m.name, min=0.0, max=1.0, default=0.0, subtype="FACTOR",
+        description=f"Contraction of the {m.name} (0 relaxed, 1 fully contracted); keyframe it to animate")
+        for m in table.PSEUDO_MUSCLES}
+    return type("AnatomicHandMuscles", (bpy.types.PropertyGroup,), {"__annotations__": annotations})
+
+
+AnatomicHandMuscles = _make_group_class()
+
+
+def keyed_contractions(arm) -> dict:
+    """``{muscle id: [(frame, value), ...]}`` from the sliders' F-curves; unkeyed sliders that are not 0 count
+    as one key at the scene's start frame."""
+    out = {}
+    action = arm.animation_data.action if arm.animation_data else None
+    fcurves = _fcurves(action) if action is not None else []
+    prefix = f"{MUSCLE_PROP}."
+    for fc in fcurves:
+        if fc.data_path.startswith(prefix):
+            mid = fc.data_path[len(prefix):]
+            out[mid] = [(float(k.co[0]), float(min(max(k.co[1], 0.0), 1.0))) for k in fc.keyframe_points]
+    props = getattr(arm, MUSCLE_PROP)
+    start = bpy.context.scene.frame_start
+    for m in table.PSEUDO_MUSCLES:
+        if m.id not in out and getattr(props, m.id) > 0:
+            out[m.id] = [(float(start), float(getattr(props, m.id)))]
+    return out
+
+
+def _fcurves(action):
+    """F-curves of an action (Blender 4.4+ layered actions keep them in channel bags)."""
+    if hasattr(action, "fcurves") and len(action.fcurves):
+        return list(action.fcurves)
+    out = []
+    for layer in getattr(action, "layers", []):
+        for strip in layer.strips:
+            for bag in getattr(strip, "channelbags", []):
+                out.extend(bag.fcurves)
+    return out
+
+
+def _cache_path(arm) -> Path:
+    if bpy.data.filepath:
+        folder = Path(bpy.path.abspath("//")) / "anatomic_hand_cache"
+    else:
+        folder = Path(tempfile.gettempdir()) / "anatomic_hand_cache"
+    return folder / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
+
+
+class MuscleBake:
+    """One bake of an armature's keyed contractions over the scene's frame range (see the module doc)."""
+
+    def __init__(self, context, arm, frames=None):
+        from ..backend.anatomy.reference import reference
+        from ..backend.muscles import animate, keys
+
+        from .shape import hand_parts
+
+        self.arm = arm
+        self.scene = context.scene
+        pairs = keyed_contractions(arm)
+        if not pairs:
+            raise AnatomicHandError("no muscle is contracted or keyed: set some sliders in the Muscles panel first")
+        fps = self.scene.render.fps / self.scene.render.fps_base
+        doc = keys.keys_document(fps, pairs)
+        k = keys.parse_keys(doc, [m.id for m in table.PSEUDO_MUSCLES])
+        start, end = self.scene.frame_start, self.scene.frame_end
+        self.ref = reference(arm[PROP_OWNER])
+        self.skin, _, _ = hand_parts(arm)
+        if len(self.skin.data.vertices) != len(self.ref.skin_vertices):
+            raise AnatomicHandError("the skin's vertex count differs from the reference's: bake needs the hand's "
+                                    "own skin")
+        # the simulation starts at rest at the scene's first frame
+        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start)
+        self.frames = []
+
+    @property
+    def total(self) -> int:
+        return len(self.sim)
+
+    def step(self) -> float:
+        """Simulate the next frame; returns the fraction done."""
+        self.frames.append(next(self.sim))
+        return len(self.frames) / self.total
+
+    def finish(self):
+        """Write the Action, the point cache and the Mesh Cache modifier."""
+        from ..backend import io, rig
+
+        skel = self.ref.skeleton
+        arm = self.arm
+        if arm.animation_data is None:
+            arm.animation_data_create()
+        if arm.animation_data.action is None:
+            arm.animation_data.action = bpy.data.actions.new(f"{arm.name} muscles")
+        for fr in self.frames:
+            for name, e in rig.euler_from_angles(skel, fr.angles).items():
+                pb = arm.pose.bones.get(name)
+                if pb is None:
+                    continue
+                pb.rotation_mode = rig.EULER_MODE
+                pb.rotation_euler = e
+                pb.keyframe_insert("rotation_euler", frame=fr.frame, group=name)
+        import numpy as np
+
+        skin_m = np.stack([rig.to_blender(fr.high) for fr in self.frames])
+        path = _cache_path(arm)
+        io.write_pc2(path, skin_m, start_frame=self.frames[0].frame)
+        mod = self.skin.modifiers.get(CACHE_MODIFIER) or self.skin.modifiers.new(CACHE_MODIFIER, "MESH_CACHE")
+        mod.cache_format = "PC2"
+        mod.filepath = bpy.path.relpath(str(path)) if bpy.data.filepath else str(path)
+        mod.frame_start = self.frames[0].frame
+        mod.frame_scale = 1.0
+        mod.deform_mode = "OVERWRITE"
+        mod.interpolation = "LINEAR"
+        arm["anatomic_hand_bake"] = {"frames": len(self.frames), "cache": str(path),
+                                     "max_spring_strain": float(self.sim.max_strain),
+                                     "max_range_violation_deg": float(self.sim.max_violation)}
+        return path
+
+    def cancel(self):
+        self.frames = []
+
+
+def bake_muscles(context, arm, frames=None, progress=None) -> Path:
+    """Bake to the end (headless); ``progress(fraction)`` after each frame."""
+    bake = MuscleBake(context, arm, frames)
+    for _ in range(bake.total):
+        f = bake.step()
+        if progress:
+            progress(f)
+    return bake.finish()
+
+
+def set_contractions(arm, values: dict, frame=None):
+    """Write contraction values onto the sliders (and key them at ``frame`` when given)."""
+    props = getattr(arm, MUSCLE_PROP)
+    for m in table.PSEUDO_MUSCLES:
+        setattr(props, m.id, float(values.get(m.id, 0.0)))
+        if frame is not None:
+            arm.keyframe_insert(f'{MUSCLE_PROP}.{m.id}', frame=frame, group="Muscles")
+
+
+def register():
+    bpy.utils.register_class(AnatomicHandMuscles)
+    setattr(bpy.types.Object, MUSCLE_PROP, bpy.props.PointerProperty(type=AnatomicHandMuscles))
+
+
+def unregister():
+    delattr(bpy.types.Object, MUSCLE_PROP)
+    bpy.utils.unregister_class(AnatomicHandMuscles)
+
