@@ -424,6 +424,32 @@ def cmd_solve_contractions(args):
           + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))
 
 
+def cmd_warp(args):
+    import shutil
+    import tempfile
+
+    from . import io, warp
+    from .reference_files import write_reference
+
+    photo = warp.parse_points(io.read_json(args.points, "feature-point file"))
+    res = warp.from_photo(photo, side=args.side, view=args.view, smoothing=args.smoothing, plane=args.plane)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        write_reference(res.reference, tmp)
+        io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    r = res.report
+    print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
+          f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
+
+
 def cmd_demo(args):
     """The built-in demo: both reference hands, a synthetic scan fitted and evaluated, and heat weights for
     the shared MakeHuman hand when ../shared is there (the root CLI adds the rigged .blend)."""
@@ -571,6 +597,16 @@ def build_parser():
     sc.add_argument("--reference", default=None)
     sc.add_argument("--side", choices=("right", "left"), default="right")
     sc.set_defaults(func=cmd_solve_contractions)
+
+    wp = sub.add_parser("warp", help="a personal hand from a photograph's feature points (RBF warp)")
+    wp.add_argument("points", help='{"image_size": [w, h], "ruler": {"p0", "p1", "distance_mm"}, "points": {...}}')
+    wp.add_argument("--out", required=True, help="folder to write, in the layout of anatomic-hand reference --out")
+    wp.add_argument("--side", choices=("auto", "right", "left"), default="auto")
+    wp.add_argument("--view", choices=("dorsal", "palmar"), default="dorsal", help="which side the photo shows")
+    wp.add_argument("--plane", choices=("fit", "palm"), default="fit",
+                    help="target plane: the sources' fitting plane (paper 2) or across the palm's normal")
+    wp.add_argument("--smoothing", type=float, default=0.0, help="RBF smoothing for noisy clicks (0: exact)")
+    wp.set_defaults(func=cmd_warp)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

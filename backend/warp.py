@@ -1,0 +1,308 @@
+"""A personal hand from a photograph (paper 2 sec. 5): feature points clicked in a photo, a ruler for the
+scale, and a biharmonic radial-basis warp of the whole reference hand.
+
+Steps (sec. 5.2):
+1. Calibration: millimetres per pixel from the two ruler clicks; pixel ``(x, y)`` (y down) becomes the
+   in-plane point ``(x, -y) * scale``.
+2. The targets are moved into the fitting plane of the source feature points (their least-squares plane;
+   in-plane axes chosen so the photo's view, dorsal by default, looks at the plane from the right side),
+   centred on the sources' centroid and turned so that the diameter of the source set (its farthest pair of
+   points) and the same pair in the targets point the same way.
+3. Each target gets the height of its source point above the plane, times the ratio of the two sets'
+   largest diameters, so the hand keeps a thickness in proportion to its size.
+4. ``f`` is the biharmonic RBF interpolant in 3D (kernel ``r``) with an affine term (scipy's
+   ``RBFInterpolator``, ``kernel="linear"``, ``degree=1``): it maps every source point onto its target and
+   reproduces any affine change exactly. It moves the skin (both resolutions), the bones, the joint centres
+   and tails (bone frames turned with their shafts), the landmarks and the feature points; the embedding of
+   the skin is recomputed, masses scale with the local volume change, the muscle grids keep their vertices
+   and are refitted when the hand is animated.
+
+Beyond the paper: a photograph of the other hand is recognised (its points fit the mirror image better)
+and the mirrored reference is warped; contradicting points (a tip nearer the wrist than its DIP joint, a
+point far from where all the others put it) are reported by name; ``smoothing`` relaxes the exact
+interpolation for noisy clicks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import geometry
+from .anatomy.reference import Reference
+from .anatomy.tables import FEATURE_POINTS
+from .errors import AnatomicHandError
+
+MIN_POINTS = 16
+OUTLIER_MM = 15.0          # a point this far from where the others put it is reported
+VIEWS = ("dorsal", "palmar")
+# joint order from the wrist outward, per digit: each must lie farther from the wrist than the one before
+CHAINS = {1: ("mcp1", "ip1", "tip1"), **{d: (f"mcp{d}", f"pip{d}", f"dip{d}", f"tip{d}") for d in (2, 3, 4, 5)}}
+
+
+@dataclass(frozen=True)
+class PhotoPoints:
+    """Validated input: ``points`` name -> (x, y) pixels, ``mm_per_pixel``, ``image_size`` (w, h)."""
+
+    points: dict
+    mm_per_pixel: float
+    image_size: tuple
+
+
+def parse_points(data) -> PhotoPoints:
+    """Validate a feature-point file (``{"image_size", "ruler": {"p0", "p1", "distance_mm"}, "points"}``)."""
+    if not isinstance(data, dict):
+        raise AnatomicHandError('a feature-point file is {"image_size": [w, h], "ruler": {...}, "points": {...}}')
+    try:
+        w, h = (float(x) for x in data["image_size"])
+        ruler = data["ruler"]
+        p0, p1 = np.asarray(ruler["p0"], float), np.asarray(ruler["p1"], float)
+        dist = float(ruler["distance_mm"])
+        raw = data["points"]
+    except (KeyError, TypeError, ValueError):
+        raise AnatomicHandError("the feature-point file needs image_size [w, h], ruler {p0, p1, distance_mm} "
+                                "and points {name: [x, y]}") from None
+    pix = float(np.linalg.norm(p1 - p0)) if p0.shape == p1.shape == (2,) else 0.0
+    if not (dist > 0 and pix > 0):
+        raise AnatomicHandError("the ruler needs two different clicks p0, p1 and a positive distance_mm")
+    unknown = sorted(set(raw) - set(FEATURE_POINTS))
+    if unknown:
+        raise AnatomicHandError(f"unknown feature points {unknown}; the names are {', '.join(FEATURE_POINTS)}")
+    points = {}
+    for name in FEATURE_POINTS:
+        if name not in raw:
+            continue
+        p = np.asarray(raw[name], float)
+        if p.shape != (2,) or not np.isfinite(p).all():
+            raise AnatomicHandError(f"feature point {name} must be [x, y] pixels")
+        if not (0 <= p[0] <= w and 0 <= p[1] <= h):
+            raise AnatomicHandError(f"feature point {name} {p.tolist()} lies outside the {w:.0f} x {h:.0f} image")
+        points[name] = p
+    if len(points) < MIN_POINTS:
+        raise AnatomicHandError(f"{len(points)} feature points given; at least {MIN_POINTS} of the 26 are needed")
+    return PhotoPoints(points=points, mm_per_pixel=dist / pix, image_size=(w, h))
+
+
+PLANES = ("fit", "palm")
+
+
+def fitting_plane(points, view="dorsal", volar=None, plane="fit"):
+    """Centroid, in-plane axes ``e1, e2`` and normal ``n`` (toward the camera) of a point set's least-squares
+    plane (``plane="fit"``, paper 2) or of the plane across the palm's normal (``"palm"``, for photographs of a
+    hand lying flat, whose camera looks along the palm's normal); ``volar`` (3,) says which side is the palm,
+    so that ``e1 x e2 = n`` points at the viewer."""
+    c = points.mean(axis=0)
+    _, _, Vt = np.linalg.svd(points - c)
+    e1, n = Vt[0], Vt[2]
+    if plane == "palm":
+        n = np.asarray(volar, float) / np.linalg.norm(volar)
+        e1 = e1 - n * (e1 @ n)
+        e1 /= np.linalg.norm(e1)
+    if volar is not None:
+        toward_viewer = -np.asarray(volar, float) if view == "dorsal" else np.asarray(volar, float)
+        if n @ toward_viewer < 0:
+            n = -n
+    e2 = np.cross(n, e1)
+    return c, e1, e2, n
+
+
+def _farthest_pair(points):
+    d = np.linalg.norm(points[:, None] - points[None], axis=2)
+    i, j = np.unravel_index(np.argmax(d), d.shape)
+    return int(i), int(j), float(d[i, j])
+
+
+def _rotate_onto(a, b):
+    """Angle turning 2D vector a onto b."""
+    return np.arctan2(a[0] * b[1] - a[1] * b[0], a @ b)
+
+
+def place_targets(sources, photo2d, view="dorsal", volar=None, plane="fit"):
+    """3D targets for the sources (steps 2-3 of the module docstring); returns ``(targets, fit)`` where ``fit``
+    holds the in-plane residual of a rotation-only and of a mirrored placement (which says the side)."""
+    c, e1, e2, n = fitting_plane(sources, view, volar, plane)
+    s2 = np.column_stack([(sources - c) @ e1, (sources - c) @ e2])
+    heights = (sources - c) @ n
+    i, j, _ = _farthest_pair(sources)
+    out = {}
+    for mirrored in (False, True):
+        t = photo2d * ([-1.0, 1.0] if mirrored else [1.0, 1.0])
+        t = t - t.mean(axis=0)
+        ang = _rotate_onto(t[j] - t[i], s2[j] - s2[i])
+        R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+        t = t @ R.T + s2.mean(axis=0)
+        out[mirrored] = (t, float(np.linalg.norm(t - s2, axis=1).mean()))
+    t2, _ = out[False]
+    _, _, d_tgt = _farthest_pair(photo2d)
+    _, _, d_src_plane = _farthest_pair(s2)     # both diameters measured in the plane the photo shows
+    ratio = d_tgt / d_src_plane
+    targets = c + np.outer(t2[:, 0], e1) + np.outer(t2[:, 1], e2) + np.outer(heights * ratio, n)
+    return targets, {"residual_mm": out[False][1], "mirrored_residual_mm": out[True][1], "diameter_ratio": ratio}
+
+
+def check_consistency(names, photo2d):
+    """Names of points that contradict the others (module docstring); photo2d in mm."""
+    pos = dict(zip(names, photo2d))
+    problems = []
+    if "wrist_radial" in pos and "wrist_ulnar" in pos:
+        wrist = 0.5 * (pos["wrist_radial"] + pos["wrist_ulnar"])
+        for chain in CHAINS.values():
+            present = [p for p in chain if p in pos]
+            for a, b in zip(present, present[1:]):
+                if np.linalg.norm(pos[b] - wrist) <= np.linalg.norm(pos[a] - wrist):
+                    problems.append(f"{b} is nearer the wrist than {a}")
+    return problems
+
+
+def leave_one_out_outliers(sources2d, photo2d, names, threshold=OUTLIER_MM):
+    """Points that lie far from where a thin-plate warp of all the other points puts them (in-plane, mm)."""
+    from scipy.interpolate import RBFInterpolator
+
+    bad = []
+    n = len(names)
+    for k in range(n):
+        keep = np.arange(n) != k
+        f = RBFInterpolator(sources2d[keep], photo2d[keep], kernel="thin_plate_spline", degree=1, smoothing=1.0)
+        miss = float(np.linalg.norm(f(sources2d[k:k + 1])[0] - photo2d[k]))
+        if miss > threshold:
+            bad.append((names[k], miss))
+    return bad
+
+
+@dataclass(frozen=True, eq=False)
+class WarpResult:
+    reference: Reference
+    targets: dict            # name -> (3,) target feature points (mm)
+    report: dict
+
+
+def rbf_warp(sources, targets, smoothing=0.0):
+    """The warp function ``f (m, 3) -> (m, 3)``: biharmonic RBF (kernel r) with an affine term."""
+    from scipy.interpolate import RBFInterpolator
+
+    return RBFInterpolator(np.asarray(sources, float), np.asarray(targets, float), kernel="linear", degree=1,
+                           smoothing=float(smoothing))
+
+
+def _jacobian_det(f, points, h=0.5):
+    """det of the warp's Jacobian at points (central differences), the local volume ratio."""
+    J = np.stack([(f(points + h * e) - f(points - h * e)) / (2 * h) for e in np.eye(3)], axis=2)
+    return np.linalg.det(J)
+
+
+def _turn_frames(frames, old_dir, new_dir):
+    """Each frame turned by the smallest rotation taking its bone's old shaft direction to the new one."""
+    from .rotations import axis_angle
+
+    out = frames.copy()
+    for b in range(len(frames)):
+        a = old_dir[b] / np.linalg.norm(old_dir[b])
+        c = new_dir[b] / np.linalg.norm(new_dir[b])
+        axis = np.cross(a, c)
+        s = np.linalg.norm(axis)
+        if s < 1e-12:
+            continue
+        R = axis_angle(axis / s, np.arctan2(s, a @ c))
+        out[b] = frames[b] @ R.T          # rows are the bone's axes in the world: turn each by R
+    return out
+
+
+def apply_warp(ref: Reference, f) -> Reference:
+    """Every part of the reference moved by the warp ``f`` (steps 4 of the module docstring)."""
+    skel = ref.skeleton
+    heads, tails = f(skel.heads), f(skel.tails)
+    frames = _turn_frames(skel.frames, skel.tails - skel.heads, tails - heads)
+    new_skel = replace(skel, heads=heads, tails=tails, frames=frames, index={})
+    skin = f(ref.skin_vertices)
+    low = f(ref.low_vertices)
+    fid, coords = geometry.embed(skin, low, ref.low_faces)
+    bones = {k: (f(v), fc) for k, (v, fc) in ref.bones.items()}
+    centres = 0.5 * (skel.heads + skel.tails)
+    masses = ref.masses_kg * np.abs(_jacobian_det(f, centres))
+    return Reference(side=ref.side, skeleton=new_skel, skin_vertices=skin, skin_faces=ref.skin_faces,
+                     low_vertices=low, low_faces=ref.low_faces, embedding_faces=fid, embedding_coords=coords,
+                     bones=bones, weights=ref.weights, landmarks={k: f(v[None])[0] for k, v in ref.landmarks.items()},
+                     landmark_vertices=dict(ref.landmark_vertices),
+                     feature_points={k: f(v[None])[0] for k, v in ref.feature_points.items()}, masses_kg=masses)
+
+
+def volar_direction(ref: Reference):
+    return ref.skeleton.frames[ref.skeleton.bone("metacarpal3")][0]
+
+
+def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, check=True, plane="fit",
+               ref: Reference | None = None) -> WarpResult:
+    """Warp the reference hand (or ``ref``, of either side) to a photograph's feature points (module docstring)."""
+    from .anatomy.reference import reference
+
+    if view not in VIEWS:
+        raise AnatomicHandError(f"view must be one of {', '.join(VIEWS)}")
+    if plane not in PLANES:
+        raise AnatomicHandError(f"plane must be one of {', '.join(PLANES)}")
+    if smoothing < 0:
+        raise AnatomicHandError("smoothing must be 0 or more")
+    if side not in ("auto", "right", "left"):
+        raise AnatomicHandError("side must be auto, right or left")
+    names = list(photo.points)
+    pix = np.array([photo.points[k] for k in names])
+    photo2d = np.column_stack([pix[:, 0], -pix[:, 1]]) * photo.mm_per_pixel
+    if ref is None:
+        ref = reference("right" if side == "auto" else side)
+    sources = np.array([ref.feature_points[k] for k in names])
+    _, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
+    detected = ref.side
+    if fit["mirrored_residual_mm"] < 0.5 * fit["residual_mm"]:
+        other = "left" if ref.side == "right" else "right"
+        if side != "auto":
+            raise AnatomicHandError(f"the points are of a {other} hand seen from the {view} side (or a {ref.side} "
+                                    f"hand from the other side): pass --side {other} or --side auto, or fix --view")
+        detected = other
+        ref = ref.mirrored()
+        sources = np.array([ref.feature_points[k] for k in names])
+    targets, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
+    problems = check_consistency(names, photo2d) if check else []
+    if check:
+        c, e1, e2, _ = fitting_plane(sources, view, volar_direction(ref), plane)
+        s2 = np.column_stack([(sources - c) @ e1, (sources - c) @ e2])
+        t2 = np.column_stack([(targets - c) @ e1, (targets - c) @ e2])
+        problems += [f"{name} lies {miss:.0f} mm from where the other points put it"
+                     for name, miss in leave_one_out_outliers(s2, t2, names)]
+    if problems:
+        raise AnatomicHandError("the feature points contradict each other: " + "; ".join(problems)
+                                + " (move or leave out those points)")
+    f = rbf_warp(sources, targets, smoothing)
+    warped = apply_warp(ref, f)
+    report = {"side": detected, "view": view, "plane": plane, "points_used": names, "mm_per_pixel": photo.mm_per_pixel,
+              "diameter_ratio": fit["diameter_ratio"], "in_plane_fit_mm": fit["residual_mm"],
+              "smoothing": smoothing,
+              "control_point_error_mm": float(np.linalg.norm(f(sources) - targets, axis=1).max()),
+              "hand_length_mm": float(np.linalg.norm(warped.feature_points["tip3"] - 0.5 * (
+                  warped.feature_points["wrist_radial"] + warped.feature_points["wrist_ulnar"])))}
+    return WarpResult(reference=warped, targets=dict(zip(names, targets)), report=report)
+
+
+def inverted_faces(before, after, faces) -> int:
+    """Triangles whose normal turned by more than 90 degrees."""
+    n0 = geometry.face_normals(before, faces)
+    n1 = geometry.face_normals(after, faces)
+    return int((np.einsum("ij,ij->i", n0, n1) <= 0).sum())
+
+
+def synthetic_photo(feature_points: dict, view_normal, up, mm_per_pixel=0.25, image_size=(1600, 2000),
+                    names=None) -> dict:
+    """An orthographic "photograph" of 3D feature points (the test bed): the feature-point file a user would
+    click, looking along ``-view_normal`` with ``up`` toward the top of the image, and a 200 mm ruler."""
+    n = np.asarray(view_normal, float) / np.linalg.norm(view_normal)
+    up = np.asarray(up, float) - n * (np.asarray(up, float) @ n)
+    up /= np.linalg.norm(up)
+    right = np.cross(up, n)
+    names = names or list(feature_points)
+    P = np.array([feature_points[k] for k in names])
+    u, v = P @ right, P @ up
+    w, h = image_size
+    x = (u - u.mean()) / mm_per_pixel + w / 2
+    y = h / 2 - (v - v.mean()) / mm_per_pixel
+    ruler = {"p0": [50.0, h - 50.0], "p1": [50.0 + 200.0 / mm_per_pixel, h - 50.0], "distance_mm": 200.0}
+    return {"image_size": [w, h], "ruler": ruler,
+            "points": {k: [float(a), float(b)] for k, a, b in zip(names, x, y)}}
+
