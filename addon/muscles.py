@@ -69,19 +69,35 @@ def _fcurves(action):
     return out
 
 
-def _cache_path(arm) -> Path:
+def cache_folder() -> Path:
+    """``anatomic_hand_cache`` beside the .blend (the temporary folder while the file is unsaved)."""
     if bpy.data.filepath:
-        folder = Path(bpy.path.abspath("//")) / "anatomic_hand_cache"
-    else:
-        folder = Path(tempfile.gettempdir()) / "anatomic_hand_cache"
-    return folder / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
+        return Path(bpy.path.abspath("//")) / "anatomic_hand_cache"
+    return Path(tempfile.gettempdir()) / "anatomic_hand_cache"
+
+
+def _cache_path(arm) -> Path:
+    return cache_folder() / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
+
+
+def hand_reference(arm):
+    """``(reference, muscle grids or None)`` of a hand: its personal reference folder (a warped hand) if it
+    has one, else the built-in reference of its side."""
+    from ..backend.anatomy.reference import reference
+
+    folder = arm.get("anatomic_hand_reference")
+    if folder:
+        from ..backend.reference_files import read_reference
+
+        ref, grids = read_reference(folder)
+        return ref, (grids or None)
+    return reference(arm[PROP_OWNER]), None
 
 
 class MuscleBake:
     """One bake of an armature's keyed contractions over the scene's frame range (see the module doc)."""
 
     def __init__(self, context, arm, frames=None):
-        from ..backend.anatomy.reference import reference
         from ..backend.muscles import animate, keys
 
         from .shape import hand_parts
@@ -95,13 +111,13 @@ class MuscleBake:
         doc = keys.keys_document(fps, pairs)
         k = keys.parse_keys(doc, [m.id for m in table.PSEUDO_MUSCLES])
         start, end = self.scene.frame_start, self.scene.frame_end
-        self.ref = reference(arm[PROP_OWNER])
+        self.ref, grids = hand_reference(arm)
         self.skin, _, _ = hand_parts(arm)
         if len(self.skin.data.vertices) != len(self.ref.skin_vertices):
             raise AnatomicHandError("the skin's vertex count differs from the reference's: bake needs the hand's "
                                     "own skin")
         # the simulation starts at rest at the scene's first frame
-        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start)
+        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start, grids=grids)
         self.frames = []
 
     @property

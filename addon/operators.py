@@ -356,3 +356,145 @@ class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
 
 
 _classes = _classes + (ANATOMIC_HAND_OT_bake_muscles, ANATOMIC_HAND_OT_muscle_preset)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Personalise from Photo
+# ---------------------------------------------------------------------------------------------------------
+def active_photo(context):
+    from .photo import PHOTO_PROP
+
+    ob = context.object
+    if ob is not None and PHOTO_PROP not in ob and ob.parent is not None and PHOTO_PROP in ob.parent:
+        ob = ob.parent
+    return ob if ob is not None and PHOTO_PROP in ob else None
+
+
+class ANATOMIC_HAND_OT_load_photo(bpy.types.Operator):
+    """Load a photograph of a hand (lying flat, with a ruler beside it) as a reference image to click on"""
+
+    bl_idname = "anatomic_hand.load_photo"
+    bl_label = "Load Hand Photo"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    filter_image: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        from .photo import load_photo
+
+        try:
+            load_photo(context, self.filepath)
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_click_points(bpy.types.Operator):
+    """Click the feature points on the photo in the order shown in the header, then the ruler's two marks
+    (S skips a point, Backspace removes the last, Enter or Esc stops; markers can be moved later with G)"""
+
+    bl_idname = "anatomic_hand.click_points"
+    bl_label = "Click Feature Points"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return active_photo(context) is not None and context.area is not None and context.area.type == "VIEW_3D"
+
+    def invoke(self, context, event):
+        self.photo = active_photo(context)
+        self.skipped = []
+        self.placed = []
+        context.window_manager.modal_handler_add(self)
+        self._prompt(context)
+        return {"RUNNING_MODAL"}
+
+    def _prompt(self, context):
+        from .photo import next_name
+
+        name = next_name(self.photo, self.skipped)
+        text = (f"Click {name}  (S skip, Backspace undo, Enter finish)" if name else
+                "All points placed: Enter to finish")
+        context.area.header_text_set(f"Anatomic Hand: {text}")
+
+    def modal(self, context, event):
+        from bpy_extras import view3d_utils
+
+        from ..backend import warp
+        from .photo import next_name, place_marker
+
+        if event.type in {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE"}:
+            return {"PASS_THROUGH"}                      # navigate while clicking
+        if event.value != "PRESS":
+            return {"RUNNING_MODAL"}
+        name = next_name(self.photo, self.skipped)
+        if event.type == "LEFTMOUSE" and name is not None:
+            region, rv3d = context.region, context.region_data
+            xy = (event.mouse_region_x, event.mouse_region_y)
+            origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, xy)
+            direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, xy)
+            local = warp.plane_hit(tuple(origin), tuple(direction), [list(r) for r in self.photo.matrix_world])
+            if local is None:
+                self.report({"WARNING"}, "Click on the photo")
+            else:
+                place_marker(self.photo, name, local)
+                self.placed.append(name)
+        elif event.type == "S" and name is not None:
+            self.skipped.append(name)
+        elif event.type == "BACK_SPACE" and self.placed:
+            from .photo import markers
+
+            ob = markers(self.photo).get(self.placed.pop())
+            if ob is not None:
+                bpy.data.objects.remove(ob)
+        elif event.type in {"RET", "NUMPAD_ENTER", "ESC", "RIGHTMOUSE"}:
+            context.area.header_text_set(None)
+            return {"FINISHED"}
+        self._prompt(context)
+        return {"RUNNING_MODAL"}
+
+
+class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
+    """Warp the reference hand to the clicked feature points (ruler for the scale) and add it, rigged and
+    weighted"""
+
+    bl_idname = "anatomic_hand.warp_photo"
+    bl_label = "Warp Hand to Photo"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: bpy.props.EnumProperty(name="Side", items=(("auto", "Auto", "Recognise the side from the points"),)
+                                 + SIDE_ITEMS, default="auto")
+    view: bpy.props.EnumProperty(name="Photo shows", items=(("dorsal", "Back of the Hand", ""),
+                                                            ("palmar", "Palm", "")), default="dorsal")
+    smoothing: bpy.props.FloatProperty(name="Smoothing", min=0.0, default=0.0,
+                                       description="Relax the warp for noisy clicks (0: through every point)")
+    ruler_mm: bpy.props.FloatProperty(name="Ruler Distance (mm)", min=1.0, default=200.0,
+                                      description="Distance between the two ruler clicks")
+
+    @classmethod
+    def poll(cls, context):
+        return active_photo(context) is not None
+
+    def execute(self, context):
+        from .photo import PHOTO_PROP, warp_from_photo
+
+        photo = active_photo(context)
+        photo[PHOTO_PROP]["ruler_mm"] = self.ruler_mm
+        try:
+            _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing)
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        r = res.report
+        self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points, "
+                              f"length {r['hand_length_mm']:.0f} mm")
+        return {"FINISHED"}
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_load_photo, ANATOMIC_HAND_OT_click_points, ANATOMIC_HAND_OT_warp_photo)

@@ -104,7 +104,32 @@ class ANATOMIC_HAND_PT_muscles(bpy.types.Panel):
                     col.prop(props, m.id, slider=True)
 
 
-_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape, ANATOMIC_HAND_PT_muscles)
+class ANATOMIC_HAND_PT_photo(bpy.types.Panel):
+    """Personalise from Photo: load, click, warp."""
+
+    bl_label = "Personalise from Photo"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Anatomic Hand"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        from .operators import active_photo
+        from .photo import ORDER, markers, next_name
+
+        layout = self.layout
+        layout.operator("anatomic_hand.load_photo", icon="IMAGE_DATA")
+        photo = active_photo(context)
+        if photo is None:
+            layout.label(text="Load a photo, or select one")
+            return
+        placed = markers(photo)
+        layout.label(text=f"{len(placed)} of {len(ORDER)} marks placed; next: {next_name(photo) or 'none'}")
+        layout.operator("anatomic_hand.click_points", icon="RESTRICT_SELECT_OFF")
+        layout.operator("anatomic_hand.warp_photo", icon="MOD_WARP")
+
+
+_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape, ANATOMIC_HAND_PT_muscles, ANATOMIC_HAND_PT_photo)
 
 
 def register():

@@ -306,3 +306,39 @@ def synthetic_photo(feature_points: dict, view_normal, up, mm_per_pixel=0.25, im
     return {"image_size": [w, h], "ruler": ruler,
             "points": {k: [float(a), float(b)] for k, a, b in zip(names, x, y)}}
 
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The photograph as an image in a 3D scene (the add-on's "Personalise from Photo")
+# ---------------------------------------------------------------------------------------------------------
+def plane_hit(origin, direction, plane_matrix):
+    """Where a ray meets the local XY plane of a 4x4 object matrix: local ``(x, y)``, or None if parallel or
+    behind the ray's origin."""
+    M = np.asarray(plane_matrix, float)
+    o, d = np.asarray(origin, float), np.asarray(direction, float)
+    n = M[:3, 2]
+    denom = d @ n
+    if abs(denom) < 1e-12:
+        return None
+    t = ((M[:3, 3] - o) @ n) / denom
+    if t < 0:
+        return None
+    local = np.linalg.solve(M[:3, :3], o + t * d - M[:3, 3])
+    return float(local[0]), float(local[1])
+
+
+def pixels_from_local(local_xy, image_size, display_size):
+    """Pixel ``(x, y)`` (y down) of a point on an image shown ``display_size`` wide (its larger side) and centred
+    on its object's origin in the object's XY plane (Blender's image empties)."""
+    w, h = image_size
+    m = max(w, h)
+    x, y = local_xy
+    return ((x / (display_size * w / m) + 0.5) * w, (0.5 - y / (display_size * h / m)) * h)
+
+
+def local_from_pixels(pixel_xy, image_size, display_size):
+    """Inverse of :func:`pixels_from_local`."""
+    w, h = image_size
+    m = max(w, h)
+    px, py = pixel_xy
+    return ((px / w - 0.5) * display_size * w / m, (0.5 - py / h) * display_size * h / m)

@@ -1,0 +1,109 @@
+"""Personalise from Photo: the photograph as an image empty, feature points clicked on it in a guided order
+(markers that can be skipped and moved), two ruler clicks, then the backend's warp (:mod:`..backend.warp`)
+and a rigged, weighted hand built from the warped reference like "Add > Anatomic Hand".
+
+The clicks live in the scene as small empties parented to the photo (``fp_<name>``, ``ruler_0``,
+``ruler_1``): move one with G to correct it; the warp reads wherever they are.
+"""
+from __future__ import annotations
+
+import bpy
+
+from ..backend.anatomy.tables import FEATURE_POINTS
+from ..backend.errors import AnatomicHandError
+
+PHOTO_PROP = "anatomic_hand_photo"
+REFERENCE_PROP = "anatomic_hand_reference"   # folder of a personal hand's reference layout
+RULER = ("ruler_0", "ruler_1")
+ORDER = FEATURE_POINTS + RULER       # the guided order: feature points, then the ruler's two marks
+MARKER_SIZE = 0.01
+
+
+def load_photo(context, filepath, display_size=0.4):
+    """An image empty showing the photograph, upright in the front view. Object mode."""
+    try:
+        image = bpy.data.images.load(filepath, check_existing=True)
+    except RuntimeError as e:
+        raise AnatomicHandError(f"cannot load {filepath} as an image: {e}") from None
+    w, h = image.size
+    if not w or not h:
+        raise AnatomicHandError(f"{filepath} has no pixels")
+    ob = bpy.data.objects.new(f"Photo {image.name}", None)
+    ob.empty_display_type = "IMAGE"
+    ob.data = image
+    ob.empty_display_size = display_size
+    ob.rotation_euler = (1.5707963267948966, 0.0, 0.0)     # the image's XY plane faces the front view (-Y)
+    ob[PHOTO_PROP] = {"image_size": [int(w), int(h)], "ruler_mm": 200.0}
+    context.scene.collection.objects.link(ob)
+    context.view_layer.objects.active = ob
+    return ob
+
+
+def markers(photo) -> dict:
+    """Name -> marker empty of the clicks made on a photo."""
+    out = {}
+    for ob in photo.children:
+        name = ob.get("anatomic_hand_marker")
+        if name:
+            out[name] = ob
+    return out
+
+
+def next_name(photo, skipped=()):
+    """The next point to click in the guided order (None when every point is placed or skipped)."""
+    done = set(markers(photo)) | set(skipped)
+    for name in ORDER:
+        if name not in done:
+            return name
+    return None
+
+
+def place_marker(photo, name, local_xy):
+    """Put (or move) the marker of ``name`` at a local point of the photo's plane."""
+    if name not in ORDER:
+        raise AnatomicHandError(f"{name} is neither a feature point nor a ruler mark")
+    ob = markers(photo).get(name)
+    if ob is None:
+        ob = bpy.data.objects.new(f"fp_{name}", None)
+        ob.empty_display_type = "SPHERE"
+        ob.empty_display_size = MARKER_SIZE
+        ob["anatomic_hand_marker"] = name
+        for coll in photo.users_collection:
+            coll.objects.link(ob)
+        ob.parent = photo
+    ob.location = (float(local_xy[0]), float(local_xy[1]), 0.0)
+    return ob
+
+
+def photo_document(photo) -> dict:
+    """The feature-point file of the clicks (the schema ``anatomic-hand warp`` reads)."""
+    from ..backend import warp
+
+    data = photo[PHOTO_PROP]
+    size = tuple(data["image_size"])
+    pix = {n: list(warp.pixels_from_local((ob.location.x, ob.location.y), size, photo.empty_display_size))
+           for n, ob in markers(photo).items()}
+    missing = [r for r in RULER if r not in pix]
+    if missing:
+        raise AnatomicHandError("click the two ruler marks (ruler_0, ruler_1) before warping")
+    return {"image_size": list(size),
+            "ruler": {"p0": pix["ruler_0"], "p1": pix["ruler_1"], "distance_mm": float(data["ruler_mm"])},
+            "points": {n: p for n, p in pix.items() if n in FEATURE_POINTS}}
+
+
+def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True):
+    """Warp the reference to the clicks and build the rigged hand; returns (armature, backend report)."""
+    from ..backend import rig, warp
+    from .build import build_hand
+
+    from ..backend.reference_files import write_reference
+    from .muscles import cache_folder
+
+    res = warp.from_photo(warp.parse_points(photo_document(photo)), side=side, view=view, smoothing=smoothing)
+    plan = rig.build_plan(res.reference, with_bones=with_bones, with_landmarks=False)
+    arm = build_hand(context, plan)
+    folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"
+    write_reference(res.reference, folder)          # what Bake Muscles simulates for this hand
+    arm[REFERENCE_PROP] = str(folder)
+    arm["anatomic_hand_warp"] = {k: v for k, v in res.report.items() if isinstance(v, (int, float, str))}
+    return arm, res

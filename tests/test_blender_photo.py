@@ -1,0 +1,85 @@
+"""Personalise from Photo in the real bpy module: the photo as an image empty, markers, the warp operator
+building a rigged, weighted hand equal to the backend's warp, which then poses and bakes."""
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from anatomic_hand import addon  # noqa: E402
+from anatomic_hand.backend import naming, pictures, rig, synth, warp  # noqa: E402
+from anatomic_hand.addon import photo as P  # noqa: E402
+
+from test_warp import photo_axes, subject_feature_points  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    addon.register()
+    yield
+    addon.unregister()
+
+
+@pytest.fixture(scope="module")
+def photo_doc(ref):
+    shape = synth.population(ref, 1, 12)[0]
+    fp = subject_feature_points(ref, shape.vertices)
+    n, up = photo_axes(ref, fp)
+    return warp.synthetic_photo(fp, n, up, mm_per_pixel=0.5, image_size=(800, 1000))
+
+
+def clicked_photo(photo_doc, tmp_path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    w, h = photo_doc["image_size"]
+    (tmp_path / "hand.png").write_bytes(pictures.png_bytes(np.full((h, w, 3), 230, np.uint8)))
+    assert bpy.ops.anatomic_hand.load_photo(filepath=str(tmp_path / "hand.png")) == {"FINISHED"}
+    photo = bpy.context.object
+    assert photo.empty_display_type == "IMAGE" and tuple(photo[P.PHOTO_PROP]["image_size"]) == (w, h)
+    size = photo.empty_display_size
+    clicks = {**photo_doc["points"], "ruler_0": photo_doc["ruler"]["p0"], "ruler_1": photo_doc["ruler"]["p1"]}
+    for name in P.ORDER:                                  # the guided order
+        assert P.next_name(photo) == name
+        P.place_marker(photo, name, warp.local_from_pixels(clicks[name], (w, h), size))
+    assert P.next_name(photo) is None
+    return photo
+
+
+def test_clicks_round_trip_and_markers_move(photo_doc, tmp_path):
+    photo = clicked_photo(photo_doc, tmp_path)
+    doc = P.photo_document(photo)
+    for k, p in photo_doc["points"].items():
+        assert np.allclose(doc["points"][k], p, atol=1e-3)
+    # moving a marker (what G does) moves the point
+    ob = P.markers(photo)["tip3"]
+    ob.location.x += 0.01
+    assert P.photo_document(photo)["points"]["tip3"][0] > photo_doc["points"]["tip3"][0] + 1.0
+
+
+def test_skipped_points_are_not_asked_again(photo_doc, tmp_path):
+    photo = clicked_photo(photo_doc, tmp_path)
+    bpy.data.objects.remove(P.markers(photo)["web12"])
+    assert P.next_name(photo) == "web12" and P.next_name(photo, skipped=["web12"]) is None
+
+
+def test_warp_operator_builds_the_personal_hand(ref, photo_doc, tmp_path):
+    photo = clicked_photo(photo_doc, tmp_path)
+    bpy.context.view_layer.objects.active = photo
+    assert bpy.ops.anatomic_hand.warp_photo(ruler_mm=photo_doc["ruler"]["distance_mm"]) == {"FINISHED"}
+    arm = bpy.data.objects[naming.full_name("AnatomicHand", "right")]
+    skin = bpy.data.objects[naming.full_name("HandSkin", "right")]
+    expect = warp.from_photo(warp.parse_points(photo_doc)).reference
+    co = np.empty(len(skin.data.vertices) * 3)
+    skin.data.vertices.foreach_get("co", co)
+    assert np.abs(co.reshape(-1, 3) - rig.to_blender(expect.skin_vertices)).max() < 1e-6
+    assert len(arm.data.bones) == len(rig.build_plan(ref).bones) and len(skin.vertex_groups) > 20
+    head = rig.from_blender(np.array(arm.data.bones[naming.full_name("proximal2", "right")].head_local))
+    assert np.linalg.norm(head - expect.skeleton.heads[ref.skeleton.bone("proximal2")]) < 1e-3
+    # it poses and bakes like any hand, with its own proportions
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 4
+    from anatomic_hand.addon.muscles import MUSCLE_PROP, bake_muscles
+
+    getattr(arm, MUSCLE_PROP).flexor_digitorum_profundus_index = 1.0
+    path = bake_muscles(bpy.context, arm)
+    assert path.is_file() and arm[P.REFERENCE_PROP]
