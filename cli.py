@@ -9,21 +9,27 @@ from .backend import cli as backend_cli
 
 
 def _demo_with_blender(args):
-    """The backend demo, then the rigged hand as a .blend when the bpy module is installed."""
-    from argparse import Namespace
+    """The backend demo, then hand.blend (rig, shape sliders, a baked fist) and a contact sheet of renders,
+    when the bpy module is installed."""
+    import time
     from pathlib import Path
 
     from .addon import headless
-
     from .backend.errors import AnatomicHandError
 
     backend_cli.cmd_demo(args)
+    out = Path(args.out)
     try:
-        model = Path(args.out) / "model.npz"
-        headless.cmd_blend(Namespace(out=str(Path(args.out) / "hand.blend"), side="right", no_bones=False,
-                                     landmarks=True, shape_model=str(model) if model.is_file() else None))
+        t0 = time.perf_counter()
+        headless.demo_blend(out)
+        print(f"demo: {out}/hand.blend: the rigged hand with shape-key sliders, the fist baked from muscle "
+              f"contractions (Action + Mesh Cache) and the personal hand ({time.perf_counter() - t0:.0f} s)")
+        t0 = time.perf_counter()
+        headless.demo_renders(out)
+        print(f"demo: renders and {out}/renders/contact_sheet.png ({time.perf_counter() - t0:.0f} s)")
     except AnatomicHandError as e:      # no bpy module: the rest of the demo stands
-        print(f"demo: no hand.blend ({e})")
+        print(f"demo: no hand.blend or renders ({e})")
+    print(f"demo: everything is in {out}/")
 
 
 def main(argv=None):

@@ -9,11 +9,16 @@ from ..backend.errors import AnatomicHandError
 
 
 def _bpy():
+    """The bpy module with this add-on's classes registered (headless commands use its properties too)."""
     try:
         import bpy
     except ImportError:
         raise AnatomicHandError("this command needs Blender's Python module: pip install 'bpy==5.0.*' "
                                 "(Python 3.11)") from None
+    if not hasattr(bpy.types.Object, "anatomic_hand_muscles"):
+        from . import register
+
+        register()
     return bpy
 
 
@@ -46,3 +51,280 @@ def add_commands(sub):
     b.add_argument("--shape-model", default=None, metavar="MODEL",
                    help="add shape-key sliders from a model.npz (or 'builtin' for the built-in model)")
     b.set_defaults(func=cmd_blend)
+
+    r = sub.add_parser("render", help="batch renders with Cycles (CPU) and a contact sheet (needs the bpy module)")
+    r.add_argument("what", choices=("model", "random", "animation", "blend", "scan"),
+                   help="model: modes at SDs; random: random hands; animation: a keyframe JSON baked and rendered; "
+                        "blend: a .blend's frames; scan: a fit folder's registered.ply over its scan")
+    r.add_argument("source", nargs="?", default=None,
+                   help="model.npz or 'builtin' (model, random), KEYS.json (animation), FILE.blend, FIT_DIR (scan)")
+    r.add_argument("--out", required=True, help="folder for the PNGs, contact_sheet.png and render_report.json")
+    r.add_argument("--samples", type=int, default=16)
+    r.add_argument("--resolution", default="480x640", help="WIDTHxHEIGHT")
+    r.add_argument("--background", choices=("studio", "transparent"), default="studio")
+    r.add_argument("--view", choices=("palmar", "dorsal"), default="palmar")
+    r.add_argument("--modes", type=int, default=4, help="model: the first modes; random: vary this many")
+    r.add_argument("--sd", type=float, nargs="+", default=[-3.0, 0.0, 3.0], help="model: standard deviations")
+    r.add_argument("--count", type=int, default=8, help="random: how many hands")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--step", type=int, default=4, help="animation: render every STEP-th frame")
+    r.add_argument("--frames", default=None, help="blend: START:END[:STEP] (default: the current frame)")
+    r.add_argument("--scan", default=None, help="scan: the scan file that was fitted")
+    r.add_argument("--units", choices=("mm", "cm", "m"), default="mm", help="scan: units of the scan")
+    r.add_argument("--columns", type=int, default=None, help="columns of the contact sheet")
+    r.add_argument("--side", choices=("right", "left"), default="right")
+    r.set_defaults(func=cmd_render)
+
+
+def _resolution(text):
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise AnatomicHandError(f"--resolution must look like 480x640, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise AnatomicHandError("--resolution must be between 16 and 8192 pixels a side")
+    return w, h
+
+
+def _hand_frame(arm):
+    """World positions of the wrist and the elbow of a hand armature (for framing the hand)."""
+    from ..backend import naming
+
+    side = arm["anatomic_hand_side"]
+    wrist = arm.pose.bones[naming.full_name("wrist", side)].head
+    elbow = arm.pose.bones[naming.full_name("humerus", side)].head
+    return tuple(arm.matrix_world @ wrist), tuple(arm.matrix_world @ elbow)
+
+
+def _model_jobs(bpy, args, settings):
+    """Modes at chosen SDs (``model``) or random hands (``random``) on the rigged hand's shape keys."""
+    from ..backend import io, pictures, shape_model
+    from . import render as R
+    from .operators import make_hand
+    from .shape import add_shape_model, set_shape_values, sync_rig
+
+    scene = bpy.context.scene
+    model = io.read_model(args.source) if args.source not in (None, "builtin") else shape_model.builtin(args.side)
+    arm = make_hand(bpy.context, args.side, with_bones=False, with_landmarks=False)
+    skin = add_shape_model(bpy.context, arm, None if args.source in (None, "builtin") else args.source)
+    attr = skin.data.color_attributes.new("anatomic_hand_colour", "FLOAT_COLOR", "POINT")
+    R.set_material(skin, R.material("Anatomic Hand shape", R.SKIN_COLOUR, attribute=attr.name))
+    K = model.n_modes
+    if args.what == "model":
+        coeffs = []
+        for k in range(min(args.modes, K)):
+            for sd in args.sd:
+                z = [0.0] * K
+                z[k] = sd
+                coeffs.append((f"mode{k + 1:02d}_{sd:+.1f}sd", z, k))
+    else:
+        coeffs = [(f"random_{i:03d}", z.tolist(), None)
+                  for i, z in enumerate(shape_model.sample(model, args.count, args.seed, n_modes=args.modes))]
+
+    def colours(k):
+        if k is None:
+            rgb = [R.SKIN_COLOUR[:3]] * len(skin.data.vertices)
+        else:
+            rgb = pictures.srgb_to_linear(pictures.colour_map(shape_model.vertex_variance(model, k)))
+        flat = [c for row in rgb for c in (float(row[0]), float(row[1]), float(row[2]), 1.0)]
+        attr.data.foreach_set("color", flat)
+
+    points = []
+    for _, z, _ in coeffs[:: max(1, len(coeffs) // 6)] + coeffs[-1:]:
+        set_shape_values(arm, z)
+        sync_rig(bpy.context, arm)
+        bpy.context.view_layer.update()
+        points.append(R.evaluated_points([skin]))
+    import numpy as np
+
+    R.frame_camera(scene, np.concatenate(points), settings, *_hand_frame(arm))
+
+    def job(z, k):
+        def prepare():
+            set_shape_values(arm, z)
+            sync_rig(bpy.context, arm)
+            colours(k)
+        return prepare
+
+    return [(name, job(z, k)) for name, z, k in coeffs]
+
+
+def _animation_jobs(bpy, args, settings):
+    from ..backend import io
+    from ..backend.muscles import keys as K
+    from ..backend.muscles import table
+    from . import render as R
+    from .muscles import MUSCLE_PROP, bake_muscles
+    from .operators import make_hand
+    from .shape import hand_parts
+
+    k = K.parse_keys(io.read_json(args.source, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES])
+    scene = bpy.context.scene
+    arm = make_hand(bpy.context, args.side, with_bones=False, with_landmarks=False)
+    for mid, (frames, values) in k.muscles.items():
+        for f, v in zip(frames, values):
+            setattr(getattr(arm, MUSCLE_PROP), mid, float(v))
+            arm.keyframe_insert(f"{MUSCLE_PROP}.{mid}", frame=f)
+    scene.frame_start, scene.frame_end = k.first_frame, k.last_frame
+    scene.render.fps = int(round(k.fps))
+    bake_muscles(bpy.context, arm)
+    skin, _, _ = hand_parts(arm)
+    R.set_material(skin, R.material("Anatomic Hand skin", R.SKIN_COLOUR))
+    import numpy as np
+
+    frames = list(range(scene.frame_start, scene.frame_end + 1, max(1, args.step)))
+    pts = []
+    for f in (frames[0], frames[len(frames) // 2], frames[-1]):
+        scene.frame_set(f)
+        pts.append(R.evaluated_points([skin]))
+    R.frame_camera(scene, np.concatenate(pts), settings, *_hand_frame(arm))
+    return [(f"frame_{f:04d}", (lambda f=f: scene.frame_set(f))) for f in frames]
+
+
+def _blend_jobs(bpy, args, settings):
+    from . import render as R
+
+    path = Path(args.source)
+    if not path.is_file():
+        raise AnatomicHandError(f"{path} does not exist")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(path))
+    except RuntimeError as e:
+        raise AnatomicHandError(f"cannot open {path}: {e}") from None
+    scene = bpy.context.scene
+    R.setup_scene(scene, settings)
+    if scene.camera is None:
+        meshes = [ob for ob in scene.objects if ob.type == "MESH" and ob.visible_get()]
+        if not meshes:
+            raise AnatomicHandError(f"{path} has no camera and no visible mesh to frame")
+        R.frame_camera(scene, R.evaluated_points(meshes), settings)
+    frames = [scene.frame_current] if not args.frames else _frames(args.frames)
+    return [(f"frame_{f:04d}", (lambda f=f: scene.frame_set(f))) for f in frames]
+
+
+def _frames(text):
+    try:
+        parts = [int(x) for x in text.split(":")]
+    except ValueError:
+        raise AnatomicHandError(f"--frames must be START:END[:STEP], got {text!r}") from None
+    start, end = parts[0], parts[1] if len(parts) > 1 else parts[0]
+    step = parts[2] if len(parts) > 2 else 1
+    if end < start or step < 1:
+        raise AnatomicHandError("--frames needs START <= END and STEP >= 1")
+    return list(range(start, end + 1, step))
+
+
+def _scan_jobs(bpy, args, settings):
+    from ..backend import io, rig
+    from . import render as R
+    from .build import _new_mesh
+
+    fit = Path(args.source)
+    if not (fit / "registered.ply").is_file():
+        raise AnatomicHandError(f"{fit} is not a fit folder (no registered.ply)")
+    if not args.scan:
+        raise AnatomicHandError("render scan needs --scan SCAN.ply (the scan that was fitted)")
+    scene = bpy.context.scene
+    objs = []
+    for name, path, colour in (("registered", fit / "registered.ply", R.SKIN_COLOUR),
+                               ("scan", Path(args.scan), R.SCAN_COLOUR[:3] + (0.45,))):
+        v, f = io.read_mesh(path, args.units)
+        ob = bpy.data.objects.new(name, _new_mesh(name, rig.to_blender(v), f))
+        scene.collection.objects.link(ob)
+        R.set_material(ob, R.material(f"Anatomic Hand {name}", colour))
+        objs.append(ob)
+    points = R.evaluated_points(objs[:1])
+    jobs = []
+    for view in ("palmar", "dorsal"):
+        def prepare(view=view):
+            R.frame_camera(scene, points, R.Settings(settings.samples, settings.resolution, settings.background, view))
+        jobs.append((f"registered_over_scan_{view}", prepare))
+    return jobs
+
+
+def cmd_render(args):
+    """Batch renders with Cycles on the CPU and a contact sheet (see addon/render.py)."""
+    bpy = _bpy()
+    from . import render as R
+
+    settings = R.Settings(samples=args.samples, resolution=_resolution(args.resolution), background=args.background,
+                          view=args.view)
+    if args.what != "blend":
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    make = {"model": _model_jobs, "random": _model_jobs, "animation": _animation_jobs, "blend": _blend_jobs,
+            "scan": _scan_jobs}[args.what]
+    if args.what != "blend":
+        R.setup_scene(bpy.context.scene, settings)
+    jobs = make(bpy, args, settings)
+    if not jobs:
+        raise AnatomicHandError("nothing to render")
+    out = Path(args.out)
+    rep = R.run_batch(jobs, out, bpy.context.scene, args.columns)
+    print(f"{len(rep['pictures'])} pictures rendered into {out} in {rep['seconds']:.0f} s"  # noqa: T201
+          + (f", contact sheet {out}/contact_sheet.png" if rep.get("contact_sheet") else "")
+          + (f"; {len(rep['failures'])} failed (see {out}/render_report.json)" if rep["failures"] else ""))
+    if not rep["pictures"]:
+        raise AnatomicHandError(f"every picture failed: {rep['failures'][0]['reason']}")
+
+
+def demo_blend(out: Path):
+    """``demo/hand.blend``: the rigged hand with the built-in shape model's sliders, the demo's fist baked from
+    muscle contractions, and the personal hand warped from the example photo points beside it."""
+    bpy = _bpy()
+    from ..backend import io, naming, rig
+    from ..backend.reference_files import read_reference
+    from .build import build_hand
+    from .muscles import MUSCLE_PROP, bake_muscles
+    from .operators import make_hand
+    from .photo import REFERENCE_PROP
+    from .shape import add_shape_model
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    context = bpy.context
+    arm = make_hand(context, "right", with_bones=True, with_landmarks=True)
+    add_shape_model(context, arm, str(out / "model.npz"))
+    doc = io.read_json(out / "fist_keys.json", "keyframe file")
+    props = getattr(arm, MUSCLE_PROP)
+    frames = []
+    for key in doc["keys"]:
+        for mid, value in key["muscles"].items():
+            setattr(props, mid, float(value))
+            arm.keyframe_insert(f"{MUSCLE_PROP}.{mid}", frame=key["frame"])
+        frames.append(key["frame"])
+    scene = context.scene
+    scene.frame_start, scene.frame_end = int(min(frames)), int(max(frames))
+    personal, _ = read_reference(out / "personal_hand")
+    plan = rig.build_plan(personal, with_bones=True, with_landmarks=False)
+    plan = rig.RigPlan(**{**plan.__dict__, "armature_name": naming.full_name("PersonalHand", "right"),
+                          "skin_name": naming.full_name("PersonalSkin", "right")})
+    other = build_hand(context, plan)
+    other.location = (0.25, 0.0, 0.0)
+    other[REFERENCE_PROP] = str((out / "personal_hand").resolve())
+    blend = out / "hand.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))          # so the skin cache goes beside it
+    context.view_layer.objects.active = arm
+    bake_muscles(context, arm)
+    with io.atomic_path(blend) as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+
+
+def demo_renders(out: Path, samples=8, resolution="300x400"):
+    """Renders of the demo (random hands and the first mode of the model, the baked fist) and one contact
+    sheet of them all."""
+    from argparse import Namespace
+
+    from ..backend import io, pictures
+    from . import render as R
+
+    common = dict(samples=samples, resolution=resolution, background="studio", view="palmar", columns=None,
+                  side="right", seed=3, sd=[-3.0, 3.0], step=6, frames=None, scan=None, units="mm")
+    pictures_done = []
+    for what, source, sub, extra in (("model", str(out / "model.npz"), "modes", {"modes": 2, "count": 0}),
+                                     ("random", str(out / "model.npz"), "random", {"modes": 6, "count": 4}),
+                                     ("animation", str(out / "fist_keys.json"), "fist", {"modes": 0, "count": 0})):
+        cmd_render(Namespace(what=what, source=source, out=str(out / "renders" / sub), **common, **extra))
+        rep = io.read_json(out / "renders" / sub / "render_report.json", "render report")
+        pictures_done += [out / "renders" / sub / p for p in rep["pictures"]]
+    sheet = pictures.contact_sheet([R.read_png(p) for p in pictures_done], columns=6)
+    with io.atomic_path(out / "renders" / "contact_sheet.png") as tmp:
+        tmp.write_bytes(pictures.png_bytes(sheet))

@@ -450,45 +450,102 @@ def cmd_warp(args):
           f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
 
 
+DEMO_SCANS = 20
+DEMO_SEED = 2026
+
+
+def demo_fist_keys(skel, masses, frames=36) -> dict:
+    """The demo's keyframe document: from rest to the minimal-effort fist (solved) and back."""
+    from .controls import pose_angles
+    from .muscles import keys, pseudo, solve
+
+    system = pseudo.build_system(skel, masses)
+    sol = solve.solve(system, pose_angles(skel, "fist"))
+    pairs = {m: [(1, 0.0), (frames // 2, float(c)), (frames, 0.0)]
+             for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
+    return keys.keys_document(24, pairs)
+
+
+def demo_photo_points(ref, seed=DEMO_SEED) -> dict:
+    """An example feature-point file: an orthographic "photograph" of a synthetic person's hand."""
+    from . import geometry, synth, warp
+
+    shape = synth.population(ref, 1, seed)[0]
+    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(
+        np.array(list(ref.feature_points.values())))
+    fp = dict(zip(ref.feature_points, np.einsum("ni,nij->nj", bary, shape.vertices[ref.skin_faces[fid]])))
+    _, _, _, n = warp.fitting_plane(np.array(list(fp.values())), "dorsal", warp.volar_direction(ref))
+    wrist = 0.5 * (fp["wrist_radial"] + fp["wrist_ulnar"])
+    return warp.synthetic_photo(fp, n, fp["tip3"] - wrist)
+
+
 def cmd_demo(args):
-    """The built-in demo: both reference hands, a synthetic scan fitted and evaluated, and heat weights for
-    the shared MakeHuman hand when ../shared is there (the root CLI adds the rigged .blend)."""
-    from . import io, synth
+    """The built-in demo (``make demo``): every part of the product on built-in data. The root CLI adds the
+    Blender part (hand.blend and the renders)."""
+    from argparse import Namespace
+
+    from . import io, model_report, shape_model, synth
     from .anatomy.reference import reference
     from .weights import heat_weights
 
     out = Path(args.out)
+    t_all = time.perf_counter()
+
+    def step(text, t0):
+        print(f"demo: {text} ({time.perf_counter() - t0:.0f} s)", flush=True)
+
     t0 = time.perf_counter()
     for side in ("right", "left"):
         write_reference(reference(side), out / f"reference_{side}")
-    print(f"demo: reference hands in {out}/reference_right and {out}/reference_left "
-          f"({time.perf_counter() - t0:.1f} s)")
-    ref = reference("right")
-    rng = np.random.default_rng(2026)
-    subject = synth.make_subject(ref, rng, pose="rest")
-    scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
-    scans = out / "scans"
-    write_synthetic_scan(scans / "scan_000", ref, subject, scan)
-    fit_file(scans / "scan_000.ply", scans / "scan_000.landmarks.json", out / "fit_000")
-    ev = evaluate(out / "fit_000", scans / "scan_000.truth.json")
-    io.write_json(out / "fit_000" / "evaluation.json", ev)
-    print(f"demo: a synthetic scan ({len(scan.vertices)} vertices) in {scans}, fitted into {out}/fit_000: "
-          f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joints {ev['joint_error_mm']['mean']:.2f} mm")
-    from . import model_report, shape_model
+    step(f"reference hands in {out}/reference_right and {out}/reference_left", t0)
 
     t0 = time.perf_counter()
+    ref = reference("right")
+    rng = np.random.default_rng(DEMO_SEED)
+    scans = out / "scans"
+    for k in range(DEMO_SCANS):
+        subject = synth.make_subject(ref, rng, pose="random")
+        scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
+        write_synthetic_scan(scans / f"scan_{k:03d}", ref, subject, scan)
+    step(f"{DEMO_SCANS} synthetic scans (random poses, 0.2 mm noise, holes) with ground truth in {scans}", t0)
+
+    t0 = time.perf_counter()
+    cmd_fit_batch(Namespace(scans_dir=str(scans), out=str(out / "fits"), workers=args.workers, scheduler=None,
+                            units="mm", side="right", elastic_only=False))
+    rows = [evaluate(out / "fits" / t.name.replace(".truth.json", ""), t) for t in sorted(scans.glob("*.truth.json"))
+            if (out / "fits" / t.name.replace(".truth.json", "") / "report.json").is_file()]
+    lm = np.mean([r["landmark_error_mm"]["mean"] for r in rows]) if rows else float("nan")
+    step(f"fits in {out}/fits (mean landmark error {lm:.2f} mm over {len(rows)} scans)", t0)
+
+    t0 = time.perf_counter()
+    cmd_model(Namespace(fit_dirs=[str(out / "fits")], out=str(out / "model_fits.npz"), modes=None, variance=None,
+                        synthetic=0, seed=DEMO_SEED, side="right"))
     model = shape_model.builtin("right")
     io.write_model(out / "model.npz", model)
     model_report.write_report(model, out / "model_report")
-    print(f"demo: the built-in shape model ({len(model.scores)} synthetic hands, first mode "
-          f"{100 * model.compactness()[0]:.1f}%) in {out}/model.npz, its report in {out}/model_report "
-          f"({time.perf_counter() - t0:.1f} s)")
+    step(f"shape models: {out}/model_fits.npz (of the fits) and {out}/model.npz (the built-in one, first mode "
+         f"{100 * model.compactness()[0]:.1f}%), report in {out}/model_report", t0)
+
+    t0 = time.perf_counter()
+    io.write_json(out / "fist_keys.json", demo_fist_keys(ref.skeleton, ref.masses_kg))
+    cmd_animate(Namespace(keys=str(out / "fist_keys.json"), out=str(out / "fist"), reference=None, frames=None,
+                          side="right"))
+    step(f"a fist from muscle contractions: {out}/fist_keys.json -> {out}/fist (bones.json, skin.pc2)", t0)
+
+    t0 = time.perf_counter()
+    io.write_json(out / "photo_points.json", demo_photo_points(ref))
+    cmd_warp(Namespace(points=str(out / "photo_points.json"), out=str(out / "personal_hand"), side="auto",
+                       view="dorsal", smoothing=0.0, plane="fit"))
+    step(f"a personal hand from {out}/photo_points.json in {out}/personal_hand", t0)
+
     shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"
     if shared.is_dir():
+        t0 = time.perf_counter()
         v, f = io.read_mesh(shared / "right_hand_mm.ply")
         names, _p, heads, tails = io.read_skeleton_segments(shared / "right_arm_skeleton.json")
         io.write_weights(out / "makehuman_weights.npz", heat_weights(v, f, heads, tails), names)
-        print(f"demo: heat-diffusion weights of the MakeHuman hand in {out}/makehuman_weights.npz")
+        step(f"heat-diffusion weights of the MakeHuman hand in {out}/makehuman_weights.npz", t0)
+    print(f"demo: backend part done in {time.perf_counter() - t_all:.0f} s")
 
 
 def build_parser():
@@ -610,6 +667,7 @@ def build_parser():
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")
+    d.add_argument("--workers", type=int, default=None, help="processes for the fits (default: all cores)")
     d.set_defaults(func=cmd_demo)
     return p
 

@@ -32,6 +32,12 @@ def colour_map(values, vmax=None) -> np.ndarray:
     return COLOUR_MAP[k] * (1 - f) + COLOUR_MAP[k + 1] * f
 
 
+def srgb_to_linear(rgb) -> np.ndarray:
+    """Display (sRGB) colours to the linear values renderers take as colour attributes."""
+    c = np.asarray(rgb, float)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
 def render_mesh(vertices, faces, colours, size, view="palmar", frame=None, background=(1.0, 1.0, 1.0),
                 supersample=2) -> np.ndarray:
     """Orthographic picture ``(h, w, 3) uint8`` of a mesh with per-vertex ``colours (n, 3)`` in [0, 1].
@@ -176,3 +182,25 @@ def labelled_image_svg(png, size, labels, colour_bar=None) -> str:
                    f'<text x="{x + length / 2}" y="{y + 28}" text-anchor="middle">{escape(label)}</text>')
     out.append("</svg>")
     return "\n".join(out)
+
+
+def contact_sheet(images, columns=None, gap=8, background=255) -> np.ndarray:
+    """One picture of several ``(h, w, 3|4) uint8`` pictures in a grid (alpha composited on white)."""
+    from .rig import sheet_layout
+
+    imgs = []
+    for im in images:
+        im = np.asarray(im)
+        if im.shape[2] == 4:
+            a = im[:, :, 3:4].astype(float) / 255.0
+            im = (im[:, :, :3] * a + background * (1 - a)).astype(np.uint8)
+        imgs.append(im)
+    h = max(i.shape[0] for i in imgs)
+    w = max(i.shape[1] for i in imgs)
+    cols, rows = sheet_layout(len(imgs), columns)
+    sheet = np.full((rows * h + (rows + 1) * gap, cols * w + (cols + 1) * gap, 3), background, np.uint8)
+    for k, im in enumerate(imgs):
+        r, c = divmod(k, cols)
+        y, x = gap + r * (h + gap), gap + c * (w + gap)
+        sheet[y:y + im.shape[0], x:x + im.shape[1]] = im
+    return sheet

@@ -327,3 +327,48 @@ def shaped_points(basis, deltas, z) -> np.ndarray:
 def key_positions(basis, deltas) -> np.ndarray:
     """Absolute positions ``(K, n, 3) float32`` of each shape key (Blender stores keys as positions)."""
     return (np.asarray(basis, float)[None] + np.asarray(deltas, float)).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Camera framing for renders (anatomic-hand render)
+# ---------------------------------------------------------------------------------------------------------
+# camera axes (columns: right, up, toward the camera) in Blender's frame: the palm faces -Y at rest and the
+# fingers point -Z, so the palmar view looks from -Y with image-up along -Z (fingers up)
+CAMERA_AXES = {"palmar": np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]).T,
+               "dorsal": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]).T}
+
+
+def camera_for(points_m, view="palmar", aspect=0.75, margin=1.08, wrist_m=None, elbow_m=None, forearm_m=0.06):
+    """An orthographic camera that frames points (Blender metres): ``(4x4 camera matrix, ortho scale)``.
+
+    With ``wrist_m`` and ``elbow_m`` only the hand and ``forearm_m`` of the forearm are framed (points farther
+    up the arm are left out of the framing, not of the picture).
+    """
+    p = np.asarray(points_m, float)
+    if wrist_m is not None and elbow_m is not None:
+        axis = np.asarray(elbow_m, float) - np.asarray(wrist_m, float)
+        axis /= np.linalg.norm(axis)
+        p = p[(p - wrist_m) @ axis < forearm_m]
+    R = CAMERA_AXES[view]
+    local = p @ R
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    centre = R @ (0.5 * (lo + hi))
+    width, height = hi[0] - lo[0], hi[1] - lo[1]
+    scale = margin * max(width, height / aspect) if aspect <= 1 else margin * max(width * aspect, height)
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = centre + R[:, 2] * (hi[2] - lo[2] + 1.0)
+    return M, float(scale)
+
+
+def sheet_layout(count, columns=None):
+    """Columns and rows of a contact sheet for ``count`` pictures."""
+    cols = columns or int(np.ceil(np.sqrt(count * 1.5)))
+    cols = max(1, min(cols, count))
+    return cols, int(np.ceil(count / cols))
+
+
+def transform_points(points, matrix) -> np.ndarray:
+    """Points ``(n, 3)`` under a 4x4 matrix (an object's world matrix)."""
+    M = np.asarray(matrix, float)
+    return np.asarray(points, float) @ M[:3, :3].T + M[:3, 3]

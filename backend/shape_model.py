@@ -378,3 +378,8 @@ def project_from_keys(basis, keys, local_vertices, matrix_world=None) -> Project
             raise AnatomicHandError(f"the mesh is {ratio:.3g} times the size of the hand: import it at the scene's "
                                     f"scale (a PLY in millimetres needs a scale of 0.001 in a metre scene)")
     return project_onto(basis, np.asarray(keys, float) - basis, v, align=True)
+
+
+def vertex_variance(model: ShapeModel, k: int) -> np.ndarray:
+    """Per-vertex variance ``(n,)`` mm^2 that mode k contributes (paper 1 fig. 4's colouring)."""
+    return model.variances[k] * (model.modes[k] ** 2).sum(axis=1)

@@ -65,7 +65,7 @@ def hand_match_fraction(ref, index, vertices):
     dom = dominant_bones(ref)
     arm = [ref.skeleton.bone(b) for b in ("radius", "ulna", "humerus")]
     hand = ~np.isin(dom, arm)
-    d, _ = index.tree.query(vertices[hand], k=1)
+    _, d, _, _ = index.query.closest(vertices[hand])      # to the surface: coarse meshes have far-apart vertices
     return float((d <= HAND_MATCH_MM).mean())
 
 

@@ -1,0 +1,178 @@
+"""Rig an artist's own hand mesh: register the reference onto it (the articulated fit), carry the fitted
+skeleton into the mesh, and compute heat-diffusion weights on the mesh itself.
+
+Without landmarks the initialisation comes from the geometry (:func:`find_landmarks`): the skin is the
+largest connected part; its longest axis runs from the fingers to the arm, and the finger end is the one
+whose cross-sections split into several loops (the digits); the middle fingertip is the farthest point
+along the axis; the wrist is the narrowest cross-section between the palm's widest one and the arm; its
+radial side is the thumb's side (the digit that stands farthest off the axis). The side of the hand is then
+found by fitting both the right and the left reference and keeping the one that matches the mesh better.
+
+The rig's rest pose is the mesh as modelled: the fitted posed skeleton becomes the rest skeleton, and each
+joint's range is moved by the angle it was fitted at, so the anatomical range of motion is kept.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import geometry, kinematics
+from .anatomy.reference import Reference
+from .anatomy.skeleton import Skeleton
+from .errors import MeshError
+
+SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the mesh's length
+MIN_DIGIT_LOOPS = 3         # cross-sections near the finger end show at least this many digits
+HAND_LENGTH_PER_BREADTH = 2.25   # the reference's wrist-to-tip3 length over its breadth at the knuckles
+
+
+@dataclass(frozen=True, eq=False)
+class Rigged:
+    """The result: ``skeleton`` (rest = the mesh's pose, mm, the mesh's frame), ``weights (n, B)`` CSR in the
+    mesh's vertex order, the ``landmarks`` used, the fit's ``report`` and which ``side`` was found."""
+
+    skeleton: Skeleton
+    weights: sp.csr_matrix
+    landmarks: dict
+    side: str
+    report: dict
+
+
+def largest_component(vertices, faces):
+    """Vertex ids and faces (renumbered) of the largest connected part (by area)."""
+    n = len(vertices)
+    comp = geometry.connected_components(faces, n)
+    area = np.bincount(comp[faces[:, 0]], weights=geometry.face_areas(vertices, faces), minlength=comp.max() + 1)
+    keep_c = int(np.argmax(area))
+    keep = np.flatnonzero(comp == keep_c)
+    remap = -np.ones(n, np.int64)
+    remap[keep] = np.arange(len(keep))
+    fk = faces[np.all(remap[faces] >= 0, axis=1)]
+    return keep, remap[fk]
+
+
+def _slab_loops(v, faces, proj, level, thickness):
+    """Connected pieces of the mesh within a slab of the axis coordinate: (count, [vertex ids of each])."""
+    sel = np.abs(proj - level) < thickness
+    if sel.sum() < 3:
+        return 0, []
+    fsel = faces[np.all(sel[faces], axis=1)]
+    ids = np.flatnonzero(sel)
+    if not len(fsel):
+        return 0, []
+    A = geometry.adjacency(fsel, len(v))[ids][:, ids]
+    ncomp, lab = sp.csgraph.connected_components(A, directed=False)
+    pieces = [ids[lab == k] for k in range(ncomp) if (lab == k).sum() >= 3]
+    return len(pieces), pieces
+
+
+def find_landmarks(vertices, faces) -> dict:
+    """``wrist_radial``, ``wrist_ulnar`` and ``tip3`` of a hand mesh from its geometry (module docstring)."""
+    import scipy.sparse.csgraph  # noqa: F401  (sp.csgraph)
+
+    keep, f = largest_component(np.asarray(vertices, float), np.asarray(faces, np.int64))
+    v = np.asarray(vertices, float)[keep]
+    if len(v) < 50:
+        raise MeshError("the mesh is too small to be a hand (fewer than 50 vertices in its largest part)")
+    c = v.mean(axis=0)
+    _, s, Vt = np.linalg.svd(v - c, full_matrices=False)
+    axis, width_axis = Vt[0], Vt[1]
+    proj = (v - c) @ axis
+    lo, hi = proj.min(), proj.max()
+    length = hi - lo
+    if s[0] < 1.8 * s[1]:
+        raise MeshError("the mesh is not elongated like a hand or a hand with forearm (its two longest extents "
+                        "are alike): is it a hand?")
+    thick = SLAB_FRACTION * length
+
+    def loops_near(end_sign):
+        counts = []
+        for frac in (0.06, 0.09, 0.12, 0.15):
+            level = hi - frac * length if end_sign > 0 else lo + frac * length
+            counts.append(_slab_loops(v, f, proj, level, thick)[0])
+        return max(counts)
+
+    plus, minus = loops_near(+1), loops_near(-1)
+    if max(plus, minus) < MIN_DIGIT_LOOPS:
+        raise MeshError(f"no fingers found: the mesh's cross-sections near either end split into at most "
+                        f"{max(plus, minus)} pieces (a hand's split into 3-5 digits); is it a hand?")
+    if minus > plus:
+        axis, proj = -axis, -proj
+        lo, hi = -hi, -lo
+    tip3 = v[int(np.argmax(proj))]
+    # the wrist: the palm's breadth (the widest single piece of the cross-sections over the knuckles and the
+    # palm) times the reference's ratio of hand length to breadth, back from the middle fingertip
+    breadth = 0.0
+    for level in np.linspace(hi - 0.45 * min(length, 250.0), hi - 0.2 * min(length, 250.0), 12):
+        _, pieces = _slab_loops(v, f, proj, level, thick)
+        for ids in pieces:
+            q = v[ids] - v[ids].mean(axis=0)
+            q -= np.outer(q @ axis, axis)
+            breadth = max(breadth, float(np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])))
+    if breadth <= 0:
+        raise MeshError("no palm found between the fingers and the arm: is it a hand?")
+    wrist_level = max(hi - HAND_LENGTH_PER_BREADTH * breadth, lo + 0.5 * thick)
+    sel = np.abs(proj - wrist_level) < thick
+    ring = v[sel]
+    ring_c = ring.mean(axis=0)
+    q = (ring - ring_c) - np.outer((ring - ring_c) @ axis, axis)
+    across = np.linalg.svd(q, full_matrices=False)[2][0]       # the wrist's radial-ulnar direction
+    w = q @ across
+    a, b = ring[int(np.argmin(w))], ring[int(np.argmax(w))]
+    # the thumb's side: the digit standing farthest off the axis, between the wrist and the fingertips
+    hand = (proj > wrist_level) & (proj < hi - 0.05 * length)
+    off = (v[hand] - c) - np.outer((v[hand] - c) @ axis, axis)
+    thumb = off[int(np.argmax(np.linalg.norm(off, axis=1)))]
+    radial, ulnar = (a, b) if (a - b) @ thumb > 0 else (b, a)
+    return {"wrist_radial": radial, "wrist_ulnar": ulnar, "tip3": tip3}
+
+
+def rest_skeleton(skel: Skeleton, pose: kinematics.Pose) -> Skeleton:
+    """The skeleton in a fitted pose as a new rest skeleton: heads, tails and frames posed; every joint's
+    range moved by the angle it was fitted at (angles of the new rig are zero at the mesh's pose)."""
+    st = kinematics.forward(skel, pose)
+    frames = np.transpose(st.frames, (0, 2, 1))          # world-to-bone C_b of the posed bones
+    angles = np.asarray(pose.angles, float)
+    return replace(skel, heads=st.heads.copy(), tails=kinematics.tails(skel, st), frames=frames,
+                   dof_min=skel.dof_min - angles, dof_max=skel.dof_max - angles, index={})
+
+
+def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
+    """Rig a hand mesh (millimetres): the articulated fit, the skeleton carried into the mesh, heat weights."""
+    from .anatomy.reference import reference
+    from .registration import fit
+    from .registration.fit import hand_match_fraction
+    from .registration.correspond import ScanIndex
+    from .weights import heat_weights
+
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    keep, fk = largest_component(v, f)
+    skin_v = v[keep]
+    lms = dict(landmarks) if landmarks else find_landmarks(v, f)
+    sides = ("right", "left") if side == "auto" else (side,)
+    best = None
+    index = ScanIndex.build(skin_v, fk)
+    for s in sides:
+        ref: Reference = reference(s)
+        try:
+            res = fit(ref, skin_v, fk, lms, elastic_stage=False)
+        except MeshError as e:
+            if side != "auto":
+                raise
+            if log:
+                log(f"{s} hand: {e}")
+            continue
+        score = hand_match_fraction(ref, index, res.articulated)
+        if best is None or score > best[0]:
+            best = (score, s, ref, res)
+    if best is None:
+        raise MeshError("the mesh does not fit a right or a left hand (check that it is a hand, or give landmarks)")
+    score, found, ref, res = best
+    skel = rest_skeleton(ref.skeleton, res.pose)
+    W = heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents)
+    report = {**res.report, "side": found, "hand_match_fraction": score,
+              "landmarks_from": "file" if landmarks else "geometry"}
+    return Rigged(skeleton=skel, weights=W, landmarks=lms, side=found, report=report)
