@@ -32,12 +32,28 @@ def _demo_with_blender(args):
     print(f"demo: everything is in {out}/")
 
 
+def _rig_with_blender(args):
+    """The backend's rig command, then rigged.blend when the bpy module is installed."""
+    from pathlib import Path
+
+    from .addon import headless
+    from .backend.errors import AnatomicHandError
+
+    rigged, factor = backend_cli.cmd_rig(args)
+    try:
+        headless.rig_blend(args.mesh, rigged, factor, Path(args.out))
+        print(f"rigged mesh written to {args.out}/rigged.blend")
+    except AnatomicHandError as e:      # no bpy module: skeleton.json and weights.npz stand
+        print(f"no rigged.blend ({e})")
+
+
 def main(argv=None):
     parser = backend_cli.build_parser()
     from .addon import headless
 
     headless.add_commands(parser.subcommands)
     parser.subcommands.choices["demo"].set_defaults(func=_demo_with_blender)
+    parser.subcommands.choices["rig"].set_defaults(func=_rig_with_blender)
     return backend_cli.main(argv, parser)
 
 

@@ -328,3 +328,20 @@ def demo_renders(out: Path, samples=8, resolution="300x400"):
     sheet = pictures.contact_sheet([R.read_png(p) for p in pictures_done], columns=6)
     with io.atomic_path(out / "renders" / "contact_sheet.png") as tmp:
         tmp.write_bytes(pictures.png_bytes(sheet))
+
+
+def rig_blend(mesh_path, rigged, factor, out: Path):
+    """``rigged.blend``: the mesh file (in its own units scaled to metres) bound to its fitted armature."""
+    bpy = _bpy()
+    from ..backend import io, rig
+    from .build import _new_mesh
+    from .rigging import apply_rig
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    raw, f = io.read_mesh(mesh_path, "mm", check_size=False)
+    v_mm = raw * factor
+    ob = bpy.data.objects.new(Path(mesh_path).stem, _new_mesh(Path(mesh_path).stem, rig.to_blender(v_mm), f))
+    bpy.context.scene.collection.objects.link(ob)
+    apply_rig(bpy.context, ob, rigged, v_mm)
+    with io.atomic_path(out / "rigged.blend") as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)

@@ -107,16 +107,7 @@ def menu_add(self, context):
 _classes = (ANATOMIC_HAND_OT_add_hand, ANATOMIC_HAND_OT_apply_pose)
 
 
-def register():
-    for c in _classes:
-        bpy.utils.register_class(c)
-    bpy.types.VIEW3D_MT_add.append(menu_add)
 
-
-def unregister():
-    bpy.types.VIEW3D_MT_add.remove(menu_add)
-    for c in reversed(_classes):
-        bpy.utils.unregister_class(c)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -498,3 +489,56 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
 
 
 _classes = _classes + (ANATOMIC_HAND_OT_load_photo, ANATOMIC_HAND_OT_click_points, ANATOMIC_HAND_OT_warp_photo)
+
+
+class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
+    """Fit the anatomical skeleton into the selected hand mesh, compute heat-diffusion weights on it and bind
+    it to a new armature like "Add > Anatomic Hand" (any topology, scale, side; loose parts follow)"""
+
+    bl_idname = "anatomic_hand.rig_selected"
+    bl_label = "Rig Selected Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: bpy.props.EnumProperty(name="Side", items=(("auto", "Auto", "Find the side from the mesh"),) + SIDE_ITEMS,
+                                 default="auto")
+
+    @classmethod
+    def poll(cls, context):
+        return context.object is not None and context.object.type == "MESH"
+
+    def execute(self, context):
+        from .rigging import rig_selected
+
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        try:
+            arm, rigged = rig_selected(context, context.object, self.side)
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
+                              f"of the fitted hand within 3 mm of the mesh)")
+        return {"FINISHED"}
+
+
+def menu_rig(self, context):
+    self.layout.operator(ANATOMIC_HAND_OT_rig_selected.bl_idname, icon="ARMATURE_DATA")
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_rig_selected,)
+
+
+def register():
+    for c in _classes:
+        bpy.utils.register_class(c)
+    bpy.types.VIEW3D_MT_add.append(menu_add)
+    bpy.types.VIEW3D_MT_object.append(menu_rig)
+
+
+def unregister():
+    bpy.types.VIEW3D_MT_object.remove(menu_rig)
+    bpy.types.VIEW3D_MT_add.remove(menu_add)
+    for c in reversed(_classes):
+        bpy.utils.unregister_class(c)

@@ -17,6 +17,7 @@ class ANATOMIC_HAND_PT_main(bpy.types.Panel):
         for side in ("right", "left"):
             op = row.operator("anatomic_hand.add_hand", text=f"Add {side.capitalize()} Hand")
             op.side = side
+        layout.operator("anatomic_hand.rig_selected", icon="ARMATURE_DATA")
         arm = hand_armature(context)
         if arm is None:
             layout.label(text="Select an Anatomic Hand armature to pose it")

@@ -155,7 +155,7 @@ def run_batch(jobs, out: Path, scene, columns=None) -> dict:
             failed.append({"picture": name, "reason": str(e)})
             state = "FAILED"
         bar = "#" * int(30 * k / len(jobs))
-        print(f"\r[{bar:<30}] {k}/{len(jobs)} {name}: {state}", end="\n" if k == len(jobs) else "",
+        print(f"\r[{bar:<30}] {k}/{len(jobs)} {name}: {state}", end="\n" if k == len(jobs) else "",  # noqa: T201
               file=sys.stderr, flush=True)
     report = {"pictures": [p.name for p in done], "failures": failed, "seconds": round(time.perf_counter() - t0, 1)}
     if done:

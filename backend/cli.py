@@ -450,6 +450,43 @@ def cmd_warp(args):
           f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
 
 
+def cmd_rig(args):
+    """Rig an artist's mesh: skeleton.json, weights.npz (and rigged.blend through the root CLI with bpy)."""
+    import shutil
+    import tempfile
+
+    from . import io, rigging
+
+    t0 = time.perf_counter()
+    raw, f = io.read_mesh(args.mesh, "mm", check_size=False)
+    factor = rigging.auto_scale(raw) if args.units == "auto" else io.unit_factor(args.units)
+    v = raw * factor
+    io.check_hand_size(v, f"mesh in {Path(args.mesh).name}")
+    lms = io.read_landmarks(args.landmarks, args.units if args.units != "auto" else "mm") if args.landmarks else None
+    if lms and args.units == "auto":
+        lms = {k: p * factor for k, p in lms.items()}
+    rigged = rigging.rig_mesh(v, f, lms, side=args.side)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        units = args.units if args.units != "auto" else ("mm" if factor == 1 else f"{factor:g} mm")
+        io.write_json(tmp / "skeleton.json", rigging.skeleton_document(rigged.skeleton, factor, units))
+        io.write_weights(tmp / "weights.npz", rigged.weights, rigged.skeleton.names)
+        io.write_json(tmp / "rig_report.json", {**rigged.report, "mm_per_unit": factor,
+                                                "landmarks": io.landmark_file(rigged.landmarks)["landmarks"]})
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
+          f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
+          f"{time.perf_counter() - t0:.0f} s")
+    return rigged, factor
+
+
 DEMO_SCANS = 20
 DEMO_SEED = 2026
 
@@ -664,6 +701,15 @@ def build_parser():
                     help="target plane: the sources' fitting plane (paper 2) or across the palm's normal")
     wp.add_argument("--smoothing", type=float, default=0.0, help="RBF smoothing for noisy clicks (0: exact)")
     wp.set_defaults(func=cmd_warp)
+
+    rg = sub.add_parser("rig", help="rig your own hand mesh (skeleton, heat weights; rigged.blend with bpy)")
+    rg.add_argument("mesh")
+    rg.add_argument("--out", required=True)
+    rg.add_argument("--landmarks", default=None, help="optional landmark file (else found from the geometry)")
+    rg.add_argument("--units", choices=("auto", "mm", "cm", "m"), default="auto",
+                    help="units of the mesh (auto: the power of ten that makes it hand-sized)")
+    rg.add_argument("--side", choices=("auto", "right", "left"), default="auto")
+    rg.set_defaults(func=cmd_rig)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

@@ -210,10 +210,13 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
 
 
 def _vertex_groups(ref: Reference, twist_names) -> dict:
-    """Vertex groups from the heat weights; the forearm share is spread over the twist chain by t."""
-    skel = ref.skeleton
-    W = ref.weights.tocsc()
-    binding = ref.binding
+    """Vertex groups from the reference's heat weights (see :func:`vertex_groups`)."""
+    return vertex_groups(ref.skeleton, ref.weights, ref.binding, twist_names)
+
+
+def vertex_groups(skel: Skeleton, weights, binding, twist_names) -> dict:
+    """Vertex groups from skin weights; the forearm share is spread over the twist chain by t."""
+    W = weights.tocsc()
     groups: dict[str, list] = {}
     r, u = skel.bone("radius"), skel.bone("ulna")
     for b in range(skel.n_bones):
@@ -232,6 +235,14 @@ def _vertex_groups(ref: Reference, twist_names) -> dict:
         if sel.any():
             groups[name] = [idx[sel], w[sel]]
     return {k: (np.asarray(v[0]), np.asarray(v[1])) for k, v in groups.items()}
+
+
+def mesh_rig_plan(skel: Skeleton, weights, rest_vertices_mm) -> tuple:
+    """``(bone plans, vertex groups)`` for rigging an artist's mesh with a fitted skeleton (ISB world, mm)."""
+    from .skinning import bind
+
+    bones, twist = bone_plans(skel, skel.side)
+    return bones, vertex_groups(skel, weights, bind(skel, rest_vertices_mm, weights), twist)
 
 
 # ---------------------------------------------------------------------------------------------------------

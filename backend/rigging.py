@@ -25,6 +25,8 @@ from .errors import MeshError
 
 SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the mesh's length
 MIN_DIGIT_LOOPS = 3         # cross-sections near the finger end show at least this many digits
+REFIT_LANDMARKS = ("wrist_radial", "wrist_ulnar", "tip3")
+REFITS = 1
 HAND_LENGTH_PER_BREADTH = 2.25   # the reference's wrist-to-tip3 length over its breadth at the knuckles
 
 
@@ -78,7 +80,7 @@ def find_landmarks(vertices, faces) -> dict:
         raise MeshError("the mesh is too small to be a hand (fewer than 50 vertices in its largest part)")
     c = v.mean(axis=0)
     _, s, Vt = np.linalg.svd(v - c, full_matrices=False)
-    axis, width_axis = Vt[0], Vt[1]
+    axis = Vt[0]
     proj = (v - c) @ axis
     lo, hi = proj.min(), proj.max()
     length = hi - lo
@@ -139,13 +141,32 @@ def rest_skeleton(skel: Skeleton, pose: kinematics.Pose) -> Skeleton:
                    dof_min=skel.dof_min - angles, dof_max=skel.dof_max - angles, index={})
 
 
+PLAUSIBLE_ARM_MM = 450.0     # about the size of a hand with forearm: what "auto" units scale a mesh toward
+
+
+def auto_scale(vertices) -> float:
+    """The power of ten that brings a mesh of unknown units to millimetres of a plausible hand."""
+    extent = float(np.ptp(np.asarray(vertices, float), axis=0).max())
+    if extent <= 0:
+        raise MeshError("the mesh has zero size")
+    return float(10.0 ** np.round(np.log10(PLAUSIBLE_ARM_MM / extent)))
+
+
+def skeleton_document(skel: Skeleton, factor=1.0, units="mm") -> dict:
+    """``skeleton.json`` (the reference's schema) with positions divided by ``factor`` (mm per mesh unit)."""
+    d = replace(skel, heads=skel.heads / factor, tails=skel.tails / factor, index={}).to_dict()
+    d["units"] = units
+    d["mm_per_unit"] = factor
+    return d
+
+
 def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     """Rig a hand mesh (millimetres): the articulated fit, the skeleton carried into the mesh, heat weights."""
     from .anatomy.reference import reference
     from .registration import fit
     from .registration.fit import hand_match_fraction
     from .registration.correspond import ScanIndex
-    from .weights import heat_weights
+    from .weights import heat_weights, separate_digits
 
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
@@ -171,8 +192,19 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     if best is None:
         raise MeshError("the mesh does not fit a right or a left hand (check that it is a hand, or give landmarks)")
     score, found, ref, res = best
+    if not landmarks:
+        # the landmarks the geometry gave are rough (the wrist's level, its radial-ulnar line): fit again from
+        # the first fit's own landmarks, which sit on a whole fitted hand
+        for _ in range(REFITS):
+            again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False)
+            score2 = hand_match_fraction(ref, index, again.articulated)
+            if log:
+                log(f"refit: {100 * score2:.0f}% of the hand within {3} mm (was {100 * score:.0f}%)")
+            if score2 < score:
+                break
+            score, res = score2, again
     skel = rest_skeleton(ref.skeleton, res.pose)
-    W = heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents)
+    W = separate_digits(heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents), skel)
     report = {**res.report, "side": found, "hand_match_fraction": score,
               "landmarks_from": "file" if landmarks else "geometry"}
     return Rigged(skeleton=skel, weights=W, landmarks=lms, side=found, report=report)

@@ -248,3 +248,36 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     full = np.zeros((n, B))
     full[:, active] = W
     return sp.csr_matrix(full[inverse])
+
+
+def separate_digits(weights, skel) -> sp.csr_matrix:
+    """Skin weights in which every vertex follows the phalanges of one digit at most.
+
+    Heat diffusion shares the skin of a finger web between the two fingers, so curling one finger drags the
+    web of its neighbour along. Here each vertex keeps the phalanx weights of the digit with the largest
+    share; what it had on other digits' phalanges goes to the kept digit's metacarpal (the palm), so the
+    web stays with the palm when the neighbour curls. Rows still sum to 1.
+    """
+    from . import naming
+
+    W = sp.csr_matrix(weights)
+    digit_of = np.array([naming.digit_of(b) if b.startswith(("proximal", "middle", "distal")) else 0
+                         for b in skel.base_names])
+    metacarpal = {d: skel.bone(naming.metacarpal(d)) for d in naming.DIGITS}
+    coo = W.tocoo()
+    rows, cols, vals = coo.row, coo.col, coo.data.copy()
+    d_entry = digit_of[cols]
+    n_digits = len(naming.DIGITS) + 1
+    share = np.zeros((W.shape[0], n_digits))
+    np.add.at(share, (rows, d_entry), np.where(d_entry > 0, vals, 0.0))
+    keep = np.argmax(share[:, 1:], axis=1) + 1                 # the digit each vertex follows
+    foreign = (d_entry > 0) & (d_entry != keep[rows])
+    moved = np.zeros(W.shape[0])
+    np.add.at(moved, rows[foreign], vals[foreign])
+    vals[foreign] = 0.0
+    touched = moved > 0
+    extra = sp.csr_matrix((moved[touched], (np.flatnonzero(touched),
+                                            [metacarpal[int(d)] for d in keep[touched]])), shape=W.shape)
+    out = (sp.csr_matrix((vals, (rows, cols)), shape=W.shape) + extra).tocsr()
+    out.eliminate_zeros()
+    return out

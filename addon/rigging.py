@@ -1,0 +1,82 @@
+"""Rig Selected Mesh: an artist's own hand mesh gets the anatomical armature of "Add > Anatomic Hand" (names,
+collections, limits, twist chain, finger controls), fitted to it by the backend (:mod:`..backend.rigging`),
+with heat-diffusion weights computed on the mesh itself. The scene's unit scale is respected.
+
+Contract: Object mode; the mesh object keeps its data and its place, gets vertex groups, an Armature modifier
+and the new armature as parent.
+"""
+from __future__ import annotations
+
+import bpy
+
+from ..backend import naming
+from ..backend.errors import AnatomicHandError
+from .build import PROP_OWNER, build_armature
+
+
+def mesh_points_mm(context, ob):
+    """World vertex positions of a mesh object in the backend's frame and millimetres, and its triangles."""
+    import numpy as np
+
+    from ..backend import rig
+
+    me = ob.data
+    me.calc_loop_triangles()
+    co = np.empty(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    tris = np.empty(len(me.loop_triangles) * 3, np.int64)
+    me.loop_triangles.foreach_get("vertices", tris)
+    if not len(tris):
+        raise AnatomicHandError(f"{ob.name} has no faces")
+    world = rig.transform_points(co.reshape(-1, 3), [list(r) for r in ob.matrix_world])
+    metres = world * context.scene.unit_settings.scale_length
+    return rig.from_blender(metres), tris.reshape(-1, 3)
+
+
+def apply_rig(context, ob, rigged, vertices_mm):
+    """Build the armature of a backend rigging result and bind the mesh object to it; returns the armature."""
+    from ..backend import rig
+
+    bones, groups = rig.mesh_rig_plan(rigged.skeleton, rigged.weights, vertices_mm)
+    side = rigged.side
+    plan = rig.RigPlan(side=side, armature_name=naming.full_name("AnatomicHand", side),
+                       skin_name=ob.name, skin_vertices=None, skin_faces=None, bones=tuple(bones),
+                       vertex_groups=groups)
+    collection = ob.users_collection[0] if ob.users_collection else context.scene.collection
+    if context.object is not None and context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    arm = build_armature(context, plan, collection)
+    s = 1.0 / context.scene.unit_settings.scale_length
+    arm.scale = (s, s, s)
+    for name, (ids, weights) in groups.items():
+        old = ob.vertex_groups.get(name)
+        if old is not None:
+            ob.vertex_groups.remove(old)
+        vg = ob.vertex_groups.new(name=name)
+        for i, w in zip(ids.tolist(), weights.tolist()):
+            vg.add([i], w, "REPLACE")
+    for mod in [m for m in ob.modifiers if m.type == "ARMATURE"]:
+        ob.modifiers.remove(mod)
+    mod = ob.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    world = ob.matrix_world.copy()
+    ob.parent = arm
+    ob.matrix_parent_inverse = arm.matrix_world.inverted()
+    ob.matrix_world = world
+    arm["anatomic_hand_rigged_mesh"] = ob.name
+    arm[PROP_OWNER] = side
+    context.view_layer.objects.active = arm
+    return arm
+
+
+def rig_selected(context, ob, side="auto", landmarks=None):
+    """Fit, weight and bind a selected mesh object (see the module docstring)."""
+    from ..backend import rigging
+
+    if ob is None or ob.type != "MESH":
+        raise AnatomicHandError("select the hand mesh to rig")
+    v, f = mesh_points_mm(context, ob)
+    rigged = rigging.rig_mesh(v, f, landmarks, side=side)
+    return apply_rig(context, ob, rigged, v), rigged
+
