@@ -21,7 +21,7 @@ import wheels  # noqa: E402
 
 ROOT = wheels.ROOT
 SKIP = {".git", ".venv", "dist", "wheels", "demo", "build", "__pycache__", ".pytest_cache", ".ruff_cache",
-        ".benchmarks", "tests", "tools", ".ci"}
+        ".benchmarks", "tests", "tools", ".ci", "docs", "eval", "eval_model"}
 WHEEL_PLATFORM = {"linux-x64": "manylinux", "windows-x64": "win_amd64", "macos-x64": "x86_64",
                   "macos-arm64": "arm64"}
 
