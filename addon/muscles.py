@@ -76,6 +76,60 @@ def cache_folder() -> Path:
     return Path(tempfile.gettempdir()) / "anatomic_hand_cache"
 
 
+GRIDS_PROP = "anatomic_hand_muscle_grids"   # the artist's painted muscles, on the armature
+
+
+def painted_grids(arm) -> dict:
+    """The muscles painted on this hand: id -> grid document (geometric.MuscleGrid.to_dict)."""
+    data = arm.get(GRIDS_PROP)
+    return {} if data is None else {k: dict(v) for k, v in data.items()}
+
+
+def muscle_grids(arm, ref, grids):
+    """The hand's geometric muscles: its reference's (or the built-in nine), with painted ones replacing or
+    adding to them."""
+    from ..backend.muscles import geometric
+
+    base = list(grids) if grids else list(geometric.reference_grids(ref.skeleton, ref.low_vertices, ref.low_faces))
+    painted = painted_grids(arm)
+    names = ref.skeleton.base_names + ref.skeleton.names
+    extra = [geometric.grid_from_dict(k, {kk: (list(map(list, vv)) if kk == "grid" else vv) for kk, vv in d.items()},
+                                      len(ref.low_vertices), names) for k, d in painted.items()]
+    return tuple([g for g in base if g.id not in painted] + extra)
+
+
+def paint_muscle(context, arm, skin, muscle_id, rows=6, cols=3, thickness_mm=(2.0, 6.0), skin_distance_mm=1.0):
+    """Make the selected skin vertices a geometric muscle driven by the pseudo muscle ``muscle_id``. Object or
+    Edit mode on the skin; stores the grid on the armature (replacing one of the same id)."""
+    import numpy as np
+
+    from ..backend import rig
+    from ..backend.muscles import animate, geometric
+
+    if muscle_id not in table.BY_ID:
+        raise AnatomicHandError(f"unknown muscle {muscle_id!r}")
+    was_edit = skin.mode == "EDIT"
+    if was_edit:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    sel = np.zeros(len(skin.data.vertices), bool)
+    skin.data.vertices.foreach_get("select", sel)
+    co = np.empty(3 * len(skin.data.vertices))
+    skin.data.vertices.foreach_get("co", co)
+    if was_edit:
+        bpy.ops.object.mode_set(mode="EDIT")
+    if sel.sum() < 3:
+        raise AnatomicHandError("select at least three vertices of the hand's skin (Edit mode) to paint a muscle")
+    ref, _ = hand_reference(arm)
+    mech = animate.mechanical_skin(ref)
+    pts = rig.from_blender(co.reshape(-1, 3)[sel])
+    g = geometric.grid_from_selection(muscle_id, mech.vertices, mech.faces, pts, mech.weights, ref.skeleton, rows,
+                                      cols, thickness_mm, skin_distance_mm)
+    data = painted_grids(arm)
+    data[muscle_id] = g.to_dict()
+    arm[GRIDS_PROP] = data
+    return g
+
+
 def _cache_path(arm) -> Path:
     return cache_folder() / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
 
@@ -117,7 +171,8 @@ class MuscleBake:
             raise AnatomicHandError("the skin's vertex count differs from the reference's: bake needs the hand's "
                                     "own skin")
         # the simulation starts at rest at the scene's first frame
-        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start, grids=grids)
+        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
+                                     grids=muscle_grids(arm, self.ref, grids))
         self.frames = []
 
     @property

@@ -1,4 +1,6 @@
 """Operators (``anatomic_hand.*``). Each supports undo and reports problems in the status bar."""
+from pathlib import Path
+
 import bpy
 
 from ..backend import naming
@@ -38,13 +40,23 @@ def apply_finger_controls(arm):
     set_pose_euler(arm, eulers)
 
 
-def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None):
-    """Build the reference hand into the scene (the operator and ``anatomic-hand blend`` both call this)."""
+def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None):
+    """Build the reference hand, or the hand of a reference folder (``reference --out``, ``warp --out``), into
+    the scene (the operator and ``anatomic-hand blend`` both call this)."""
     from ..backend import rig
     from ..backend.anatomy.reference import reference
 
-    plan = rig.build_plan(reference(side), with_bones=with_bones, with_landmarks=with_landmarks)
-    return build_hand(context, plan, progress=progress)
+    if folder:
+        from ..backend.reference_files import read_reference
+
+        ref, _ = read_reference(folder)
+    else:
+        ref = reference(side)
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=with_landmarks)
+    arm = build_hand(context, plan, progress=progress)
+    if folder:
+        arm["anatomic_hand_reference"] = str(Path(folder).resolve())
+    return arm
 
 
 class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
@@ -59,12 +71,16 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
                                        description="Add the 29 bone meshes and the humerus stub")
     with_landmarks: bpy.props.BoolProperty(name="Landmarks", default=False,
                                            description="Add the 22 anatomical landmarks as empties")
+    folder: bpy.props.StringProperty(name="Hand Folder", subtype="DIR_PATH", default="",
+                                     description="A personal hand (anatomic-hand warp --out) or a reference folder; "
+                                                 "empty for the built-in reference")
 
     def execute(self, context):
         wm = context.window_manager
         wm.progress_begin(0.0, 1.0)
         try:
-            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=wm.progress_update)
+            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=wm.progress_update,
+                      folder=bpy.path.abspath(self.folder) if self.folder else None)
         except (AnatomicHandError, ImportError, RuntimeError) as e:
             self.report({"ERROR"}, f"Anatomic Hand: {e}")
             return {"CANCELLED"}
@@ -528,6 +544,54 @@ def menu_rig(self, context):
 
 
 _classes = _classes + (ANATOMIC_HAND_OT_rig_selected,)
+
+
+
+
+
+class ANATOMIC_HAND_OT_paint_muscle(bpy.types.Operator):
+    """Make the selected vertices of the hand's skin a geometric muscle (a grid fitted between skin and bone
+    that bulges when the chosen muscle contracts); select them in Edit mode"""
+
+    bl_idname = "anatomic_hand.paint_muscle"
+    bl_label = "Muscle from Selection"
+    bl_options = {"REGISTER", "UNDO"}
+
+    muscle: bpy.props.EnumProperty(name="Muscle", items=lambda self, context: [
+        (m.id, m.name, f"Driven by the contraction of the {m.name}") for m in _muscle_table()])
+    rows: bpy.props.IntProperty(name="Rows", default=6, min=2, max=20, description="Along the muscle")
+    columns: bpy.props.IntProperty(name="Columns", default=3, min=1, max=10, description="Across the muscle")
+    thickness_min: bpy.props.FloatProperty(name="Thickness at Rest (mm)", default=2.0, min=0.1)
+    thickness_max: bpy.props.FloatProperty(name="Thickness Contracted (mm)", default=6.0, min=0.1)
+    skin_distance: bpy.props.FloatProperty(name="Depth under the Skin (mm)", default=1.0, min=0.0,
+                                           description="Larger for deeper layers")
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.object
+        return ob is not None and ob.type == "MESH" and ob.parent is not None and PROP_OWNER in ob.parent
+
+    def execute(self, context):
+        from .muscles import paint_muscle
+
+        skin = context.object
+        try:
+            g = paint_muscle(context, skin.parent, skin, self.muscle, self.rows, self.columns,
+                             (self.thickness_min, max(self.thickness_min, self.thickness_max)), self.skin_distance)
+        except AnatomicHandError as e:
+            self.report({"ERROR"}, f"Anatomic Hand: {e}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Muscle {g.id}: {len(g.grid)} x {len(g.grid[0])} grid on {', '.join(g.bones)}")
+        return {"FINISHED"}
+
+
+def _muscle_table():
+    from ..backend.muscles import table
+
+    return table.PSEUDO_MUSCLES
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_paint_muscle,)
 
 
 def register():

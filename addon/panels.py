@@ -93,6 +93,7 @@ class ANATOMIC_HAND_PT_muscles(bpy.types.Panel):
         props = getattr(arm, MUSCLE_PROP)
         row = layout.row(align=True)
         row.operator("anatomic_hand.bake_muscles", icon="REC")
+        layout.label(text="Paint a muscle: select skin vertices, then Muscle from Selection (skin active)")
         grid = layout.grid_flow(columns=3, align=True)
         for ident, label, _ in POSE_ITEMS:
             grid.operator("anatomic_hand.muscle_preset", text=label).pose = ident

@@ -57,7 +57,7 @@ def cmd_synth(args):
     from . import synth
     from .anatomy.reference import reference
 
-    ref = reference(args.side)
+    ref = _reference_for(args.reference, args.side)[0] if args.reference else reference(args.side)
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -69,7 +69,7 @@ def cmd_synth(args):
         print(f"{stem}.ply: {len(scan.vertices)} vertices, elbow {'in' if scan.has_elbow else 'not in'} the scan")
 
 
-def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False):
+def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False, reference_dir=None):
     """Fit one scan file and write the fit folder (nothing is left behind on failure). Returns the report."""
     import json
     import shutil
@@ -81,7 +81,7 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
 
     v, f = io.read_mesh(scan, units)
     lms = io.read_landmarks(landmarks, units)
-    ref = reference(side)
+    ref = _reference_for(reference_dir, side)[0] if reference_dir else reference(side)
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -114,15 +114,16 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
 
 
 def cmd_fit(args):
-    report = fit_file(args.scan, args.landmarks, args.out, args.units, args.side, args.elastic_only, args.no_elastic)
+    report = fit_file(args.scan, args.landmarks, args.out, args.units, args.side, args.elastic_only, args.no_elastic,
+                      args.reference)
     d = report["distances"]["model_to_scan"]
     print(f"fit written to {args.out} in {report['seconds']:.1f} s; model-to-scan distance median {d['median']:.3f} mm")
 
 
-def _batch_item(scan, landmarks, out, units, side, elastic_only):
+def _batch_item(scan, landmarks, out, units, side, elastic_only, reference_dir=None):
     """One fit-batch job (module-level, so processes and dask workers can import it)."""
     try:
-        report = fit_file(scan, landmarks, out, units, side, elastic_only)
+        report = fit_file(scan, landmarks, out, units, side, elastic_only, reference_dir=reference_dir)
         return {"scan": str(scan), "ok": True, "seconds": report["seconds"]}
     except AnatomicHandError as e:
         return {"scan": str(scan), "ok": False, "reason": str(e)}
@@ -164,7 +165,7 @@ def cmd_fit_batch(args):
     jobs, done = batch_jobs(args.scans_dir, args.out)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    params = (args.units, args.side, args.elastic_only)
+    params = (args.units, args.side, args.elastic_only, getattr(args, "reference", None))
     results = []
     if args.scheduler:
         try:
@@ -548,7 +549,7 @@ def cmd_demo(args):
 
     t0 = time.perf_counter()
     cmd_fit_batch(Namespace(scans_dir=str(scans), out=str(out / "fits"), workers=args.workers, scheduler=None,
-                            units="mm", side="right", elastic_only=False))
+                            units="mm", side="right", elastic_only=False, reference=None))
     rows = [evaluate(out / "fits" / t.name.replace(".truth.json", ""), t) for t in sorted(scans.glob("*.truth.json"))
             if (out / "fits" / t.name.replace(".truth.json", "") / "report.json").is_file()]
     lm = np.mean([r["landmark_error_mm"]["mean"] for r in rows]) if rows else float("nan")
@@ -611,6 +612,8 @@ def build_parser():
     s.add_argument("--holes", action="store_true")
     s.add_argument("--pose", choices=("rest", "random"), default="rest")
     s.add_argument("--side", choices=("right", "left"), default="right")
+    s.add_argument("--reference", default=None, metavar="DIR",
+                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
     s.set_defaults(func=cmd_synth)
 
     f = sub.add_parser("fit", help="register the reference onto a scan")
@@ -622,6 +625,8 @@ def build_parser():
     stage = f.add_mutually_exclusive_group()
     stage.add_argument("--elastic-only", action="store_true", help="skip the articulated stage (the baseline)")
     stage.add_argument("--no-elastic", action="store_true", help="stop after the articulated stage")
+    f.add_argument("--reference", default=None, metavar="DIR",
+                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
     f.set_defaults(func=cmd_fit)
 
     b = sub.add_parser("fit-batch", help="fit every scan of a folder (processes, or a dask cluster)")
@@ -632,6 +637,8 @@ def build_parser():
     b.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
     b.add_argument("--side", choices=("right", "left"), default="right")
     b.add_argument("--elastic-only", action="store_true")
+    b.add_argument("--reference", default=None, metavar="DIR",
+                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
     b.set_defaults(func=cmd_fit_batch)
 
     e = sub.add_parser("evaluate", help="landmark and joint-centre errors of a fit against ground truth")

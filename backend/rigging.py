@@ -1,12 +1,13 @@
 """Rig an artist's own hand mesh: register the reference onto it (the articulated fit), carry the fitted
 skeleton into the mesh, and compute heat-diffusion weights on the mesh itself.
 
-Without landmarks the initialisation comes from the geometry (:func:`find_landmarks`): the skin is the
+Without landmarks the initialisation comes from the geometry (:func:`landmark_candidates`): the skin is the
 largest connected part; its longest axis runs from the fingers to the arm, and the finger end is the one
 whose cross-sections split into several loops (the digits); the middle fingertip is the farthest point
-along the axis; the wrist is the narrowest cross-section between the palm's widest one and the arm; its
-radial side is the thumb's side (the digit that stands farthest off the axis). The side of the hand is then
-found by fitting both the right and the left reference and keeping the one that matches the mesh better.
+along the axis; the wrist lies the reference's hand length per breadth times the breadth across the four
+fingers back from it, its radial side toward the thumb. Several wrist levels, both ways round, and both
+sides are scored by how well the merely placed and scaled reference lies on the mesh; the best start of
+each side gets the articulated fit, the better fit is refitted once from its own landmarks.
 
 The rig's rest pose is the mesh as modelled: the fitted posed skeleton becomes the rest skeleton, and each
 joint's range is moved by the angle it was fitted at, so the anatomical range of motion is kept.
@@ -27,7 +28,9 @@ SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the
 MIN_DIGIT_LOOPS = 3         # cross-sections near the finger end show at least this many digits
 REFIT_LANDMARKS = ("wrist_radial", "wrist_ulnar", "tip3")
 REFITS = 1
+MIN_MATCH = 0.6             # a rigged hand lies within 3 mm of the mesh's surface over this share at least
 HAND_LENGTH_PER_BREADTH = 2.25   # the reference's wrist-to-tip3 length over its breadth at the knuckles
+WRIST_CANDIDATES = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.35)   # wrist levels tried, as fractions of the estimate
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,8 +73,9 @@ def _slab_loops(v, faces, proj, level, thickness):
     return len(pieces), pieces
 
 
-def find_landmarks(vertices, faces) -> dict:
-    """``wrist_radial``, ``wrist_ulnar`` and ``tip3`` of a hand mesh from its geometry (module docstring)."""
+def _hand_geometry(vertices, faces) -> dict:
+    """The pieces of :func:`find_landmarks`: the skin's axis (toward the fingers), the middle fingertip and
+    the breadth across the fingers (module docstring)."""
     import scipy.sparse.csgraph  # noqa: F401  (sp.csgraph)
 
     keep, f = largest_component(np.asarray(vertices, float), np.asarray(faces, np.int64))
@@ -103,19 +107,34 @@ def find_landmarks(vertices, faces) -> dict:
     if minus > plus:
         axis, proj = -axis, -proj
         lo, hi = -hi, -lo
-    tip3 = v[int(np.argmax(proj))]
-    # the wrist: the palm's breadth (the widest single piece of the cross-sections over the knuckles and the
-    # palm) times the reference's ratio of hand length to breadth, back from the middle fingertip
+    # the breadth of the hand across the four fingers just distal of the webs (the lowest cross-section that
+    # still shows four or more digits; the thumb's piece, the outermost with the wider gap, left out)
     breadth = 0.0
-    for level in np.linspace(hi - 0.45 * min(length, 250.0), hi - 0.2 * min(length, 250.0), 12):
+    for level in np.arange(hi - 0.03 * length, hi - 0.5 * length, -0.01 * length):
         _, pieces = _slab_loops(v, f, proj, level, thick)
-        for ids in pieces:
-            q = v[ids] - v[ids].mean(axis=0)
-            q -= np.outer(q @ axis, axis)
-            breadth = max(breadth, float(np.ptp(q @ np.linalg.svd(q, full_matrices=False)[2][0])))
+        if len(pieces) < 4:
+            if breadth > 0:
+                break
+            continue
+        cs = np.array([v[ids].mean(axis=0) for ids in pieces])
+        q = cs - cs.mean(axis=0)
+        q -= np.outer(q @ axis, axis)
+        across = np.linalg.svd(q, full_matrices=False)[2][0]
+        pos = np.sort(q @ across)
+        if len(pieces) >= 5:                         # drop the thumb: the end piece with the wider gap
+            pos = pos[1:] if pos[1] - pos[0] > pos[-1] - pos[-2] else pos[:-1]
+        widths = [np.ptp((v[ids] - v[ids].mean(axis=0)) @ across) for ids in pieces]
+        breadth = float(pos[-1] - pos[0] + np.median(widths))
     if breadth <= 0:
-        raise MeshError("no palm found between the fingers and the arm: is it a hand?")
-    wrist_level = max(hi - HAND_LENGTH_PER_BREADTH * breadth, lo + 0.5 * thick)
+        breadth = 0.35 * min(length, 250.0)          # fingers closed: a first guess, the candidates widen it
+    return {"v": v, "f": f, "c": c, "axis": axis, "proj": proj, "lo": lo, "hi": hi, "length": length,
+            "thick": thick, "tip3": v[int(np.argmax(proj))], "breadth": breadth}
+
+
+def _landmarks_at(g, hand_length) -> dict:
+    """The three initialisation landmarks with the wrist ``hand_length`` back from the fingertip."""
+    v, axis, proj, thick = g["v"], g["axis"], g["proj"], g["thick"]
+    wrist_level = max(g["hi"] - hand_length, g["lo"] + 0.5 * thick)
     sel = np.abs(proj - wrist_level) < thick
     ring = v[sel]
     ring_c = ring.mean(axis=0)
@@ -124,11 +143,32 @@ def find_landmarks(vertices, faces) -> dict:
     w = q @ across
     a, b = ring[int(np.argmin(w))], ring[int(np.argmax(w))]
     # the thumb's side: the digit standing farthest off the axis, between the wrist and the fingertips
-    hand = (proj > wrist_level) & (proj < hi - 0.05 * length)
+    hand = (proj > wrist_level) & (proj < g["hi"] - 0.05 * g["length"])
+    c = g["c"]
     off = (v[hand] - c) - np.outer((v[hand] - c) @ axis, axis)
     thumb = off[int(np.argmax(np.linalg.norm(off, axis=1)))]
     radial, ulnar = (a, b) if (a - b) @ thumb > 0 else (b, a)
-    return {"wrist_radial": radial, "wrist_ulnar": ulnar, "tip3": tip3}
+    return {"wrist_radial": radial, "wrist_ulnar": ulnar, "tip3": g["tip3"]}
+
+
+def find_landmarks(vertices, faces) -> dict:
+    """``wrist_radial``, ``wrist_ulnar`` and ``tip3`` of a hand mesh from its geometry (module docstring)."""
+    g = _hand_geometry(vertices, faces)
+    return _landmarks_at(g, HAND_LENGTH_PER_BREADTH * g["breadth"])
+
+
+def landmark_candidates(vertices, faces) -> list:
+    """Initialisation landmarks for several wrist levels around the breadth's estimate (the wrist is the
+    least certain of the three); :func:`rig_mesh` keeps the one the reference fits best."""
+    g = _hand_geometry(vertices, faces)
+    guess = HAND_LENGTH_PER_BREADTH * g["breadth"]
+    out = []
+    for k in WRIST_CANDIDATES:
+        lms = _landmarks_at(g, guess * k)
+        out.append(lms)
+        # the thumb's side is the least certain guess with bent fingers: try the wrist the other way round too
+        out.append({**lms, "wrist_radial": lms["wrist_ulnar"], "wrist_ulnar": lms["wrist_radial"]})
+    return out
 
 
 def rest_skeleton(skel: Skeleton, pose: kinematics.Pose) -> Skeleton:
@@ -172,32 +212,50 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     f = np.asarray(faces, np.int64)
     keep, fk = largest_component(v, f)
     skin_v = v[keep]
-    lms = dict(landmarks) if landmarks else find_landmarks(v, f)
-    sides = ("right", "left") if side == "auto" else (side,)
-    best = None
     index = ScanIndex.build(skin_v, fk)
+    sides = ("right", "left") if side == "auto" else (side,)
+    candidates = [dict(landmarks)] if landmarks else landmark_candidates(v, f)
+    # score every (side, wrist) start by how well the reference, merely placed and scaled, lies on the mesh
+    starts = []
     for s in sides:
         ref: Reference = reference(s)
+        for lms in candidates:
+            try:
+                starts.append((_placement_score(ref, index, lms), s, lms))
+            except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a candidate
+                continue
+    if not starts:
+        raise MeshError("no placement of the reference hand fits the mesh: is it a hand?")
+    starts.sort(key=lambda t: t[0])
+    per_side = {}
+    for t in starts:                                 # the best-placed start of each side gets the full fit
+        per_side.setdefault(t[1], t)
+    best = None
+    for _, s, lms in per_side.values():
+        ref = reference(s)
         try:
-            res = fit(ref, skin_v, fk, lms, elastic_stage=False)
+            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False)
         except MeshError as e:
-            if side != "auto":
-                raise
             if log:
                 log(f"{s} hand: {e}")
             continue
-        score = hand_match_fraction(ref, index, res.articulated)
+        score = hand_match_fraction(ref, index, res.articulated, to_surface=True)
+        if log:
+            log(f"{s} hand: {100 * score:.0f}% of the fitted hand within 3 mm of the mesh")
         if best is None or score > best[0]:
             best = (score, s, ref, res)
-    if best is None:
-        raise MeshError("the mesh does not fit a right or a left hand (check that it is a hand, or give landmarks)")
+    if best is None or best[0] < MIN_MATCH:
+        got = f" (at best {100 * best[0]:.0f}% of the fitted hand lies within 3 mm of it)" if best else ""
+        raise MeshError(f"the mesh does not fit a right or a left hand{got}: check that it is a hand, or give "
+                        f"landmarks")
     score, found, ref, res = best
     if not landmarks:
         # the landmarks the geometry gave are rough (the wrist's level, its radial-ulnar line): fit again from
         # the first fit's own landmarks, which sit on a whole fitted hand
         for _ in range(REFITS):
-            again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False)
-            score2 = hand_match_fraction(ref, index, again.articulated)
+            again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False,
+                        check_hand=False)
+            score2 = hand_match_fraction(ref, index, again.articulated, to_surface=True)
             if log:
                 log(f"refit: {100 * score2:.0f}% of the hand within {3} mm (was {100 * score:.0f}%)")
             if score2 < score:
@@ -207,4 +265,20 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     W = separate_digits(heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents), skel)
     report = {**res.report, "side": found, "hand_match_fraction": score,
               "landmarks_from": "file" if landmarks else "geometry"}
-    return Rigged(skeleton=skel, weights=W, landmarks=lms, side=found, report=report)
+    return Rigged(skeleton=skel, weights=W, landmarks=res.landmarks, side=found, report=report)
+
+
+def _placement_score(ref, index, landmarks) -> float:
+    """Median distance (mm) of the reference hand, placed by the landmarks alone, to the mesh's surface."""
+    from .registration.articulated import dominant_bones
+    from .registration.init import initial_pose
+
+    pose, groups = initial_pose(ref, landmarks, index.vertices, index.normals)
+    st = kinematics.forward(ref.skeleton, pose.with_(scales=kinematics.bone_scales(ref.skeleton, groups)))
+    skel = ref.skeleton
+    hand = ~np.isin(dominant_bones(ref), [skel.bone(b) for b in ("radius", "ulna", "humerus")])
+    from . import skinning
+
+    posed = skinning.pose_vertices(st, skinning.subset(ref.binding, np.flatnonzero(hand)), ref.skin_vertices[hand])
+    _, d, _, _ = index.query.closest(posed[::4])
+    return float(np.median(d))

@@ -90,3 +90,24 @@ def test_nothing_keyed_is_refused():
     bpy.context.view_layer.objects.active = arm
     with pytest.raises(RuntimeError, match="no muscle"):
         bpy.ops.anatomic_hand.bake_muscles()
+
+
+def test_a_painted_muscle_joins_the_bake(ref):
+    from anatomic_hand.addon.muscles import GRIDS_PROP
+
+    arm, skin = keyed_hand(4)
+    # select the skin over the back of the hand (the dorsal side of the metacarpals of the index and middle)
+    skel = ref.skeleton
+    a, b = skel.heads[skel.bone("metacarpal2")], skel.tails[skel.bone("metacarpal2")]
+    v = ref.skin_vertices
+    dorsal = -skel.frames[skel.bone("metacarpal3")][0]
+    mid = 0.5 * (a + b)
+    sel = (np.linalg.norm(v - mid, axis=1) < 15.0) & ((v - mid) @ dorsal > 0)
+    skin.data.vertices.foreach_set("select", sel)
+    bpy.context.view_layer.objects.active = skin
+    assert bpy.ops.anatomic_hand.paint_muscle(muscle="dorsal_interosseus_2", rows=4, columns=2) == {"FINISHED"}
+    grid = arm[GRIDS_PROP]["dorsal_interosseus_2"]
+    assert len(grid["grid"]) == 4 and len(grid["grid"][0]) == 2 and grid["bones"]
+    bpy.context.view_layer.objects.active = arm
+    bake = MuscleBake(bpy.context, arm)
+    assert "dorsal_interosseus_2" in bake.sim.muscles.ids and "adductor_pollicis" in bake.sim.muscles.ids

@@ -83,3 +83,25 @@ def test_warp_operator_builds_the_personal_hand(ref, photo_doc, tmp_path):
     getattr(arm, MUSCLE_PROP).flexor_digitorum_profundus_index = 1.0
     path = bake_muscles(bpy.context, arm)
     assert path.is_file() and arm[P.REFERENCE_PROP]
+
+
+def test_add_hand_takes_a_warped_folder(photo_doc, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    (tmp_path / "p.json").write_text(json.dumps(photo_doc))
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "warp", str(tmp_path / "p.json"), "--out",
+                        str(tmp_path / "me")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert bpy.ops.anatomic_hand.add_hand(folder=str(tmp_path / "me")) == {"FINISHED"}
+    skin = bpy.data.objects[naming.full_name("HandSkin", "right")]
+    expect = warp.from_photo(warp.parse_points(photo_doc)).reference
+    co = np.empty(len(skin.data.vertices) * 3)
+    skin.data.vertices.foreach_get("co", co)
+    assert np.abs(co.reshape(-1, 3) - rig.to_blender(expect.skin_vertices)).max() < 1e-5
+    # and headless: anatomic-hand blend --reference
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "blend", "--reference", str(tmp_path / "me"),
+                        "--out", str(tmp_path / "me.blend")], capture_output=True, text=True)
+    assert r.returncode == 0 and (tmp_path / "me.blend").is_file(), r.stderr

@@ -172,3 +172,18 @@ def test_smoothing_relaxes_noisy_clicks(subject_warp):
         return float(np.linalg.norm(res.reference.skin_vertices - clean, axis=1).mean())
 
     assert off(smooth) < off(exact)
+
+
+def test_a_photo_of_a_flat_hand_with_the_palm_plane(ref):
+    """A photograph taken along the palm's normal (a hand lying flat), warped with ``plane="palm"``."""
+    shape = synth.population(ref, 1, 11)[0]
+    fp = subject_feature_points(ref, shape.vertices)
+    n = -warp.volar_direction(ref)
+    _, up = photo_axes(ref, fp)
+    res = warp.from_photo(warp.parse_points(warp.synthetic_photo(fp, n, up)), plane="palm")
+    skel = ref.skeleton
+    hand = ~np.isin(dominant_bones(ref), [skel.bone(b) for b in ("radius", "ulna", "humerus")])
+    w = res.reference.skin_vertices
+    R, t = shape_model.rigid_alignment(w[hand], shape.vertices[hand])
+    d = (w @ R.T + t) - shape.vertices
+    assert np.linalg.norm(d - np.outer(d @ n, n), axis=1)[hand].mean() <= 1.5

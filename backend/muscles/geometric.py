@@ -201,3 +201,34 @@ def fit_muscles(grids, skel, low_vertices, low_faces, low_weights, bone_meshes: 
     influence.data = np.minimum(influence.data, 1.0)
     return FittedMuscles(ids=tuple(g.id for g in grids), influence=influence, gain_mm=np.array(gains),
                          grids=tuple(grids), attach_bone=tuple(attach), depth_mm=tuple(depths))
+
+
+def grid_from_selection(mid, low_vertices, low_faces, selected_points, low_weights, skel, rows=6, cols=3,
+                        thickness_mm=(2.0, 6.0), skin_distance_mm=1.0) -> MuscleGrid:
+    """A muscle grid from skin points an artist selected (any order): rows along the selection's longest
+    direction, columns across it, each cell's centre snapped to the nearest mechanical-skin vertex on the
+    selection's side; the muscle is attached to the bones that carry those vertices most."""
+    p = np.asarray(selected_points, float)
+    if len(p) < 3:
+        raise AnatomicHandError("select at least three skin vertices to paint a muscle")
+    c = p.mean(axis=0)
+    _, _, Vt = np.linalg.svd(p - c, full_matrices=False)
+    u, v = (p - c) @ Vt[0], (p - c) @ Vt[1]
+    normals = geometry.vertex_normals(low_vertices, low_faces)
+    tree = cKDTree(low_vertices)
+    _, near = tree.query(p)
+    side = normals[near].mean(axis=0)
+    facing = np.flatnonzero(normals @ side > 0.2)
+    side_tree = cKDTree(low_vertices[facing])
+    grid = []
+    for a in np.linspace(u.min(), u.max(), rows):
+        row = []
+        for b in np.linspace(v.min(), v.max(), cols):
+            _, k = side_tree.query(c + a * Vt[0] + b * Vt[1])
+            row.append(int(facing[k]))
+        grid.append(tuple(row))
+    ids = np.unique(np.asarray(grid).ravel())
+    W = sp.csr_matrix(low_weights)[ids]
+    load = np.asarray(W.sum(axis=0)).ravel()
+    bones = tuple(skel.base_names[b] for b in np.argsort(-load)[:3] if load[b] > 0.05 * load.max())
+    return MuscleGrid(mid, tuple(grid), tuple(float(t) for t in thickness_mm), float(skin_distance_mm), bones)

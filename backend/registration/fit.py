@@ -61,11 +61,16 @@ def _check_landmarks_on_scan(index, landmarks):
                             f"units and frame (check --units)")
 
 
-def hand_match_fraction(ref, index, vertices):
+def hand_match_fraction(ref, index, vertices, to_surface=False):
+    """Share of the fitted hand (not the arm) within HAND_MATCH_MM of the scan's vertices, or of its surface
+    (``to_surface``: fair to coarse meshes, whose vertices lie far apart, but lenient with a mirror image)."""
     dom = dominant_bones(ref)
     arm = [ref.skeleton.bone(b) for b in ("radius", "ulna", "humerus")]
     hand = ~np.isin(dom, arm)
-    _, d, _, _ = index.query.closest(vertices[hand])      # to the surface: coarse meshes have far-apart vertices
+    if to_surface:
+        _, d, _, _ = index.query.closest(vertices[hand])
+    else:
+        d, _ = index.tree.query(vertices[hand], k=1)
     return float((d <= HAND_MATCH_MM).mean())
 
 
@@ -94,7 +99,7 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
 
 
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
-        log=None) -> FitResult:
+        log=None, check_hand=True) -> FitResult:
     """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
     (elbow_pit when the elbow was scanned), in the scan's frame and units (mm)."""
     v = np.asarray(scan_vertices, float)
@@ -120,7 +125,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     st = kinematics.forward(skel, pose)
     binding = ref.binding
     articulated = skinning.pose_vertices(st, binding, ref.skin_vertices)
-    if articulated_stage:
+    if articulated_stage and check_hand:
         _check_is_a_hand(ref, index, articulated, landmarks)
     registered = articulated
     observed = np.zeros(len(articulated), bool)
