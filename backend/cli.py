@@ -72,8 +72,6 @@ def cmd_synth(args):
 def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False, reference_dir=None):
     """Fit one scan file and write the fit folder (nothing is left behind on failure). Returns the report."""
     import json
-    import shutil
-    import tempfile
 
     from . import io
     from .anatomy.reference import reference
@@ -83,10 +81,7 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
     lms = io.read_landmarks(landmarks, units)
     ref = _reference_for(reference_dir, side)[0] if reference_dir else reference(side)
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with io.atomic_folder(out) as tmp:
         faces = ref.skin_faces
         io.write_ply(tmp / "articulated.ply", res.articulated, faces)
         io.write_ply(tmp / "registered.ply", res.registered, faces)
@@ -104,12 +99,6 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
         with open(tmp / "observed.npz", "wb") as fh:
             np.savez_compressed(fh, observed=res.observed)
         io.write_rest_skeleton(tmp / "normalised_skeleton.npz", res.rest_shape, skel.names)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return res.report
 
 
@@ -426,8 +415,6 @@ def cmd_solve_contractions(args):
 
 
 def cmd_warp(args):
-    import shutil
-    import tempfile
 
     from . import io, warp
     from .reference_files import write_reference
@@ -435,17 +422,9 @@ def cmd_warp(args):
     photo = warp.parse_points(io.read_json(args.points, "feature-point file"))
     res = warp.from_photo(photo, side=args.side, view=args.view, smoothing=args.smoothing, plane=args.plane)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with io.atomic_folder(out) as tmp:
         write_reference(res.reference, tmp)
         io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     r = res.report
     print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
           f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
@@ -453,8 +432,6 @@ def cmd_warp(args):
 
 def cmd_rig(args):
     """Rig an artist's mesh: skeleton.json, weights.npz (and rigged.blend through the root CLI with bpy)."""
-    import shutil
-    import tempfile
 
     from . import io, rigging
 
@@ -468,20 +445,12 @@ def cmd_rig(args):
         lms = {k: p * factor for k, p in lms.items()}
     rigged = rigging.rig_mesh(v, f, lms, side=args.side)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with io.atomic_folder(out) as tmp:
         units = args.units if args.units != "auto" else ("mm" if factor == 1 else f"{factor:g} mm")
         io.write_json(tmp / "skeleton.json", rigging.skeleton_document(rigged.skeleton, factor, units))
         io.write_weights(tmp / "weights.npz", rigged.weights, rigged.skeleton.names)
         io.write_json(tmp / "rig_report.json", {**rigged.report, "mm_per_unit": factor,
                                                 "landmarks": io.landmark_file(rigged.landmarks)["landmarks"]})
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
           f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
           f"{time.perf_counter() - t0:.0f} s")

@@ -55,6 +55,25 @@ def atomic_path(path):
             os.unlink(tmp)
 
 
+@contextmanager
+def atomic_folder(path):
+    """Yield a temporary folder beside ``path``; it replaces ``path`` only if the block succeeds (a failed
+    command leaves neither a half-written folder nor a stray temporary one)."""
+    import shutil
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            shutil.rmtree(path)
+        tmp.rename(path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+
+
 def write_json(path, data):
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1))

@@ -40,3 +40,14 @@ def rng():
 
 
 os.environ.setdefault("PYTHONHASHSEED", "0")
+
+
+@pytest.fixture(scope="module")
+def blender_addon():
+    """The add-on registered in the bpy module for one test module (``pytestmark = usefixtures(...)``)."""
+    pytest.importorskip("bpy")
+    from anatomic_hand import addon
+
+    addon.register()
+    yield
+    addon.unregister()

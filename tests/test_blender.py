@@ -7,17 +7,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand import addon  # noqa: E402
 from anatomic_hand.backend import kinematics as K  # noqa: E402
 from anatomic_hand.backend import naming, rig, skinning  # noqa: E402
 from anatomic_hand.backend.anatomy.reference import reference  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    addon.register()
-    yield
-    addon.unregister()
+pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
 def fresh_hand(side="right", **kw):

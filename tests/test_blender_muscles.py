@@ -4,7 +4,6 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand import addon  # noqa: E402
 from anatomic_hand.backend import io, naming, rig  # noqa: E402
 from anatomic_hand.backend.muscles import table  # noqa: E402
 from anatomic_hand.addon.muscles import CACHE_MODIFIER, MUSCLE_PROP, MuscleBake  # noqa: E402
@@ -12,11 +11,7 @@ from anatomic_hand.addon.muscles import CACHE_MODIFIER, MUSCLE_PROP, MuscleBake 
 from test_blender import deformed, fresh_hand  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    addon.register()
-    yield
-    addon.unregister()
+pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
 def keyed_hand(frames=12):

@@ -5,18 +5,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand import addon  # noqa: E402
 from anatomic_hand.backend import naming, pictures, rig, synth, warp  # noqa: E402
 from anatomic_hand.addon import photo as P  # noqa: E402
 
 from test_warp import photo_axes, subject_feature_points  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    addon.register()
-    yield
-    addon.unregister()
+pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
 @pytest.fixture(scope="module")

@@ -4,18 +4,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand import addon  # noqa: E402
 from anatomic_hand.backend import naming, rig  # noqa: E402
 from anatomic_hand.addon.build import PROP_OWNER  # noqa: E402
 
 from test_blender import deformed  # noqa: E402,F401
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    addon.register()
-    yield
-    addon.unregister()
+pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
 def test_rig_selected_mesh_in_a_centimetre_scene(makehuman, ref):

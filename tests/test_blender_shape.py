@@ -5,18 +5,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand import addon  # noqa: E402
 from anatomic_hand.backend import controls, geometry, io, naming, rig, shape_model, synth  # noqa: E402
 from anatomic_hand.addon.shape import SHAPE_PROP, shape_values, sync_rig  # noqa: E402
 
 from test_blender import deformed, fresh_hand  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    addon.register()
-    yield
-    addon.unregister()
+pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
 @pytest.fixture(scope="module")
