@@ -7,7 +7,7 @@ bpy = pytest.importorskip("bpy")
 from anatomic_hand.backend import naming, rig  # noqa: E402
 from anatomic_hand.addon.build import PROP_OWNER  # noqa: E402
 
-from test_blender import deformed  # noqa: E402,F401
+from test_blender import deformed  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender_addon")
@@ -36,20 +36,8 @@ def test_rig_selected_mesh_in_a_centimetre_scene(makehuman, ref):
     head_bu = np.array(arm.matrix_world @ arm.data.bones[naming.full_name("proximal3", "right")].head_local)
     assert np.all(np.isfinite(head_bu)) and abs(np.linalg.norm(head_bu) - np.linalg.norm(v.mean(0)) / 10) < 60
     # the finger controls curl the artist's mesh
-    bpy.context.view_layer.update()
-    before = _evaluated(ob)
+    before = deformed(ob)             # deformed() reads Blender units as metres: here 1 unit = 1 cm
     arm.anatomic_hand.curl_index = 1.0
-    bpy.context.view_layer.update()
-    after = _evaluated(ob)
-    assert np.abs(after - before).max() > 1.0                # centimetres: the index finger moved
+    after = deformed(ob)
+    assert np.abs(after - before).max() > 1000.0              # more than one centimetre: the index moved
     assert len(after) == len(v)
-
-
-def _evaluated(ob):
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = ob.evaluated_get(dg)
-    m = ev.to_mesh()
-    co = np.empty(len(m.vertices) * 3)
-    m.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
-    return co.reshape(-1, 3)
