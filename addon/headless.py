@@ -228,11 +228,15 @@ def _scan_jobs(bpy, args, settings):
     if not args.scan:
         raise AnatomicHandError("render scan needs --scan SCAN.ply (the scan that was fitted)")
     scene = bpy.context.scene
+    # turn the scan's frame so the fitted hand faces the camera as the reference does (the fit's placement)
+    placement = io.read_json(fit / "pose.json", "fit pose") if (fit / "pose.json").is_file() else {}
+    undo = rig.undo_placement(placement.get("root_rotation_rotvec", [0, 0, 0]),
+                              placement.get("root_translation", [0, 0, 0]))
     objs = []
     for name, path, colour in (("registered", fit / "registered.ply", R.SKIN_COLOUR),
                                ("scan", Path(args.scan), R.SCAN_COLOUR[:3] + (0.45,))):
         v, f = io.read_mesh(path, args.units)
-        ob = bpy.data.objects.new(name, _new_mesh(name, rig.to_blender(v), f))
+        ob = bpy.data.objects.new(name, _new_mesh(name, rig.to_blender(rig.transform_points(v, undo)), f))
         scene.collection.objects.link(ob)
         R.set_material(ob, R.material(f"Anatomic Hand {name}", colour))
         objs.append(ob)

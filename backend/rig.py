@@ -383,3 +383,13 @@ def transform_points(points, matrix) -> np.ndarray:
     """Points ``(n, 3)`` under a 4x4 matrix (an object's world matrix)."""
     M = np.asarray(matrix, float)
     return np.asarray(points, float) @ M[:3, :3].T + M[:3, 3]
+
+
+def undo_placement(root_rotation_rotvec, root_translation) -> np.ndarray:
+    """4x4 matrix taking a fitted scan's frame back to the reference's (the inverse of the fit's rigid
+    placement of the root), so renders see the hand as they see the reference."""
+    R = rotvec_to_matrix(np.asarray(root_rotation_rotvec, float))
+    M = np.eye(4)
+    M[:3, :3] = R.T
+    M[:3, 3] = -R.T @ np.asarray(root_translation, float)
+    return M
