@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from . import geometry, kinematics
+from . import geometry, kinematics, skinning
 from .anatomy.reference import Reference
 from .anatomy.skeleton import Skeleton
 from .errors import MeshError
@@ -28,6 +28,7 @@ SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the
 MIN_DIGIT_LOOPS = 3         # cross-sections near the finger end show at least this many digits
 REFIT_LANDMARKS = ("wrist_radial", "wrist_ulnar", "tip3")
 REFITS = 1
+PLACEMENT_STRIDE = 4        # every fourth hand vertex scores a placement
 MIN_MATCH = 0.6             # a rigged hand lies within 3 mm of the mesh's surface over this share at least
 HAND_LENGTH_PER_BREADTH = 2.25   # the reference's wrist-to-tip3 length over its breadth at the knuckles
 WRIST_CANDIDATES = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.35)   # wrist levels tried, as fractions of the estimate
@@ -204,7 +205,8 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     """Rig a hand mesh (millimetres): the articulated fit, the skeleton carried into the mesh, heat weights."""
     from .anatomy.reference import reference
     from .registration import fit
-    from .registration.fit import hand_match_fraction
+    from .registration.articulated import hand_vertices
+    from .registration.fit import HAND_MATCH_MM, hand_match_fraction
     from .registration.correspond import ScanIndex
     from .weights import heat_weights, separate_digits
 
@@ -214,14 +216,16 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     skin_v = v[keep]
     index = ScanIndex.build(skin_v, fk)
     sides = ("right", "left") if side == "auto" else (side,)
-    candidates = [dict(landmarks)] if landmarks else landmark_candidates(v, f)
+    candidates = [dict(landmarks)] if landmarks else landmark_candidates(skin_v, fk)
     # score every (side, wrist) start by how well the reference, merely placed and scaled, lies on the mesh
     starts = []
     for s in sides:
         ref: Reference = reference(s)
+        hand = np.flatnonzero(hand_vertices(ref))[::PLACEMENT_STRIDE]
+        hand_binding = skinning.subset(ref.binding, hand)
         for lms in candidates:
             try:
-                starts.append((_placement_score(ref, index, lms), s, lms))
+                starts.append((_placement_score(ref, index, lms, hand, hand_binding), s, lms))
             except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a candidate
                 continue
     if not starts:
@@ -257,7 +261,7 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
                         check_hand=False)
             score2 = hand_match_fraction(ref, index, again.articulated, to_surface=True)
             if log:
-                log(f"refit: {100 * score2:.0f}% of the hand within {3} mm (was {100 * score:.0f}%)")
+                log(f"refit: {100 * score2:.0f}% of the hand within {HAND_MATCH_MM:g} mm (was {100 * score:.0f}%)")
             if score2 < score:
                 break
             score, res = score2, again
@@ -268,17 +272,13 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     return Rigged(skeleton=skel, weights=W, landmarks=res.landmarks, side=found, report=report)
 
 
-def _placement_score(ref, index, landmarks) -> float:
-    """Median distance (mm) of the reference hand, placed by the landmarks alone, to the mesh's surface."""
-    from .registration.articulated import dominant_bones
+def _placement_score(ref, index, landmarks, hand, hand_binding) -> float:
+    """Median distance (mm) of the reference's hand vertices ``hand`` (bound by ``hand_binding``), placed by the
+    landmarks alone, to the mesh's surface."""
     from .registration.init import initial_pose
 
     pose, groups = initial_pose(ref, landmarks, index.vertices, index.normals)
     st = kinematics.forward(ref.skeleton, pose.with_(scales=kinematics.bone_scales(ref.skeleton, groups)))
-    skel = ref.skeleton
-    hand = ~np.isin(dominant_bones(ref), [skel.bone(b) for b in ("radius", "ulna", "humerus")])
-    from . import skinning
-
-    posed = skinning.pose_vertices(st, skinning.subset(ref.binding, np.flatnonzero(hand)), ref.skin_vertices[hand])
-    _, d, _, _ = index.query.closest(posed[::4])
+    posed = skinning.pose_vertices(st, hand_binding, ref.skin_vertices[hand])
+    _, d, _, _ = index.query.closest(posed)
     return float(np.median(d))

@@ -9,7 +9,7 @@ import pytest
 
 from anatomic_hand.backend import geometry, kinematics, shape_model, skinning, synth, warp
 from anatomic_hand.backend.errors import AnatomicHandError
-from anatomic_hand.backend.registration.articulated import dominant_bones
+from anatomic_hand.backend.registration.articulated import hand_vertices
 from anatomic_hand.backend.rotations import rotvec_to_matrix
 
 
@@ -71,8 +71,7 @@ def subject_warp(ref):
 
 def test_a_synthetic_photograph_is_recovered(ref, subject_warp):
     shape, n, res, _ = subject_warp
-    skel = ref.skeleton
-    hand = ~np.isin(dominant_bones(ref), [skel.bone(b) for b in ("radius", "ulna", "humerus")])
+    hand = hand_vertices(ref)
     w = res.reference.skin_vertices
     R, t = shape_model.rigid_alignment(w[hand], shape.vertices[hand])
     d = (w @ R.T + t) - shape.vertices
@@ -181,8 +180,7 @@ def test_a_photo_of_a_flat_hand_with_the_palm_plane(ref):
     n = -warp.volar_direction(ref)
     _, up = photo_axes(ref, fp)
     res = warp.from_photo(warp.parse_points(warp.synthetic_photo(fp, n, up)), plane="palm")
-    skel = ref.skeleton
-    hand = ~np.isin(dominant_bones(ref), [skel.bone(b) for b in ("radius", "ulna", "humerus")])
+    hand = hand_vertices(ref)
     w = res.reference.skin_vertices
     R, t = shape_model.rigid_alignment(w[hand], shape.vertices[hand])
     d = (w @ R.T + t) - shape.vertices

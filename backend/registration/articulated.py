@@ -110,6 +110,12 @@ def dominant_bones(ref: Reference) -> np.ndarray:
     return np.asarray(ref.weights.argmax(axis=1)).ravel()
 
 
+def hand_vertices(ref: Reference) -> np.ndarray:
+    """``(n,)`` bool: skin vertices of the hand, not the arm (their dominant bone is not in the Arm collection)."""
+    arm = [b for b, base in enumerate(ref.skeleton.base_names) if naming.collection_of(base) == "Arm"]
+    return ~np.isin(dominant_bones(ref), arm)
+
+
 class LevelProblem:
     """One level: parameter packing and residuals for fixed correspondences."""
 

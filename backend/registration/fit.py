@@ -11,7 +11,7 @@ from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
 from ..synth import landmark_barycentrics, points_on, reference_joint_names
-from .articulated import State, dominant_bones, fit_articulated
+from .articulated import State, dominant_bones, fit_articulated, hand_vertices
 from .correspond import ScanIndex
 from .elastic import elastic
 from .init import check_required, initial_pose
@@ -64,9 +64,7 @@ def _check_landmarks_on_scan(index, landmarks):
 def hand_match_fraction(ref, index, vertices, to_surface=False):
     """Share of the fitted hand (not the arm) within HAND_MATCH_MM of the scan's vertices, or of its surface
     (``to_surface``: fair to coarse meshes, whose vertices lie far apart, but lenient with a mirror image)."""
-    dom = dominant_bones(ref)
-    arm = [ref.skeleton.bone(b) for b in ("radius", "ulna", "humerus")]
-    hand = ~np.isin(dom, arm)
+    hand = hand_vertices(ref)
     if to_surface:
         _, d, _, _ = index.query.closest(vertices[hand])
     else:
