@@ -55,9 +55,8 @@ def write_synthetic_scan(stem: Path, ref, subject, scan):
 
 def cmd_synth(args):
     from . import synth
-    from .anatomy.reference import reference
 
-    ref = _reference_for(args.reference, args.side)[0] if args.reference else reference(args.side)
+    ref = _reference_for(args.reference, args.side)[0]
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,12 +73,11 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
     import json
 
     from . import io
-    from .anatomy.reference import reference
     from .registration import fit
 
     v, f = io.read_mesh(scan, units)
     lms = io.read_landmarks(landmarks, units)
-    ref = _reference_for(reference_dir, side)[0] if reference_dir else reference(side)
+    ref = _reference_for(reference_dir, side)[0]
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
     with io.atomic_folder(out) as tmp:
         faces = ref.skin_faces
@@ -415,7 +413,6 @@ def cmd_solve_contractions(args):
 
 
 def cmd_warp(args):
-
     from . import io, warp
     from .reference_files import write_reference
 
@@ -432,7 +429,6 @@ def cmd_warp(args):
 
 def cmd_rig(args):
     """Rig an artist's mesh: skeleton.json, weights.npz (and rigged.blend through the root CLI with bpy)."""
-
     from . import io, rigging
 
     t0 = time.perf_counter()

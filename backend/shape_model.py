@@ -22,7 +22,7 @@ Quality (``quality`` of :func:`build`):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -146,12 +146,12 @@ def build(shapes, faces, bone_names, side="right", n_modes=None, variance=None, 
     q = {"n_training": N, "n_modes": K, "n_vertices": n,
          "variances_mm2": variances.tolist(),
          "compactness": (np.cumsum(variances) / total).tolist(),
-         "generalisation_mm": generalisation(X, faces),
+         "generalisation_mm": generalisation(X),
          "specificity_mm": specificity(model, X, rng=seed)}
-    return ShapeModel(**{**model.__dict__, "quality": q})
+    return replace(model, quality=q)
 
 
-def generalisation(X, faces=None, max_modes=None) -> list:
+def generalisation(X, max_modes=None) -> list:
     """Leave-one-out reconstruction error: entry m is the mean over left-out shapes of the mean vertex
     distance (mm) between the shape and its projection onto the first m modes of a model of the others
     (m = 0 is the distance to the others' mean)."""
@@ -307,8 +307,6 @@ _BUILTIN_SOURCES = ("shape_model.py", "synth.py", "skinning.py", "kinematics.py"
 def mirrored(model: ShapeModel) -> ShapeModel:
     """The model of the other side: every shape mirrored like the reference (``Reference.mirrored``), so the
     variances, coefficients and quality figures stay the same."""
-    from dataclasses import replace
-
     from . import naming
     from .anatomy.skeleton import MIRROR
 

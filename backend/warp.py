@@ -249,7 +249,7 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
     if ref is None:
         ref = reference("right" if side == "auto" else side)
     sources = np.array([ref.feature_points[k] for k in names])
-    _, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
+    targets, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
     detected = ref.side
     if fit["mirrored_residual_mm"] < 0.5 * fit["residual_mm"]:
         other = "left" if ref.side == "right" else "right"
@@ -259,7 +259,7 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
         detected = other
         ref = ref.mirrored()
         sources = np.array([ref.feature_points[k] for k in names])
-    targets, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
+        targets, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
     problems = check_consistency(names, photo2d) if check else []
     if check:
         c, e1, e2, _ = fitting_plane(sources, view, volar_direction(ref), plane)

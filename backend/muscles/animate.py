@@ -97,6 +97,7 @@ class Simulator:
         self.dt = 1.0 / keys.fps
         self.n_pseudo = max(1, int(np.ceil(PSEUDO_SUBSTEPS_PER_SECOND * self.dt)))
         self.state = pseudo.PseudoState.rest(self.skel)
+        self._k = 0                     # the next frame to simulate
         self.skin_state = None
         self.anchors = None
         self.max_violation = 0.0
@@ -119,7 +120,7 @@ class Simulator:
         return len(self.frame_numbers)
 
     def __next__(self) -> Frame:
-        k = getattr(self, "_k", 0)
+        k = self._k
         if k >= len(self.frame_numbers):
             raise StopIteration
         self._k = k + 1
