@@ -471,15 +471,10 @@ def demo_fist_keys(skel, masses, frames=36) -> dict:
 
 def demo_photo_points(ref, seed=DEMO_SEED) -> dict:
     """An example feature-point file: an orthographic "photograph" of a synthetic person's hand."""
-    from . import geometry, synth, warp
+    from . import synth, warp
 
-    shape = synth.population(ref, 1, seed)[0]
-    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(
-        np.array(list(ref.feature_points.values())))
-    fp = dict(zip(ref.feature_points, np.einsum("ni,nij->nj", bary, shape.vertices[ref.skin_faces[fid]])))
-    _, _, _, n = warp.fitting_plane(np.array(list(fp.values())), "dorsal", warp.volar_direction(ref))
-    wrist = 0.5 * (fp["wrist_radial"] + fp["wrist_ulnar"])
-    return warp.synthetic_photo(fp, n, fp["tip3"] - wrist)
+    fp = warp.feature_points_on(ref, synth.population(ref, 1, seed)[0].vertices)
+    return warp.synthetic_photo(fp, *warp.photo_axes(ref, fp))
 
 
 def cmd_demo(args):

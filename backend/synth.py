@@ -57,10 +57,15 @@ def reference_joint_names(ref: Reference) -> dict[str, int]:
     return out
 
 
+def skin_barycentrics(ref: Reference, points):
+    """Face id and barycentric coordinates of points (their closest points) on the reference skin."""
+    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(np.asarray(points, float))
+    return fid, bary
+
+
 def landmark_barycentrics(ref: Reference):
     """Face id and barycentric coordinates of each reference landmark on the reference skin."""
-    pts = np.array(list(ref.landmarks.values()))
-    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(pts)
+    fid, bary = skin_barycentrics(ref, list(ref.landmarks.values()))
     return list(ref.landmarks), fid, bary
 
 

@@ -288,6 +288,22 @@ def inverted_faces(before, after, faces) -> int:
     return int((np.einsum("ij,ij->i", n0, n1) <= 0).sum())
 
 
+def feature_points_on(ref: Reference, vertices) -> dict:
+    """The reference's feature points carried onto a skin in its topology (a synthetic person)."""
+    from .synth import points_on, skin_barycentrics
+
+    fid, bary = skin_barycentrics(ref, list(ref.feature_points.values()))
+    return dict(zip(ref.feature_points, points_on(np.asarray(vertices, float), ref.skin_faces, fid, bary)))
+
+
+def photo_axes(ref: Reference, feature_points=None):
+    """The camera axis of a dorsal photograph (the fitting plane's normal, toward the viewer) and image-up
+    (wrist to middle fingertip) for a set of feature points (default: the reference's)."""
+    fp = ref.feature_points if feature_points is None else feature_points
+    _, _, _, n = fitting_plane(np.array(list(fp.values())), "dorsal", volar_direction(ref))
+    return n, fp["tip3"] - 0.5 * (fp["wrist_radial"] + fp["wrist_ulnar"])
+
+
 def synthetic_photo(feature_points: dict, view_normal, up, mm_per_pixel=0.25, image_size=(1600, 2000),
                     names=None) -> dict:
     """An orthographic "photograph" of 3D feature points (the test bed): the feature-point file a user would

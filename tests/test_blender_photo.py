@@ -8,7 +8,6 @@ bpy = pytest.importorskip("bpy")
 from anatomic_hand.backend import naming, pictures, rig, synth, warp  # noqa: E402
 from anatomic_hand.addon import photo as P  # noqa: E402
 
-from test_warp import photo_axes, subject_feature_points  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender_addon")
@@ -17,8 +16,8 @@ pytestmark = pytest.mark.usefixtures("blender_addon")
 @pytest.fixture(scope="module")
 def photo_doc(ref):
     shape = synth.population(ref, 1, 12)[0]
-    fp = subject_feature_points(ref, shape.vertices)
-    n, up = photo_axes(ref, fp)
+    fp = warp.feature_points_on(ref, shape.vertices)
+    n, up = warp.photo_axes(ref, fp)
     return warp.synthetic_photo(fp, n, up, mm_per_pixel=0.5, image_size=(800, 1000))
 
 

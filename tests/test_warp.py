@@ -13,21 +13,6 @@ from anatomic_hand.backend.registration.articulated import hand_vertices
 from anatomic_hand.backend.rotations import rotvec_to_matrix
 
 
-def photo_axes(ref, points=None):
-    """Camera axis (the fitting plane's normal toward the dorsum) and image-up (wrist to middle tip)."""
-    fp = points or ref.feature_points
-    P = np.array(list(fp.values()))
-    _, _, _, n = warp.fitting_plane(P, "dorsal", warp.volar_direction(ref))
-    wrist = 0.5 * (fp["wrist_radial"] + fp["wrist_ulnar"])
-    return n, fp["tip3"] - wrist
-
-
-def subject_feature_points(ref, vertices):
-    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(
-        np.array(list(ref.feature_points.values())))
-    return dict(zip(ref.feature_points, np.einsum("ni,nij->nj", bary, vertices[ref.skin_faces[fid]])))
-
-
 def test_control_points_and_affine_maps_are_reproduced(ref):
     src = np.array(list(ref.feature_points.values()))
     rng = np.random.default_rng(1)
@@ -42,7 +27,7 @@ def test_control_points_and_affine_maps_are_reproduced(ref):
 
 @pytest.mark.parametrize("scale,turn", [(1.0, 0.0), (1.2, 0.0), (0.85, 0.6)])
 def test_a_scaled_or_turned_photo_of_the_reference_gives_it_back(ref, scale, turn):
-    n, up = photo_axes(ref)
+    n, up = warp.photo_axes(ref)
     c = np.mean(list(ref.feature_points.values()), axis=0)
     R = rotvec_to_matrix(n * turn)                     # turned within the photo's plane
     moved = {k: c + scale * (R @ (p - c)) for k, p in ref.feature_points.items()}
@@ -63,8 +48,8 @@ def _similarity(a, b):
 @pytest.fixture(scope="module")
 def subject_warp(ref):
     shape = synth.population(ref, 1, 10)[0]
-    fp = subject_feature_points(ref, shape.vertices)
-    n, up = photo_axes(ref, fp)
+    fp = warp.feature_points_on(ref, shape.vertices)
+    n, up = warp.photo_axes(ref, fp)
     doc = warp.synthetic_photo(fp, n, up)
     return shape, n, warp.from_photo(warp.parse_points(doc)), doc
 
@@ -176,9 +161,9 @@ def test_smoothing_relaxes_noisy_clicks(subject_warp):
 def test_a_photo_of_a_flat_hand_with_the_palm_plane(ref):
     """A photograph taken along the palm's normal (a hand lying flat), warped with ``plane="palm"``."""
     shape = synth.population(ref, 1, 11)[0]
-    fp = subject_feature_points(ref, shape.vertices)
+    fp = warp.feature_points_on(ref, shape.vertices)
     n = -warp.volar_direction(ref)
-    _, up = photo_axes(ref, fp)
+    _, up = warp.photo_axes(ref, fp)
     res = warp.from_photo(warp.parse_points(warp.synthetic_photo(fp, n, up)), plane="palm")
     hand = hand_vertices(ref)
     w = res.reference.skin_vertices
