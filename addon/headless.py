@@ -107,9 +107,10 @@ def _model_jobs(bpy, args, settings):
     from .shape import add_shape_model, set_shape_values, sync_rig
 
     scene = bpy.context.scene
-    model = io.read_model(args.source) if args.source not in (None, "builtin") else shape_model.builtin(args.side)
+    path = None if args.source in (None, "builtin") else args.source
+    model = io.read_model(path) if path else shape_model.builtin(args.side)
     arm = make_hand(bpy.context, args.side, with_bones=False, with_landmarks=False)
-    skin = add_shape_model(bpy.context, arm, None if args.source in (None, "builtin") else args.source)
+    skin = add_shape_model(bpy.context, arm, path, model=model)
     attr = skin.data.color_attributes.new("anatomic_hand_colour", "FLOAT_COLOR", "POINT")
     R.set_material(skin, R.material("Anatomic Hand shape", R.SKIN_COLOUR, attribute=attr.name))
     K = model.n_modes
