@@ -1,4 +1,5 @@
 """Operators (``anatomic_hand.*``). Each supports undo and reports problems in the status bar."""
+from contextlib import contextmanager
 from pathlib import Path
 
 import bpy
@@ -10,6 +11,17 @@ from .properties import DIGIT_PROPS
 
 SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
 POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
+
+
+@contextmanager
+def progress_bar(context):
+    """The window's progress bar around a long step; yields its update function (fraction 0..1)."""
+    wm = context.window_manager
+    wm.progress_begin(0.0, 1.0)
+    try:
+        yield wm.progress_update
+    finally:
+        wm.progress_end()
 
 
 def hand_armature(context):
@@ -76,16 +88,13 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
                                                  "empty for the built-in reference")
 
     def execute(self, context):
-        wm = context.window_manager
-        wm.progress_begin(0.0, 1.0)
         try:
-            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=wm.progress_update,
-                      folder=bpy.path.abspath(self.folder) if self.folder else None)
+            with progress_bar(context) as step:
+                make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
+                          folder=bpy.path.abspath(self.folder) if self.folder else None)
         except (AnatomicHandError, ImportError, RuntimeError) as e:
             self.report({"ERROR"}, f"Anatomic Hand: {e}")
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         return {"FINISHED"}
 
 
@@ -165,15 +174,12 @@ class ANATOMIC_HAND_OT_add_shape_model(bpy.types.Operator):
         from .shape import add_shape_model
 
         arm = hand_armature(context)
-        wm = context.window_manager
-        wm.progress_begin(0.0, 1.0)
         try:
-            add_shape_model(context, arm, None if self.builtin or not self.filepath else self.filepath)
+            with progress_bar(context):
+                add_shape_model(context, arm, None if self.builtin or not self.filepath else self.filepath)
         except (AnatomicHandError, OSError) as e:
             self.report({"ERROR"}, f"Anatomic Hand: {e}")
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         return {"FINISHED"}
 
 
@@ -525,15 +531,12 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
     def execute(self, context):
         from .rigging import rig_selected
 
-        wm = context.window_manager
-        wm.progress_begin(0.0, 1.0)
         try:
-            arm, rigged = rig_selected(context, context.object, self.side)
+            with progress_bar(context):
+                arm, rigged = rig_selected(context, context.object, self.side)
         except AnatomicHandError as e:
             self.report({"ERROR"}, f"Anatomic Hand: {e}")
             return {"CANCELLED"}
-        finally:
-            wm.progress_end()
         self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
                               f"of the fitted hand within 3 mm of the mesh)")
         return {"FINISHED"}
