@@ -62,17 +62,30 @@ class PseudoMuscle:
     digit: int | None = None  # the digit it belongs to in the Blender panel (None: wrist)
 
 
-def _wrist(flex=0.0, ext=0.0, add=0.0, abd=0.0):
+def _actions(directions, **levers):
+    """Actions for named levers (mm); ``directions`` maps each name to ``(bone, DOF label, sign)``, where a sign
+    of 0 takes the lever's own (positive = flexion, negative = extension). In the order of ``directions``."""
+    unknown = set(levers) - set(directions)
+    if unknown:
+        raise ValueError(f"no lever direction named {sorted(unknown)}")
     out = []
-    if flex:
-        out.append(Action("metacarpal3", "flexion", +1, flex))
-    if ext:
-        out.append(Action("metacarpal3", "flexion", -1, ext))
-    if add:
-        out.append(Action("metacarpal3", "ulnar_deviation", +1, add))
-    if abd:
-        out.append(Action("metacarpal3", "ulnar_deviation", -1, abd))
+    for name, (bone, label, sign) in directions.items():
+        value = levers.get(name, 0.0)
+        if value:
+            out.append(Action(bone, label, sign or (1 if value > 0 else -1), abs(value)))
     return out
+
+
+WRIST_DIRECTIONS = {"flex": ("metacarpal3", "flexion", +1), "ext": ("metacarpal3", "flexion", -1),
+                    "add": ("metacarpal3", "ulnar_deviation", +1), "abd": ("metacarpal3", "ulnar_deviation", -1)}
+THUMB_DIRECTIONS = {"cmc_ext": ("metacarpal1", "flexion", -1), "cmc_add": ("metacarpal1", "ulnar_deviation", +1),
+                    "cmc_abd": ("metacarpal1", "ulnar_deviation", -1),
+                    "cmc_opp": ("metacarpal1", "axial_rotation", +1),
+                    "mcp": ("proximal1", "flexion", 0), "ip": ("distal1", "flexion", 0)}
+
+
+def _wrist(**levers):
+    return _actions(WRIST_DIRECTIONS, **levers)
 
 
 def _toward_middle(d: int) -> int:
@@ -80,45 +93,19 @@ def _toward_middle(d: int) -> int:
     return +1 if d == 2 else -1
 
 
-def _finger(d, mcp_flex=0.0, mcp_ext=0.0, add=0.0, abd=0.0, pip=0.0, dip=0.0, radial=0.0, ulnar=0.0):
+def _finger(d, **levers):
     """Finger actions; ``pip``/``dip`` positive = flexion lever, negative = extension lever."""
-    out = []
-    if mcp_flex:
-        out.append(Action(naming.proximal(d), "flexion", +1, mcp_flex))
-    if mcp_ext:
-        out.append(Action(naming.proximal(d), "flexion", -1, mcp_ext))
+    mcp = naming.proximal(d)
     s_add = _toward_middle(d) if d != 3 else -1
-    if add:
-        out.append(Action(naming.proximal(d), "ulnar_deviation", s_add, add))
-    if abd:
-        out.append(Action(naming.proximal(d), "ulnar_deviation", -s_add, abd))
-    if radial:
-        out.append(Action(naming.proximal(d), "ulnar_deviation", -1, radial))
-    if ulnar:
-        out.append(Action(naming.proximal(d), "ulnar_deviation", +1, ulnar))
-    if pip:
-        out.append(Action(naming.middle(d), "flexion", 1 if pip > 0 else -1, abs(pip)))
-    if dip:
-        out.append(Action(naming.distal(d), "flexion", 1 if dip > 0 else -1, abs(dip)))
-    return out
+    return _actions({"mcp_flex": (mcp, "flexion", +1), "mcp_ext": (mcp, "flexion", -1),
+                     "add": (mcp, "ulnar_deviation", s_add), "abd": (mcp, "ulnar_deviation", -s_add),
+                     "radial": (mcp, "ulnar_deviation", -1), "ulnar": (mcp, "ulnar_deviation", +1),
+                     "pip": (naming.middle(d), "flexion", 0), "dip": (naming.distal(d), "flexion", 0)}, **levers)
 
 
-def _thumb(cmc_ext=0.0, cmc_add=0.0, cmc_abd=0.0, cmc_opp=0.0, mcp=0.0, ip=0.0):
+def _thumb(**levers):
     """Thumb actions; ``mcp``/``ip`` positive = flexion lever, negative = extension lever."""
-    out = []
-    if cmc_ext:
-        out.append(Action("metacarpal1", "flexion", -1, cmc_ext))
-    if cmc_add:
-        out.append(Action("metacarpal1", "ulnar_deviation", +1, cmc_add))
-    if cmc_abd:
-        out.append(Action("metacarpal1", "ulnar_deviation", -1, cmc_abd))
-    if cmc_opp:
-        out.append(Action("metacarpal1", "axial_rotation", +1, cmc_opp))
-    if mcp:
-        out.append(Action("proximal1", "flexion", 1 if mcp > 0 else -1, abs(mcp)))
-    if ip:
-        out.append(Action("distal1", "flexion", 1 if ip > 0 else -1, abs(ip)))
-    return out
+    return _actions(THUMB_DIRECTIONS, **levers)
 
 
 def _m(id_, name, l0, tension, actions, digit=None, source=SOURCE_TENSION):
