@@ -2,9 +2,10 @@
 
 A subject is the reference hand with anthropometric scaling (men and women, ANATOMY.md sizes, per-digit
 and per-phalanx variation, thickness), a smooth individual surface variation that bone scaling cannot
-express, a pose and a rigid placement. A scan of it is re-triangulated (different vertex count, order and
-density), noisy along the normals, has holes (between the fingers, random patches), a forearm cut at a
-random length (often above the elbow is missing), and a few outliers.
+express, a pose (uniform over the central part of every joint range, drawn again while two fingers would
+pass into each other) and a rigid placement. A scan of it is re-triangulated (different vertex count,
+order and density), noisy along the normals, has holes (between the fingers, random patches), a forearm
+cut at a random length (often above the elbow is missing), and a few outliers.
 """
 from __future__ import annotations
 
@@ -104,6 +105,70 @@ def sample_pose(skel, rng, kind="random", spread=0.6) -> np.ndarray:
     return rng.uniform(mid - half, mid + half)
 
 
+# Two fingers interpenetrate when the axes of two of their phalanges come closer than this share of the
+# sum of the phalanges' radii (neighbouring fingers at rest touch at about 1.0): independent random joint
+# angles can push one finger through another, which no real hand (and no scan of one) does.
+INTERPENETRATION_RATIO = 0.75
+MAX_POSE_TRIES = 200
+
+
+def _segment_distance(p0, p1, q0, q1, samples=12) -> float:
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    a, b = p0 + t * (p1 - p0), q0 + t * (q1 - q0)
+    return float(np.sqrt(((a[:, None] - b[None]) ** 2).sum(axis=2).min()))
+
+
+def phalanx_radii(ref: Reference) -> dict[int, float]:
+    """Bone index -> median distance of the skin vertices it dominates from its axis, at rest (mm)."""
+    skel = ref.skeleton
+    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    rest = kinematics.forward(skel, kinematics.Pose.rest(skel))
+    tails = kinematics.tails(skel, rest)
+    out = {}
+    for d in naming.DIGITS:
+        for name in naming.phalanges(d):
+            b = skel.bone(name)
+            axis = (tails[b] - rest.heads[b]) / np.linalg.norm(tails[b] - rest.heads[b])
+            w = ref.skin_vertices[dom == b] - rest.heads[b]
+            out[b] = float(np.median(np.linalg.norm(w - np.outer(w @ axis, axis), axis=1)))
+    return out
+
+
+def fingers_interpenetrate(ref: Reference, pose: kinematics.Pose, radii=None) -> bool:
+    """Whether two digits of the posed skeleton pass into each other (:data:`INTERPENETRATION_RATIO`)."""
+    skel = ref.skeleton
+    radii = radii or phalanx_radii(ref)
+    st = kinematics.forward(skel, pose)
+    tails = kinematics.tails(skel, st)
+    perp = np.ones(skel.n_bones) if pose.scales is None else np.asarray(pose.scales, float)[:, 0]
+    scale = pose.global_scale * perp          # a phalanx's radius grows with its perpendicular scale
+    bones = {d: [skel.bone(n) for n in naming.phalanges(d)] for d in naming.DIGITS}
+    for a in naming.DIGITS:
+        for c in naming.DIGITS:
+            if c <= a:
+                continue
+            for i in bones[a]:
+                for j in bones[c]:
+                    gap = _segment_distance(st.heads[i], tails[i], st.heads[j], tails[j])
+                    if gap < INTERPENETRATION_RATIO * (radii[i] * scale[i] + radii[j] * scale[j]):
+                        return True
+    return False
+
+
+def sample_hand_pose(ref: Reference, rng, kind="random", scales=None, global_scale=1.0) -> np.ndarray:
+    """Joint angles as :func:`sample_pose`, drawn again while fingers interpenetrate."""
+    skel = ref.skeleton
+    radii = phalanx_radii(ref)
+    scales = kinematics.bone_scales(skel, {}) if scales is None else scales
+    for _ in range(MAX_POSE_TRIES):
+        angles = sample_pose(skel, rng, kind)
+        pose = kinematics.Pose(angles=angles, root_rotation=np.zeros(3), root_translation=np.zeros(3),
+                               scales=scales, global_scale=global_scale)
+        if kind == "rest" or not fingers_interpenetrate(ref, pose, radii):
+            return angles
+    raise RuntimeError(f"no pose without interpenetrating fingers in {MAX_POSE_TRIES} draws")
+
+
 def surface_variation(ref: Reference, rng) -> np.ndarray:
     """Smooth displacement ``(n, 3)`` along the rest normals: a sum of Gaussian bumps."""
     v = ref.skin_vertices
@@ -127,7 +192,7 @@ def make_subject(ref: Reference, rng, pose="random", sex=None) -> Subject:
     sex = sex or ("male" if rng.random() < 0.5 else "female")
     groups, g = sample_scales(ref, sex, rng)
     scales = kinematics.bone_scales(skel, groups)
-    angles = sample_pose(skel, rng, pose)
+    angles = sample_hand_pose(ref, rng, pose, scales, g)
     p = kinematics.Pose(angles=angles, root_rotation=random_rotation(rng, 0.6),
                         root_translation=rng.normal(0, 30, 3), scales=scales, global_scale=g)
     rest = ref.skin_vertices + surface_variation(ref, rng)
