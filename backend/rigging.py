@@ -238,7 +238,7 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     for _, s, lms in per_side.values():
         ref = reference(s)
         try:
-            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False)
+            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=bool(landmarks))
         except MeshError as e:
             if log:
                 log(f"{s} hand: {e}")
@@ -258,7 +258,7 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
         # the first fit's own landmarks, which sit on a whole fitted hand
         for _ in range(REFITS):
             again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False,
-                        check_hand=False)
+                        check_hand=False, landmark_term=False)
             score2 = hand_match_fraction(ref, index, again.articulated, to_surface=True)
             if log:
                 log(f"refit: {100 * score2:.0f}% of the hand within {HAND_MATCH_MM:g} mm (was {100 * score:.0f}%)")

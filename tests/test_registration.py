@@ -1,4 +1,5 @@
-"""Registration on synthetic scans with ground truth (rest-pose subjects; see issue 4 for random poses)."""
+"""Registration on synthetic scans with ground truth (rest-pose subjects and one in a random pose; `make eval`
+measures 20 random poses)."""
 import json
 import subprocess
 import sys
@@ -60,6 +61,35 @@ def test_fit_of_a_rest_pose_scan(ref, rest_fit):
     assert res.report["stages"]["elastic"]["flipped_faces"] == 0
     skel = ref.skeleton
     assert np.all(res.pose.angles >= skel.dof_min - 1e-12) and np.all(res.pose.angles <= skel.dof_max + 1e-12)
+
+
+def test_random_poses_keep_fingers_apart(ref):
+    """The sampler never returns a pose whose fingers pass into each other; the rest pose is clear."""
+    from anatomic_hand.backend import kinematics
+
+    skel = ref.skeleton
+    assert not synth.fingers_interpenetrate(ref, kinematics.Pose.rest(skel))
+    crossed = np.zeros(skel.n_dofs)        # index and middle spread toward each other, through each other
+    crossed[skel.dof("proximal2", "ulnar_deviation")] = np.radians(25)
+    crossed[skel.dof("proximal3", "ulnar_deviation")] = np.radians(-25)
+    assert synth.fingers_interpenetrate(ref, kinematics.Pose.rest(skel).with_(angles=crossed))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        angles = synth.sample_hand_pose(ref, rng)
+        assert not synth.fingers_interpenetrate(ref, kinematics.Pose.rest(skel).with_(angles=angles))
+
+
+def test_fit_of_a_random_pose_scan(ref):
+    """A curled, spread, turned hand with a cut forearm: joints and landmarks within `make eval`'s range."""
+    rng = np.random.default_rng(2)
+    subject = synth.make_subject(ref, rng, pose="random")
+    scan = synth.simulate_scan(ref, subject, rng, holes=True, noise_mm=0.2)
+    res = fit(ref, scan.vertices, scan.faces, scan.landmarks)
+    seen = [k for k in subject.joints if k != "elbow" or scan.has_elbow]
+    jt = np.mean([np.linalg.norm(res.joints[k] - subject.joints[k]) for k in seen])
+    lm = np.mean([np.linalg.norm(res.landmarks[k] - subject.landmarks[k]) for k in subject.landmarks
+                  if k != "elbow_pit" or scan.has_elbow])
+    assert jt <= 2.5 and lm <= 2.5, (jt, lm)
 
 
 def test_pose_normalisation_centres_and_keeps_shape(ref, rest_fit):
@@ -133,3 +163,18 @@ def test_left_hand_given_as_right_and_non_hands(makehuman, tmp_path):
         {"units": "mm", "landmarks": {k: (np.array(p) / 1000).tolist() for k, p in given.items()}}))
     r = _fit_cli(MAKEHUMAN / "right_hand_mm.ply", "--landmarks", tmp_path / "m.json", "--out", tmp_path / "o3")
     assert r.returncode == 2 and "units" in r.stderr and not (tmp_path / "o3").exists()
+
+
+def test_scan_to_model_matches_pair_each_scan_point_with_its_own_vertex(ref):
+    """On a scan that is the model itself, every sampled scan point finds its own vertex, and only the
+    level's vertices are returned."""
+    from anatomic_hand.backend.registration.correspond import ScanIndex, reverse_match
+
+    v, f = ref.skin_vertices, ref.skin_faces
+    index = ScanIndex.build(v, f)
+    rows_of = np.arange(len(v))
+    rows, pts, _ = reverse_match(index, v, index.normals, rows_of)
+    assert len(rows) == len(index.sample) and np.array_equal(rows, index.sample) and np.allclose(pts, v[rows])
+    half = np.where(v[:, 1] > np.median(v[:, 1]), np.arange(len(v)), -1)    # a level with half the vertices
+    rows, _, _ = reverse_match(index, v, index.normals, half)
+    assert len(rows) and np.all(v[rows, 1] > np.median(v[:, 1]))

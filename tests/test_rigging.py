@@ -32,9 +32,8 @@ def test_joint_centres_inside_and_near_the_artists(makehuman, rigged):
     assert geometry.points_inside(skel.heads[hand], v, f).all()
     mh = dict(zip(names, heads))
     err = [np.linalg.norm(skel.heads[skel.bone(ours)] - mh[theirs]) for ours, theirs in MAKEHUMAN_JOINTS.items()]
-    # issue 8 asks for 5 mm on average; the fit reaches 7.6 mm (6.4 mm even from all 21 given landmarks), so
-    # this guards the current figure and the issue stays open until the registration gets there
-    assert np.mean(err) <= 8.0, np.round(err, 1)
+    # issue 8: within 5 mm of the artist's placement on average (4.8 mm measured)
+    assert np.mean(err) <= 5.0, np.round(err, 1)
 
 
 def test_bent_fingers_are_rigged_where_the_joints_are(ref):

@@ -9,11 +9,22 @@ optimised through the dummy variables of :func:`..kinematics.from_dummy`, so the
 ranges; scale factors through bounded logarithms. The LM is scipy's (MINPACK); the Jacobian is analytic for
 the joint angles (a DOF turns its subtree about its world axis through its joint centre,
 :func:`..kinematics.dof_world_axes`) and by forward differences for the few scale and rigid parameters.
+
+Beyond the paper, measured on synthetic scans in random poses (``make eval``; the paper's scans were
+near the rest pose), each term named where it is defined:
+
+- eq. 7 is made two-sided: scan points also pull on their nearest model vertices
+  (:func:`.correspond.reverse_match`), so a finger cannot lie straight on part of its bent scan;
+- the initialisation landmarks stay in the energy as soft point-to-point terms (:data:`LANDMARK_WEIGHT`),
+  each only in the levels of its own bone;
+- scale factors have a prior (:data:`PRIOR_MM`, :func:`scale_prior_sd`);
+- coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`);
+- a second pass: the global scale over the whole posed hand, then the digits again (:func:`hierarchy`).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -21,7 +32,7 @@ from scipy.optimize import least_squares
 from .. import geometry, kinematics, naming, skinning
 from ..anatomy.reference import Reference
 from ..rotations import matrix_to_rotvec, rotvec_to_matrix
-from .correspond import ScanIndex, match
+from .correspond import ScanIndex, match, reverse_match
 
 MAX_VERTICES_PER_LEVEL = 2500
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
@@ -43,6 +54,7 @@ class Level:
 class Group:
     name: str
     levels: list = field(default_factory=list)
+    search: bool = False         # coarse search of the group's main angles before its levels (_candidates)
 
 
 def hierarchy() -> list[Group]:
@@ -87,7 +99,15 @@ def hierarchy() -> list[Group]:
                   scales=(f"metacarpal{d}:par", f"digit{d}:par", f"digit{d}:perp")
                   + tuple(f"{p}:par" for p in naming.phalanges(d)), bones=(naming.metacarpal(d),) + bones),
         ]))
-    return [hand, arm, rigid, scaling, rigid, hand, arm, thumb] + fingers
+    # Beyond the paper, a second pass: the global scale again, now over the whole hand with the digits
+    # posed and their lengths under the prior (in the first pass the palm alone cannot tell its length,
+    # so the digits' length factors took up whatever the landmark scale missed), then every digit again.
+    whole = Group("whole", [Level(rigid="similarity", bones=mc(naming.DIGITS) + tuple(
+        b for d in naming.DIGITS for b in naming.phalanges(d)) + ("radius", "ulna"),
+        scales=tuple(f"{p}:par" for d in naming.DIGITS for p in (naming.metacarpal(d), f"digit{d}")))])
+    first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
+    digits = [replace(g, search=True) for g in [thumb] + fingers]
+    return first + digits + [whole] + digits
 
 
 @dataclass
@@ -157,6 +177,26 @@ class LevelProblem:
 
 
 TRUNCATE_MM = 12.0
+TWO_SIDED = True      # add scan-to-model pairs to eq. 7 (see correspond.reverse_match)
+# The landmarks given for the initialisation also hold the fit where the surface cannot: along the forearm
+# and palm, a tube, the wrist's level is ambiguous, and so are the palm's length and the global scale.
+# Each landmark's offset counts as LANDMARK_WEIGHT**2 surface distances (of the same size) per axis; the
+# landmarks carry about 2 mm of annotation noise, so they steer, the surface decides the details.
+LANDMARK_WEIGHT = 5.0
+# Scale factors are kept near the reference's proportions by a prior (a MAP fit): without it the
+# per-phalanx lengths trade off against the joint angles and run to their bounds. Standard deviations
+# (modelling choices, about twice the synthetic population's, ``synth.VARIATION``): a deviation of one
+# standard deviation costs as much as moving every matched point PRIOR_MM.
+PRIOR_MM = 0.25
+
+
+def scale_prior_sd(group: str) -> float:
+    """Prior standard deviation of a scaling group's factor (relative)."""
+    if group.endswith(":perp") or group.startswith("forearm"):
+        return 0.10
+    part = group.split(":")[0]
+    return 0.05 if part.rstrip("0123456789") in ("proximal", "middle", "distal") else 0.06
+
 
 
 def _candidates(skel, group_name):
@@ -212,7 +252,8 @@ def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True)
         others[np.isin(dom, [skel.bone(b) for b in bones])] = False
         base = full[~others].mean(axis=0)
         reach = np.linalg.norm(full[~others] - base, axis=1).max() * 2.2
-        near = index.vertices[np.linalg.norm(index.vertices - base, axis=1) < reach]
+        sample = index.vertices[index.sample]            # the scan's even subset is dense enough to score
+        near = sample[np.linalg.norm(sample - base, axis=1) < reach]
         d_rest = np.minimum(cKDTree(full[others]).query(near, k=1)[0], TRUNCATE_MM)
 
     def score(st):
@@ -256,23 +297,25 @@ def without_elbow(groups):
                                                            if x not in ("upper_arm:perp", "forearm:par")),
                                 rigid=lv.rigid, bones=tuple(b for b in lv.bones if b != "humerus") or ("ulna",),
                                 max_angle=lv.max_angle, point_to_point=lv.point_to_point))
-        out.append(Group(g.name, levels))
+        out.append(replace(g, levels=levels))
     return out
 
 
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
-                    log=None, has_elbow=True) -> tuple[State, list]:
-    """Run the whole hierarchy; returns the final state and a per-level report."""
+                    log=None, has_elbow=True, two_sided=TWO_SIDED, landmarks=None) -> tuple[State, list]:
+    """Run the whole hierarchy; returns the final state and a per-level report. ``landmarks`` (name -> scan
+    point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`)."""
     skel = ref.skeleton
+    names = [n for n in (landmarks or {}) if n in ref.landmark_vertices]
+    marks = (np.array([ref.landmark_vertices[n] for n in names], int),
+             np.array([landmarks[n] for n in names], float).reshape(-1, 3))
     binding = ref.binding
     dom = dominant_bones(ref)
     report = []
-    searched = set()
     groups = hierarchy() if has_elbow else without_elbow(hierarchy())
     for group in groups:
-        if group.name not in searched:        # coarse search the first time a group comes up
+        if group.search:
             state = _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow)
-            searched.add(group.name)
         for k in range(1, len(group.levels) + 1):
             levels = group.levels[:k]
             merged = Level(
@@ -282,7 +325,8 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
                 max_angle=min(lv.max_angle for lv in levels),
                 point_to_point=any(lv.point_to_point for lv in levels))
             t0 = time.perf_counter()
-            state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev)
+            state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev,
+                                     two_sided, marks)
             info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))
             report.append(info)
             if log:
@@ -301,40 +345,66 @@ def _relevant_vertices(ref, skel, dom, bones):
     return idx
 
 
-def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev):
+def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev, two_sided=True,
+               marks=None):
     dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
     below = kinematics.descendants(skel)
     idx = _relevant_vertices(ref, skel, dom, level.bones)
-    sub = skinning.subset(binding, idx)
-    rest = ref.skin_vertices[idx]
+    rows_of = -np.ones(len(ref.skin_vertices), int)
+    rows_of[idx] = np.arange(len(idx))
+    mark_ids, mark_pts = marks if marks is not None else (np.zeros(0, int), np.zeros((0, 3)))
+    # a landmark counts where its own bone is relevant: a fingertip landmark must not pull on the palm
+    # (through the wrist, or the global scale) while its finger has not been posed yet
+    if level.bones:
+        on = np.isin(dom[mark_ids], [skel.bone(b) for b in level.bones])
+        mark_ids, mark_pts = mark_ids[on], mark_pts[on]
+    mark_rows = len(idx) + np.arange(len(mark_ids))      # the landmark vertices follow the level's vertices
+    sub = skinning.subset(binding, np.concatenate([idx, mark_ids]))
+    rest = ref.skin_vertices[np.concatenate([idx, mark_ids])]
     faces = ref.skin_faces
     nfev = 0
     cost = np.nan
     n_matches = 0
     for _ in range(outer_iterations):
         full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
-        normals = geometry.vertex_normals(full, faces)[idx]
+        full_normals = geometry.vertex_normals(full, faces)
+        normals = full_normals[idx]
         pts = full[idx]
         rows, tgt, tn = match(index, pts, normals, level.max_angle, max_dist=30.0)
         if len(rows) < 10:
             break
+        if two_sided:
+            r2, t2, n2 = reverse_match(index, full, full_normals, rows_of, level.max_angle, max_dist=30.0)
+            rows, tgt, tn = np.concatenate([rows, r2]), np.concatenate([tgt, t2]), np.concatenate([tn, n2])
         d = np.linalg.norm(pts[rows] - tgt, axis=1)
         cut = max(4.0 * np.median(d), 4.0)
         keep = d <= cut
         rows, tgt, tn = rows[keep], tgt[keep], tn[keep]
-        n_matches = len(rows)
+        n_matches = n_surface = len(rows)
+        rows, tgt = np.concatenate([rows, mark_rows]), np.concatenate([tgt, mark_pts])
+        n_data = n_surface * (3 if level.point_to_point else 1) + 3 * len(mark_rows)   # residuals before the prior
         prob = LevelProblem(ref, state, level, dof_idx)
         sub_rows = skinning.subset(sub, rows)
         rest_rows = rest[rows]
 
         def to_residual(dv):
-            """Point-to-point (flattened) or point-to-plane residuals of displacements ``(m, 3)``."""
-            return dv.ravel() if level.point_to_point else np.einsum("ij,ij->i", dv, tn)
+            """Point-to-point (flattened) or point-to-plane residuals of displacements ``(m, 3)``, then the
+            weighted landmark offsets."""
+            surface, marks_dv = dv[:n_surface], dv[n_surface:]
+            r = surface.ravel() if level.point_to_point else np.einsum("ij,ij->i", surface, tn)
+            return np.concatenate([r, LANDMARK_WEIGHT * marks_dv.ravel()])
+
+        prior_w = PRIOR_MM * np.sqrt(n_surface) / np.array([scale_prior_sd(g) for g in level.scales])
+
+        def prior(x):
+            """The scale factors' prior: each log-scale over its standard deviation, weighted like the data."""
+            nd = len(prob.dof_idx)
+            return prior_w * kinematics.from_dummy(x[nd:nd + len(level.scales)], *SCALE_RANGE)
 
         def residuals(x):
             st = prob.apply(x)
-            return to_residual(skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub_rows,
-                                                      rest_rows) - tgt)
+            return np.concatenate([to_residual(skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)),
+                                                                      sub_rows, rest_rows) - tgt), prior(x)])
 
         def jacobian(x):
             """Analytic columns for the joint angles (through the dummy variables), forward differences
@@ -345,24 +415,24 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
             v, prow, pbone, pw, px, xt = skinning.pose_parts(fk, sub_rows, rest_rows)
             axes = kinematics.dof_world_axes(skel, pose, fk)
             nd = len(prob.dof_idx)
-            r0 = to_residual(v - tgt)
-            J = np.empty((len(r0), len(x)))
+            r0 = np.concatenate([to_residual(v - tgt), prior(x)])
+            J = np.zeros((len(r0), len(x)))          # the prior's rows do not depend on the angles
             dtheta = kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
             fi, fw, ft = sub_rows.forearm_idx, sub_rows.forearm_w, sub_rows.twist_t[sub_rows.forearm_idx]
             for c, k in enumerate(prob.dof_idx):
                 j = skel.dof_bone[k]
                 sel = below[j][pbone]
-                P = np.zeros_like(v)
-                W = np.zeros(len(v))
-                np.add.at(P, prow[sel], pw[sel, None] * px[sel])
-                np.add.at(W, prow[sel], pw[sel])
+                r_sel, w_sel = prow[sel], pw[sel]
+                W = np.bincount(r_sel, weights=w_sel, minlength=len(v))
+                P = np.stack([np.bincount(r_sel, weights=w_sel * px[sel, a], minlength=len(v)) for a in range(3)],
+                             axis=1)
                 if len(fi):
                     share = ft * fw if j == sub_rows.ulna else (fw if below[j][sub_rows.radius] else None)
                     if share is not None:
                         P[fi] += share[:, None] * xt
                         W[fi] += share
                 dv = np.cross(axes[k], P - W[:, None] * fk.heads[j])
-                J[:, c] = to_residual(dv) * dtheta[c]
+                J[:n_data, c] = to_residual(dv) * dtheta[c]
             for c in range(nd, len(x)):
                 h = 1e-6 * max(1.0, abs(x[c]))
                 xh = x.copy()
@@ -373,12 +443,11 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         x0 = prob.x0()
         if len(x0) == 0:
             break
-        m = len(rows) * (3 if level.point_to_point else 1)
-        method = "lm" if m >= len(x0) else "trf"
+        method = "lm" if n_data >= len(x0) else "trf"
         res = least_squares(residuals, x0, jac=jacobian, method=method, max_nfev=max_nfev, x_scale="jac")
         nfev += res.nfev
         state = prob.apply(res.x)
-        cost = float(np.sqrt(np.mean(res.fun ** 2)))
+        cost = float(np.sqrt(np.mean(res.fun[:n_data - 3 * len(mark_rows)] ** 2)))   # the surface's rms
     return state, {"parameters": len(dof_idx) + len(level.scales) + RIGID_PARAMETERS[level.rigid],
                    "vertices": int(len(idx)), "matches": int(n_matches), "evaluations": int(nfev),
                    "rms_mm": round(cost, 4) if np.isfinite(cost) else None}

@@ -1,6 +1,12 @@
 """Correspondences between a posed model and a scan (paper 1 eq. 7): for each model vertex the closest scan
 point whose normal is within a threshold angle of the model normal; points on a hole's border, far points
-and points without a compatible neighbour are dropped."""
+and points without a compatible neighbour are dropped.
+
+:func:`reverse_match` gives the other direction (each scan point to its closest compatible model vertex),
+which the articulated fit adds to eq. 7: a one-sided energy is content with a finger that lies straight
+on the scan of its bent self's proximal part, or on a neighbour, and leaves the rest of the scanned finger
+unexplained; the scan-to-model term makes every scanned point pull on the part of the model nearest to it.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,6 +25,7 @@ class ScanIndex:
     border: np.ndarray      # (n,) bool: vertex on a hole's or a cut's border
     tree: cKDTree
     query: geometry.MeshQuery
+    sample: np.ndarray      # scan vertex ids used for scan-to-model matches (a fixed, even subset)
 
     @classmethod
     def build(cls, vertices, faces):
@@ -28,7 +35,15 @@ class ScanIndex:
         uniq, counts = np.unique(e, axis=0, return_counts=True)
         border = np.zeros(len(v), bool)
         border[uniq[counts == 1].ravel()] = True
-        return cls(v, f, geometry.vertex_normals(v, f), border, cKDTree(v), geometry.MeshQuery(v, f))
+        normals = geometry.vertex_normals(v, f)
+        # a fixed pseudo-random subset of about the reference skin's density (deterministic for a scan)
+        n_sample = min(len(v), SCAN_SAMPLE)
+        sample = np.sort(np.random.default_rng(0).permutation(len(v))[:n_sample])
+        sample = sample[~border[sample]]
+        return cls(v, f, normals, border, cKDTree(v), geometry.MeshQuery(v, f), sample)
+
+
+SCAN_SAMPLE = 15000
 
 
 def match(index: ScanIndex, points, normals, max_angle_deg=72.0, max_dist=20.0, k=12):
@@ -56,3 +71,24 @@ def surface_match(index: ScanIndex, points, normals, max_angle_deg=60.0, max_dis
     ok &= ~index.border[index.faces[fid]].any(axis=1)
     rows = np.flatnonzero(ok)
     return rows, cp[rows], fn[rows]
+
+
+def reverse_match(index: ScanIndex, model_points, model_normals, rows_of, max_angle_deg=72.0, max_dist=20.0, k=8):
+    """Scan-to-model correspondences: each sampled scan point's nearest normal-compatible vertex of the whole
+    posed model ``(n, 3)``; kept when that vertex is one of the level's (``rows_of[vertex] >= 0``, the row in
+    the level's subset). Returns (rows, scan points, scan normals), like :func:`match`."""
+    pts = index.vertices[index.sample]
+    nrm = index.normals[index.sample]
+    # only scan points within max_dist of the level's box can be matched to one of its vertices
+    mine = model_points[rows_of >= 0]
+    inside = np.all((pts >= mine.min(axis=0) - max_dist) & (pts <= mine.max(axis=0) + max_dist), axis=1)
+    pts, nrm = pts[inside], nrm[inside]
+    d, j = cKDTree(model_points).query(pts, k=k, distance_upper_bound=max_dist)
+    valid = np.isfinite(d)
+    jj = np.where(valid, j, 0)
+    cos = np.einsum("nkc,nc->nk", model_normals[jj], nrm)
+    ok = valid & (cos >= np.cos(np.radians(max_angle_deg)))
+    has = ok.any(axis=1)
+    vert = jj[np.arange(len(jj)), np.argmax(ok, axis=1)]
+    keep = has & (rows_of[vert] >= 0)
+    return rows_of[vert[keep]], pts[keep], nrm[keep]

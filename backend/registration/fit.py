@@ -97,9 +97,10 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
 
 
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
-        log=None, check_hand=True) -> FitResult:
+        log=None, check_hand=True, landmark_term=True) -> FitResult:
     """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
-    (elbow_pit when the elbow was scanned), in the scan's frame and units (mm)."""
+    (elbow_pit when the elbow was scanned), in the scan's frame and units (mm). They initialise the fit and,
+    with ``landmark_term``, stay in its energy as soft terms (not for guessed landmarks, which only start it)."""
     v = np.asarray(scan_vertices, float)
     f = np.asarray(scan_faces, np.int64)
     if len(v) < 100 or len(f) < 100:
@@ -115,7 +116,8 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     report = {"stages": {}}
     t0 = time.perf_counter()
     if articulated_stage:
-        state, levels = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks)
+        state, levels = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks,
+                                        landmarks=landmarks if landmark_term else None)
         report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
                                            "rms_mm": levels[-1]["rms_mm"] if levels else None,
                                            "seconds": round(time.perf_counter() - t0, 3)}
