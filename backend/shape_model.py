@@ -290,13 +290,23 @@ def rigid_alignment(source, target):
     return R, ct - R @ cs
 
 
-def pose_leakage(model: ShapeModel, shapes) -> float:
+def pose_leakage(model: ShapeModel, shapes, vertices=None) -> float:
     """Variance of several pose-normalised shapes of one subject (in different poses) as a fraction of the
-    population's total variance: 0 would be a perfect pose normalisation."""
-    X = np.stack([np.asarray(s, float).ravel() for s in shapes])
+    population's total variance: 0 would be a perfect pose normalisation.
+
+    With ``vertices`` (ids or a bool mask) only that part counts, each shape and each mode re-centred on
+    it, against the population's variance of the same part: e.g. the hand without the forearm, whose
+    unscanned part a fit can only extrapolate (and which moves every shape's centre of gravity)."""
+    X = np.stack([np.asarray(s, float) for s in shapes])
     if len(X) < 2:
         raise AnatomicHandError("pose leakage needs at least two shapes of the subject")
-    return float(X.var(axis=0, ddof=1).sum() / model.total_variance)
+    if vertices is None:
+        return float(X.reshape(len(X), -1).var(axis=0, ddof=1).sum() / model.total_variance)
+    X = X[:, vertices]
+    X = X - X.mean(axis=1, keepdims=True)
+    P = model.modes[:, vertices]
+    P = P - P.mean(axis=1, keepdims=True)
+    return float(X.reshape(len(X), -1).var(axis=0, ddof=1).sum() / (model.variances * (P ** 2).sum(axis=(1, 2))).sum())
 
 
 BUILTIN_POPULATION = 50     # subjects of the synthetic population behind the built-in model

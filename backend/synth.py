@@ -279,8 +279,9 @@ class Scan:
 
 
 def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=True,
-                  target_vertices=None, outliers=20, landmark_noise_mm=2.0) -> Scan:
-    """Scanner simulation of a subject (see module docstring)."""
+                  target_vertices=None, outliers=20, landmark_noise_mm=2.0, cut_mm=None) -> Scan:
+    """Scanner simulation of a subject (see module docstring). ``cut_mm``: where the arm is cut (rest-frame
+    height; the elbow is at about 255 mm, a cut above 275 mm keeps it), random when ``None``."""
     from .meshops import subdivide_to_quads
 
     import fast_simplification
@@ -297,7 +298,7 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
     rest_pos = points_on(rv, sf, fid, bary)
     keep_face = np.ones(len(df), bool)
     # forearm cut: keep the arm up to a random level (the elbow is at y ~ 255 mm in the rest frame)
-    cut = rng.uniform(150.0, 340.0)
+    cut = rng.uniform(150.0, 340.0) if cut_mm is None else float(cut_mm)
     face_y = rest_pos[df].mean(axis=1)[:, 1]
     keep_face &= face_y < cut
     has_elbow = cut > 275.0

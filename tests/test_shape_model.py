@@ -107,6 +107,21 @@ def test_exact_pose_normalisation_leaks_no_pose(ref, model):
     assert shape_model.pose_leakage(model, shapes) < 1e-12
 
 
+def test_pose_leakage_of_a_part_is_relative_to_that_part(model):
+    """A part's leakage ignores where the whole shape sits; one SD of a mode is one mode's share."""
+    part = np.arange(0, len(model.mean), 3)
+    shifted = [model.mean, model.mean + [5.0, 0.0, 0.0]]
+    assert shape_model.pose_leakage(model, shifted) > 0
+    assert shape_model.pose_leakage(model, shifted, part) < 1e-20
+    a = np.zeros(model.n_modes)
+    a[0] = 1.0
+    P = model.modes[0, part] - model.modes[0, part].mean(axis=0)
+    Q = model.modes[:, part] - model.modes[:, part].mean(axis=1, keepdims=True)
+    # +1 and -1 SD of mode 0: the two shapes' variance is 2 * var_0 * |mode 0 on the part|^2
+    expected = 2 * model.variances[0] * (P ** 2).sum() / (model.variances * (Q ** 2).sum(axis=(1, 2))).sum()
+    assert np.isclose(shape_model.pose_leakage(model, [model.instance(a), model.instance(-a)], part), expected)
+
+
 def cli(*args):
     return subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)], capture_output=True, text=True)
 

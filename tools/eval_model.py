@@ -4,8 +4,9 @@ and (when `make eval` has run) a model of fitted scans against the model of thei
 usage: python tools/eval_model.py [--poses 5] [--workers 2] [--out eval_model] [--fits eval/articulated_elastic]
 
 Pose leakage: one synthetic person scanned in several random poses (central 60% of every range, as `make
-eval`), each scan fitted and pose-normalised; the variance of those normalised shapes as a fraction of the
-population's (the built-in model's total variance). Writes OUT/summary.json.
+eval`) with the same coverage (the arm cut past the elbow), each scan fitted and pose-normalised; the
+variance of those normalised shapes as a fraction of the population's (the built-in model's total
+variance), and the same over the hand alone where every scan saw it. Writes OUT/summary.json.
 """
 from __future__ import annotations
 
@@ -16,6 +17,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+
+ARM_CUT_MM = 320.0
 
 
 def run(*args):
@@ -49,15 +53,24 @@ def main(argv=None):
     scans = out / "poses"
     if not scans.is_dir():
         for k in range(args.poses):
-            subject = synth.repose(ref, person, synth.sample_pose(ref.skeleton, rng))
-            scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
+            subject = synth.repose(ref, person, synth.sample_hand_pose(ref, rng, scales=person.pose.scales,
+                                                                       global_scale=person.pose.global_scale))
+            # the same scanner set-up for every pose (the arm scanned past the elbow), so that only the
+            # pose changes between the scans; noise and holes are drawn anew
+            scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True, cut_mm=ARM_CUT_MM)
             write_synthetic_scan(scans / f"pose_{k:02d}", ref, subject, scan)
     run("fit-batch", scans, "--out", out / "fits", "--workers", args.workers)
     fitted_dirs = sorted(d for d in (out / "fits").iterdir() if (d / "normalised.ply").is_file())
     shapes = [io.read_fit_shape(d)[0].vertices for d in fitted_dirs]
     truth = synth.population(ref, 1, 0)[0]        # any exact normalisation has zero leakage by construction
     leak = shape_model.pose_leakage(population, shapes)
+    # the hand alone, where every scan saw it (the forearm beyond a scan's cut is extrapolated)
+    from anatomic_hand.backend.registration.articulated import hand_vertices
+
+    seen = np.stack([np.load(d / "observed.npz")["observed"] for d in fitted_dirs]).all(axis=0)
+    hand_leak = shape_model.pose_leakage(population, shapes, hand_vertices(ref) & seen)
     summary["pose_leakage"] = {"poses": len(shapes), "fraction_of_population_variance": leak,
+                               "hand_seen_in_every_scan": hand_leak,
                                "exact_normalisation": shape_model.pose_leakage(population, [truth.vertices] * 2)}
     fits = Path(args.fits)
     if fits.is_dir() and any((d / "normalised_skeleton.npz").is_file() for d in fits.iterdir()):
@@ -72,7 +85,7 @@ def main(argv=None):
           f"first four {100 * b['compactness_1_4'][3]:.1f}% (paper 1: >90%, >97%); generalisation with 1/5/10 modes "
           + "/".join(f"{x:.2f}" for x in b["generalisation_mm_1_5_10"]) + " mm")
     print(f"pose leakage: {len(shapes)} poses of one person vary by {100 * leak:.2f}% of the population's variance "
-          f"(target < 1%)")
+          f"(target < 1%); the hand alone, where every scan saw it: {100 * hand_leak:.2f}% of the population's")
     if "fitted_model" in summary:
         f = summary["fitted_model"]
         print(f"model of {f['n_training']} fitted scans: first mode {100 * f['compactness_1_4'][0]:.1f}%, first four "
