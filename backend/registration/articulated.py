@@ -423,9 +423,10 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
                 j = skel.dof_bone[k]
                 sel = below[j][pbone]
                 r_sel, w_sel = prow[sel], pw[sel]
-                W = np.bincount(r_sel, weights=w_sel, minlength=len(v))
+                # (an empty bincount is integer: cast, the twist shares are added below)
+                W = np.bincount(r_sel, weights=w_sel, minlength=len(v)).astype(float)
                 P = np.stack([np.bincount(r_sel, weights=w_sel * px[sel, a], minlength=len(v)) for a in range(3)],
-                             axis=1)
+                             axis=1).astype(float)
                 if len(fi):
                     share = ft * fw if j == sub_rows.ulna else (fw if below[j][sub_rows.radius] else None)
                     if share is not None:
