@@ -20,7 +20,7 @@ test: $(READY)
 	$(PY) -m pytest -q tests
 
 demo: $(READY)
-	$(PY) -m anatomic_hand.backend.cli demo --out demo
+	$(PY) -m anatomic_hand.cli demo --out demo
 
 bench: $(READY)
 	$(PY) tools/bench.py
