@@ -5,11 +5,26 @@ from .operators import POSE_ITEMS, hand_armature, shaped_hand
 from .properties import DIGIT_PROPS
 
 
-class ANATOMIC_HAND_PT_main(bpy.types.Panel):
-    bl_label = "Anatomic Hand"
+class _Sidebar:
+    """Where every panel of the add-on sits (a mixin, as Blender's own UI scripts do it)."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Anatomic Hand"
+
+
+class _HandSubPanel(_Sidebar):
+    """A sub-panel of the main one, shown when a hand is selected."""
+
+    bl_parent_id = "ANATOMIC_HAND_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return hand_armature(context) is not None
+
+
+class ANATOMIC_HAND_PT_main(_Sidebar, bpy.types.Panel):
+    bl_label = "Anatomic Hand"
 
     def draw(self, context):
         layout = self.layout
@@ -35,18 +50,10 @@ class ANATOMIC_HAND_PT_main(bpy.types.Panel):
             grid.operator("anatomic_hand.apply_pose", text=label).pose = ident
 
 
-class ANATOMIC_HAND_PT_shape(bpy.types.Panel):
+class ANATOMIC_HAND_PT_shape(_HandSubPanel, bpy.types.Panel):
     """Shape-model sliders: one shape key per mode, in standard deviations."""
 
     bl_label = "Shape Model"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Anatomic Hand"
-    bl_parent_id = "ANATOMIC_HAND_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        return hand_armature(context) is not None
 
     def draw(self, context):
         from .shape import SHAPE_PROP, hand_parts
@@ -70,19 +77,11 @@ class ANATOMIC_HAND_PT_shape(bpy.types.Panel):
         layout.operator("anatomic_hand.fit_shape")
 
 
-class ANATOMIC_HAND_PT_muscles(bpy.types.Panel):
+class ANATOMIC_HAND_PT_muscles(_HandSubPanel, bpy.types.Panel):
     """One keyframeable contraction slider per pseudo muscle, grouped by digit, and the bake."""
 
     bl_label = "Muscles"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Anatomic Hand"
-    bl_parent_id = "ANATOMIC_HAND_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context):
-        return hand_armature(context) is not None
 
     def draw(self, context):
         from ..backend.muscles import table
@@ -106,13 +105,10 @@ class ANATOMIC_HAND_PT_muscles(bpy.types.Panel):
                     col.prop(props, m.id, slider=True)
 
 
-class ANATOMIC_HAND_PT_photo(bpy.types.Panel):
+class ANATOMIC_HAND_PT_photo(_Sidebar, bpy.types.Panel):
     """Personalise from Photo: load, click, warp."""
 
     bl_label = "Personalise from Photo"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Anatomic Hand"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
