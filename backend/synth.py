@@ -121,7 +121,7 @@ def _segment_distance(p0, p1, q0, q1, samples=12) -> float:
 def phalanx_radii(ref: Reference) -> dict[int, float]:
     """Bone index -> median distance of the skin vertices it dominates from its axis, at rest (mm)."""
     skel = ref.skeleton
-    dom = np.asarray(ref.weights.argmax(axis=1)).ravel()
+    dom = ref.dominant_bones()
     rest = kinematics.forward(skel, kinematics.Pose.rest(skel))
     tails = kinematics.tails(skel, rest)
     out = {}

@@ -55,6 +55,10 @@ class Reference:
     def binding(self) -> SkinBinding:
         return bind(self.skeleton, self.skin_vertices, self.weights)
 
+    def dominant_bones(self) -> np.ndarray:
+        """``(n,)`` the bone with the largest skinning weight at each skin vertex."""
+        return np.asarray(self.weights.argmax(axis=1)).ravel()
+
     def high_from_low(self, low_vertices) -> np.ndarray:
         """High-res skin positions carried by a deformed mechanical mesh (the embedding)."""
         return geometry.unembed(low_vertices, self.low_faces, self.embedding_faces, self.embedding_coords)

@@ -126,14 +126,10 @@ class State:
                                global_scale=self.global_scale)
 
 
-def dominant_bones(ref: Reference) -> np.ndarray:
-    return np.asarray(ref.weights.argmax(axis=1)).ravel()
-
-
 def hand_vertices(ref: Reference) -> np.ndarray:
     """``(n,)`` bool: skin vertices of the hand, not the arm (their dominant bone is not in the Arm collection)."""
     arm = [b for b, base in enumerate(ref.skeleton.base_names) if naming.collection_of(base) == "Arm"]
-    return ~np.isin(dominant_bones(ref), arm)
+    return ~np.isin(ref.dominant_bones(), arm)
 
 
 class LevelProblem:
@@ -177,7 +173,6 @@ class LevelProblem:
 
 
 TRUNCATE_MM = 12.0
-TWO_SIDED = True      # add scan-to-model pairs to eq. 7 (see correspond.reverse_match)
 # The landmarks given for the initialisation also hold the fit where the surface cannot: along the forearm
 # and palm, a tube, the wrist's level is ambiguous, and so are the palm's length and the global scale.
 # Each landmark's offset counts as LANDMARK_WEIGHT**2 surface distances (of the same size) per axis; the
@@ -302,7 +297,7 @@ def without_elbow(groups):
 
 
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
-                    log=None, has_elbow=True, two_sided=TWO_SIDED, landmarks=None) -> tuple[State, list]:
+                    log=None, has_elbow=True, landmarks=None) -> tuple[State, list]:
     """Run the whole hierarchy; returns the final state and a per-level report. ``landmarks`` (name -> scan
     point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`)."""
     skel = ref.skeleton
@@ -310,7 +305,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
     marks = (np.array([ref.landmark_vertices[n] for n in names], int),
              np.array([landmarks[n] for n in names], float).reshape(-1, 3))
     binding = ref.binding
-    dom = dominant_bones(ref)
+    dom = ref.dominant_bones()
     report = []
     groups = hierarchy() if has_elbow else without_elbow(hierarchy())
     for group in groups:
@@ -326,7 +321,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
                 point_to_point=any(lv.point_to_point for lv in levels))
             t0 = time.perf_counter()
             state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev,
-                                     two_sided, marks)
+                                     marks)
             info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))
             report.append(info)
             if log:
@@ -345,8 +340,7 @@ def _relevant_vertices(ref, skel, dom, bones):
     return idx
 
 
-def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev, two_sided=True,
-               marks=None):
+def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, max_nfev, marks=None):
     dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
     below = kinematics.descendants(skel)
     idx = _relevant_vertices(ref, skel, dom, level.bones)
@@ -373,9 +367,9 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         rows, tgt, tn = match(index, pts, normals, level.max_angle, max_dist=30.0)
         if len(rows) < 10:
             break
-        if two_sided:
-            r2, t2, n2 = reverse_match(index, full, full_normals, rows_of, level.max_angle, max_dist=30.0)
-            rows, tgt, tn = np.concatenate([rows, r2]), np.concatenate([tgt, t2]), np.concatenate([tn, n2])
+        # two-sided eq. 7: the scan points nearest to this level's vertices pull on them too
+        r2, t2, n2 = reverse_match(index, full, full_normals, rows_of, level.max_angle, max_dist=30.0)
+        rows, tgt, tn = np.concatenate([rows, r2]), np.concatenate([tgt, t2]), np.concatenate([tn, n2])
         d = np.linalg.norm(pts[rows] - tgt, axis=1)
         cut = max(4.0 * np.median(d), 4.0)
         keep = d <= cut

@@ -11,7 +11,7 @@ from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
 from ..synth import landmark_barycentrics, points_on, reference_joint_names
-from .articulated import State, dominant_bones, fit_articulated, hand_vertices
+from .articulated import State, fit_articulated, hand_vertices
 from .correspond import ScanIndex
 from .elastic import elastic
 from .init import check_required, initial_pose
@@ -42,7 +42,7 @@ def _distances(ref, registered, index: ScanIndex):
         return {"mean": round(float(d.mean()), 4), "median": round(float(np.median(d)), 4),
                 "p95": round(float(np.percentile(d, 95)), 4)}
 
-    dom = dominant_bones(ref)
+    dom = ref.dominant_bones()
     region = np.array([naming.collection_of(ref.skeleton.base_names[b]) for b in dom])
     per_region = {r: stats(d_ms[region == r]) for r in np.unique(region)}
     return {"scan_to_model": stats(d_sm), "model_to_scan": stats(d_ms), "model_to_scan_by_region": per_region}
