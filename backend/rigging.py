@@ -205,7 +205,7 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     """Rig a hand mesh (millimetres): the articulated fit, the skeleton carried into the mesh, heat weights."""
     from .anatomy.reference import reference
     from .registration import fit
-    from .registration.articulated import hand_vertices
+    from .registration.articulated import DIGIT_STARTS, hand_vertices
     from .registration.fit import HAND_MATCH_MM, hand_match_fraction
     from .registration.correspond import ScanIndex
     from .weights import heat_weights, separate_digits
@@ -235,10 +235,13 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     for t in starts:                                 # the best-placed start of each side gets the full fit
         per_side.setdefault(t[1], t)
     best = None
+    # with both sides to try, each side gets the quicker fit (one start per digit) and the winner a full one
+    quick = len(per_side) > 1
     for _, s, lms in per_side.values():
         ref = reference(s)
         try:
-            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=bool(landmarks))
+            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=bool(landmarks),
+                      digit_starts=1 if quick else DIGIT_STARTS)
         except MeshError as e:
             if log:
                 log(f"{s} hand: {e}")
@@ -247,12 +250,15 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
         if log:
             log(f"{s} hand: {100 * score:.0f}% of the fitted hand within 3 mm of the mesh")
         if best is None or score > best[0]:
-            best = (score, s, ref, res)
+            best = (score, s, ref, res, lms)
     if best is None or best[0] < MIN_MATCH:
         got = f" (at best {100 * best[0]:.0f}% of the fitted hand lies within 3 mm of it)" if best else ""
         raise MeshError(f"the mesh does not fit a right or a left hand{got}: check that it is a hand, or give "
                         f"landmarks")
-    score, found, ref, res = best
+    score, found, ref, res, lms = best
+    if landmarks and quick:
+        res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=True)
+        score = hand_match_fraction(ref, index, res.articulated, to_surface=True)
     if not landmarks:
         # the landmarks the geometry gave are rough (the wrist's level, its radial-ulnar line): fit again from
         # the first fit's own landmarks, which sit on a whole fitted hand

@@ -95,14 +95,27 @@ def sample_scales(ref: Reference, sex: str, rng) -> tuple[dict, float]:
     return {k: float(np.clip(x, 0.75, 1.3)) for k, x in v.items()}, float(g)
 
 
+# The wrist-rooted tree carries the anatomical wrist angle twice: the hand's (third metacarpal's) angle and
+# the forearm's (radius's), seen from the root, add up to it (``anatomy.tables.RADIUS``). Each has the whole
+# wrist range, so drawn independently their sum would reach twice the range.
+WRIST_SPLIT = (("metacarpal3", "flexion", "radius", "flexion"),
+               ("metacarpal3", "ulnar_deviation", "radius", "ulnar_deviation"))
+
+
 def sample_pose(skel, rng, kind="random", spread=0.6) -> np.ndarray:
     """Joint angles: zeros for ``rest``; for ``random``, uniform over the central ``spread`` of each range
-    (a scanned hand is held, not forced to its limits)."""
+    (a scanned hand is held, not forced to its limits). The wrist's angles are drawn as one anatomical angle
+    in its range, split at random between the hand and the forearm (:data:`WRIST_SPLIT`)."""
     if kind == "rest":
         return np.zeros(skel.n_dofs)
     mid = 0.5 * (skel.dof_min + skel.dof_max)
     half = 0.5 * spread * (skel.dof_max - skel.dof_min)
-    return rng.uniform(mid - half, mid + half)
+    angles = rng.uniform(mid - half, mid + half)
+    for hand_bone, hand_dof, arm_bone, arm_dof in WRIST_SPLIT:
+        i, j = skel.dof(hand_bone, hand_dof), skel.dof(arm_bone, arm_dof)
+        share = rng.uniform()
+        angles[i], angles[j] = share * angles[i], (1.0 - share) * angles[i]
+    return angles
 
 
 # Two fingers interpenetrate when the axes of two of their phalanges come closer than this share of the

@@ -79,6 +79,31 @@ def test_random_poses_keep_fingers_apart(ref):
         assert not synth.fingers_interpenetrate(ref, kinematics.Pose.rest(skel).with_(angles=angles))
 
 
+def test_random_wrists_stay_in_the_wrists_range(ref):
+    """The hand's and the forearm's wrist angles add up to the anatomical wrist angle, which stays inside the
+    wrist's range (the central 60% of it); each part alone stays inside its own range too."""
+    from anatomic_hand.backend import kinematics
+
+    skel = ref.skeleton
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        angles = synth.sample_pose(skel, rng)
+        for hand_bone, dof, arm_bone, arm_dof in synth.WRIST_SPLIT:
+            i, j = skel.dof(hand_bone, dof), skel.dof(arm_bone, arm_dof)
+            lo, hi = skel.dof_min[i], skel.dof_max[i]
+            mid, half = 0.5 * (lo + hi), 0.3 * (hi - lo)
+            assert mid - half - 1e-9 <= angles[i] + angles[j] <= mid + half + 1e-9
+            assert lo <= angles[i] <= hi and skel.dof_min[j] <= angles[j] <= skel.dof_max[j]
+    # the sum is the wrist's rotation between the hand and the forearm
+    angles = np.zeros(skel.n_dofs)
+    angles[skel.dof("metacarpal3", "flexion")] = angles[skel.dof("radius", "flexion")] = np.radians(20)
+    st = kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles))
+    rest = kinematics.forward(skel, kinematics.Pose.rest(skel))
+    h, r = skel.bone("metacarpal3"), skel.bone("radius")
+    rel = (st.frames[r].T @ st.frames[h]) @ (rest.frames[r].T @ rest.frames[h]).T
+    assert np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))) == pytest.approx(40.0, abs=0.5)
+
+
 def test_fit_of_a_random_pose_scan(ref):
     """A curled, spread, turned hand with a cut forearm: joints and landmarks within `make eval`'s range."""
     rng = np.random.default_rng(2)

@@ -86,17 +86,17 @@ def test_any_scale_and_the_mesh_units_in_the_files(makehuman, rigged, tmp_path):
     assert W.shape[0] == len(v) and bones == list(rigged.skeleton.names)
 
 
-def test_a_loose_ring_follows_its_finger(makehuman):
+def test_a_loose_ring_follows_its_finger(makehuman, rigged):
     v, f, *_ = makehuman
-    rigged_plain = rigging.rig_mesh(v, f, side="right")
-    skel = rigged_plain.skeleton
+    assert rigged.side == "right"
+    skel = rigged.skeleton
     b = skel.bone("proximal4")
     centre = 0.5 * (skel.heads[b] + skel.tails[b])
     rv, rf = meshops.torus(centre, skel.tails[b] - skel.heads[b], 11.0, 1.5)
-    rigged = rigging.rig_mesh(np.concatenate([v, rv]), np.concatenate([f, rf + len(v)]), side="right")
-    W = rigged.weights.tocsr()[len(v):]
+    ringed = rigging.rig_mesh(np.concatenate([v, rv]), np.concatenate([f, rf + len(v)]), side="right")
+    W = ringed.weights.tocsr()[len(v):]
     assert np.asarray(W.sum(axis=1)).ravel().min() > 0.999
-    ring_bones = {naming.split_name(rigged.skeleton.names[k])[0] for k in np.asarray(W.argmax(axis=1)).ravel()}
+    ring_bones = {naming.split_name(ringed.skeleton.names[k])[0] for k in np.asarray(W.argmax(axis=1)).ravel()}
     assert ring_bones <= {"proximal4", "metacarpal4", "middle4"}, ring_bones
 
 

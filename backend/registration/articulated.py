@@ -19,7 +19,9 @@ near the rest pose), each term named where it is defined:
   each only in the levels of its own bone;
 - scale factors have a prior (:data:`PRIOR_MM`, :func:`scale_prior_sd`);
 - coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`);
-- a second pass: the global scale over the whole posed hand, then the digits again (:func:`hierarchy`).
+  the digits' first searches fit several distinct candidates and keep the best (:data:`DIGIT_STARTS`);
+- a second pass: placement, global scale, wrist and every scale factor over the whole posed hand, then
+  the widths and the digits again (:func:`hierarchy`).
 """
 from __future__ import annotations
 
@@ -35,6 +37,11 @@ from ..rotations import matrix_to_rotvec, rotvec_to_matrix
 from .correspond import ScanIndex, match, reverse_match
 
 MAX_VERTICES_PER_LEVEL = 2500
+# The digits' first searches keep this many of their best grid candidates (each differing from the others
+# by DISTINCT_START in some searched angle), fit each and keep the fit that scores best: a finger's grid
+# score before its LM cannot always tell the right basin from a neighbouring one.
+DIGIT_STARTS = 3
+DISTINCT_START = np.radians(20.0)
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
@@ -55,10 +62,12 @@ class Group:
     name: str
     levels: list = field(default_factory=list)
     search: bool = False         # coarse search of the group's main angles before its levels (_candidates)
+    starts: int = 1              # the search's best candidates each fitted; the best fit (by its score) kept
 
 
-def hierarchy() -> list[Group]:
-    """Paper 1 table 1 for this skeleton, in the optimisation order of sec. 2.2."""
+def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
+    """Paper 1 table 1 for this skeleton, in the optimisation order of sec. 2.2 (and the second pass);
+    ``digit_starts`` candidates are fitted in each digit's first search."""
     pp = lambda ds: tuple(naming.proximal(d) for d in ds)  # noqa: E731
     mc = lambda ds: tuple(naming.metacarpal(d) for d in ds)  # noqa: E731
     palm_bones = mc((2, 3, 4, 5)) + pp((2, 3, 4, 5))
@@ -99,15 +108,19 @@ def hierarchy() -> list[Group]:
                   scales=(f"metacarpal{d}:par", f"digit{d}:par", f"digit{d}:perp")
                   + tuple(f"{p}:par" for p in naming.phalanges(d)), bones=(naming.metacarpal(d),) + bones),
         ]))
-    # Beyond the paper, a second pass: the global scale again, now over the whole hand with the digits
-    # posed and their lengths under the prior (in the first pass the palm alone cannot tell its length,
-    # so the digits' length factors took up whatever the landmark scale missed), then every digit again.
-    whole = Group("whole", [Level(rigid="similarity", bones=mc(naming.DIGITS) + tuple(
-        b for d in naming.DIGITS for b in naming.phalanges(d)) + ("radius", "ulna"),
-        scales=tuple(f"{p}:par" for d in naming.DIGITS for p in (naming.metacarpal(d), f"digit{d}")))])
+    # Beyond the paper, a second pass: the placement, global scale and wrist again, now over the whole hand
+    # with the digits posed, together with every scale factor under its prior (in the first pass the palm
+    # alone cannot tell its length, so the digits' length factors took up whatever the landmark scale
+    # missed, and with the others held the global scale could not move: a flexed middle finger leaves the
+    # initial scale to the wrist width, 17% off for a thin wrist); the widths again; then every digit again.
+    whole = Group("whole", [Level(dofs=wrist, rigid="similarity", bones=mc(naming.DIGITS) + tuple(
+        b for d in naming.DIGITS for b in naming.phalanges(d)) + ("radius", "ulna", "humerus"),
+        scales=tuple(f"{p}:par" for d in naming.DIGITS for p in (naming.metacarpal(d), f"digit{d}"))
+        + scal + ("forearm:par",))])
     first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
-    digits = [replace(g, search=True) for g in [thumb] + fingers]
-    return first + digits + [whole] + digits
+    digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
+    again = [replace(g, search=True) for g in [thumb] + fingers]
+    return first + digits + [whole, scaling] + again
 
 
 @dataclass
@@ -221,21 +234,13 @@ def _candidates(skel, group_name):
     return [], []
 
 
-def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True):
-    """Try a coarse grid of the group's main angles and keep the best (before its LM levels).
-
-    The score is the truncated model-to-scan distance of the group's vertices; for the digits also the
-    scan-to-model distance of the scan points around the digit, to the candidate digit or to the rest of
-    the model, so that a finger cannot hide on its neighbour's surface and leave its own uncovered.
-    """
+def _scorer(ref, skel, binding, dom, index, state, group):
+    """The coarse searches' score of a state (lower is better): the truncated model-to-scan distance of the
+    group's vertices; for the digits also the scan-to-model distance of the scan points around the digit, to
+    the candidate digit or to the rest of the model (as posed in ``state``), so that a finger cannot hide on
+    its neighbour's surface and leave its own uncovered."""
     from scipy.spatial import cKDTree
 
-    dofs, cands = _candidates(skel, group.name)
-    if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
-        dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
-        cands = [np.array([c]) for c in cands]
-    if not cands:
-        return state
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
@@ -260,22 +265,41 @@ def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True)
             e += float(np.minimum(np.minimum(d_own, TRUNCATE_MM), d_rest).mean())
         return e
 
+    return score
+
+
+def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True, keep=1, score=None):
+    """Try a coarse grid of the group's main angles; returns the ``keep`` best states, best first (the
+    starting state among them when it scores well)."""
+    dofs, cands = _candidates(skel, group.name)
+    if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
+        dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
+        cands = [np.array([c]) for c in cands]
+    if not cands:
+        return [state]
+    score = score or _scorer(ref, skel, binding, dom, index, state, group)
+    symmetric = group.name == "thumb" or group.name.startswith("finger")
+
     def search(start, dofs, cands):
-        best, best_e = start, score(start)
-        for values in cands:
+        scored = [(score(start), -1, start)]
+        for k, values in enumerate(cands):
             angles = start.angles.copy()
             angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
             trial = State(angles, start.groups, start.rotation, start.translation, start.global_scale)
-            e = score(trial)
-            if e < best_e:
-                best, best_e = trial, e
-        return best
+            scored.append((score(trial), k, trial))
+        scored.sort(key=lambda t: (t[0], t[1]))
+        return [st for _, _, st in scored]
 
-    best = search(state, dofs, cands)
+    best = []
+    for st in search(state, dofs, cands):     # the best, then the next best that differ from those taken
+        if all(np.abs(st.angles[dofs] - b.angles[dofs]).max() >= DISTINCT_START for b in best):
+            best.append(st)
+        if len(best) == keep:
+            break
     if symmetric:
         # the coupled grid ties the distal joint to its neighbour; real poses need not: refine it alone
-        last = dofs[-1]
-        best = search(best, [last], [np.array([np.radians(a)]) for a in range(-10, 91, 10)])
+        dip = [np.array([np.radians(a)]) for a in range(-10, 91, 10)]
+        best = [search(b, [dofs[-1]], dip)[0] for b in best]
     return best
 
 
@@ -297,7 +321,7 @@ def without_elbow(groups):
 
 
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
-                    log=None, has_elbow=True, landmarks=None) -> tuple[State, list]:
+                    log=None, has_elbow=True, landmarks=None, digit_starts=DIGIT_STARTS) -> tuple[State, list]:
     """Run the whole hierarchy; returns the final state and a per-level report. ``landmarks`` (name -> scan
     point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`)."""
     skel = ref.skeleton
@@ -307,25 +331,45 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
     binding = ref.binding
     dom = ref.dominant_bones()
     report = []
-    groups = hierarchy() if has_elbow else without_elbow(hierarchy())
+    groups = hierarchy(digit_starts)
+    if not has_elbow:
+        groups = without_elbow(groups)
     for group in groups:
+        starts = [state]
+        score = None
         if group.search:
-            state = _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow)
-        for k in range(1, len(group.levels) + 1):
-            levels = group.levels[:k]
-            merged = Level(
-                dofs=tuple(d for lv in levels for d in lv.dofs), scales=tuple(s for lv in levels for s in lv.scales),
-                rigid=next((lv.rigid for lv in reversed(levels) if lv.rigid), ""),
-                bones=tuple(dict.fromkeys(b for lv in levels for b in lv.bones)),
-                max_angle=min(lv.max_angle for lv in levels),
-                point_to_point=any(lv.point_to_point for lv in levels))
-            t0 = time.perf_counter()
-            state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev,
-                                     marks)
-            info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))
+            score = _scorer(ref, skel, binding, dom, index, state, group)
+            starts = _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow, keep=group.starts,
+                                    score=score)
+        best = None
+        for start in starts:
+            st, rep = _fit_group(ref, skel, binding, dom, index, start, group, outer_iterations, max_nfev, marks)
+            e = score(st) if len(starts) > 1 else 0.0
+            if best is None or e < best[0]:
+                best = (e, st, rep)
+        state = best[1]
+        for info in best[2]:
             report.append(info)
             if log:
                 log(info)
+    return state, report
+
+
+def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, max_nfev, marks):
+    """A group's levels, cumulatively (A, A-B, A-B-C)."""
+    report = []
+    for k in range(1, len(group.levels) + 1):
+        levels = group.levels[:k]
+        merged = Level(
+            dofs=tuple(d for lv in levels for d in lv.dofs), scales=tuple(s for lv in levels for s in lv.scales),
+            rigid=next((lv.rigid for lv in reversed(levels) if lv.rigid), ""),
+            bones=tuple(dict.fromkeys(b for lv in levels for b in lv.bones)),
+            max_angle=min(lv.max_angle for lv in levels),
+            point_to_point=any(lv.point_to_point for lv in levels))
+        t0 = time.perf_counter()
+        state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev, marks)
+        info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))
+        report.append(info)
     return state, report
 
 

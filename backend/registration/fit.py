@@ -11,7 +11,7 @@ from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
 from ..synth import landmark_barycentrics, points_on, reference_joint_names
-from .articulated import State, fit_articulated, hand_vertices
+from .articulated import DIGIT_STARTS, State, fit_articulated, hand_vertices
 from .correspond import ScanIndex
 from .elastic import elastic
 from .init import check_required, initial_pose
@@ -97,10 +97,11 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
 
 
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
-        log=None, check_hand=True, landmark_term=True) -> FitResult:
+        log=None, check_hand=True, landmark_term=True, digit_starts=DIGIT_STARTS) -> FitResult:
     """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
     (elbow_pit when the elbow was scanned), in the scan's frame and units (mm). They initialise the fit and,
-    with ``landmark_term``, stay in its energy as soft terms (not for guessed landmarks, which only start it)."""
+    with ``landmark_term``, stay in its energy as soft terms (not for guessed landmarks, which only start it).
+    ``digit_starts``: candidates fitted in each digit's first search (1 for a quicker, less sure fit)."""
     v = np.asarray(scan_vertices, float)
     f = np.asarray(scan_faces, np.int64)
     if len(v) < 100 or len(f) < 100:
@@ -117,7 +118,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     t0 = time.perf_counter()
     if articulated_stage:
         state, levels = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks,
-                                        landmarks=landmarks if landmark_term else None)
+                                        landmarks=landmarks if landmark_term else None, digit_starts=digit_starts)
         report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
                                            "rms_mm": levels[-1]["rms_mm"] if levels else None,
                                            "seconds": round(time.perf_counter() - t0, 3)}
