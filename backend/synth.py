@@ -3,9 +3,10 @@
 A subject is the reference hand with anthropometric scaling (men and women, ANATOMY.md sizes, per-digit
 and per-phalanx variation, thickness), a smooth individual surface variation that bone scaling cannot
 express, a pose (uniform over the central part of every joint range, the wrist's as one anatomical angle,
-drawn again while two fingers would pass into each other) and a rigid placement. A scan of it is re-triangulated (different vertex count,
-order and density), noisy along the normals, has holes (between the fingers, random patches), a forearm
-cut at a random length (often above the elbow is missing), and a few outliers.
+drawn again while two fingers would pass into each other) and a rigid placement. A scan of it is
+re-triangulated (different vertex count, order and density), noisy along the normals, has holes (between
+the fingers, random patches), a forearm cut at a random length (often above the elbow is missing), and a
+few outliers.
 """
 from __future__ import annotations
 
