@@ -172,13 +172,15 @@ def fingers_interpenetrate(ref: Reference, pose: kinematics.Pose, radii=None) ->
 def sample_hand_pose(ref: Reference, rng, kind="random", scales=None, global_scale=1.0) -> np.ndarray:
     """Joint angles as :func:`sample_pose`, drawn again while fingers interpenetrate."""
     skel = ref.skeleton
+    if kind == "rest":
+        return sample_pose(skel, rng, kind)
     radii = phalanx_radii(ref)
     scales = kinematics.bone_scales(skel, {}) if scales is None else scales
     for _ in range(MAX_POSE_TRIES):
         angles = sample_pose(skel, rng, kind)
         pose = kinematics.Pose(angles=angles, root_rotation=np.zeros(3), root_translation=np.zeros(3),
                                scales=scales, global_scale=global_scale)
-        if kind == "rest" or not fingers_interpenetrate(ref, pose, radii):
+        if not fingers_interpenetrate(ref, pose, radii):
             return angles
     raise RuntimeError(f"no pose without interpenetrating fingers in {MAX_POSE_TRIES} draws")
 

@@ -206,7 +206,6 @@ def scale_prior_sd(group: str) -> float:
     return 0.05 if part.rstrip("0123456789") in ("proximal", "middle", "distal") else 0.06
 
 
-
 def _candidates(skel, group_name):
     """Coarse grids of joint angles tried before a group's LM: (dof indices, list of value vectors)."""
     deg = np.radians
@@ -268,16 +267,15 @@ def _scorer(ref, skel, binding, dom, index, state, group):
     return score
 
 
-def _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow=True, keep=1, score=None):
-    """Try a coarse grid of the group's main angles; returns the ``keep`` best states, best first (the
-    starting state among them when it scores well)."""
+def _coarse_search(skel, state, group, score, has_elbow=True, keep=1):
+    """Try a coarse grid of the group's main angles, scored by ``score`` (:func:`_scorer`); returns the
+    ``keep`` best states, best first (the starting state among them when it scores well)."""
     dofs, cands = _candidates(skel, group.name)
     if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
         dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
         cands = [np.array([c]) for c in cands]
     if not cands:
         return [state]
-    score = score or _scorer(ref, skel, binding, dom, index, state, group)
     symmetric = group.name == "thumb" or group.name.startswith("finger")
 
     def search(start, dofs, cands):
@@ -312,10 +310,8 @@ def without_elbow(groups):
         for lv in g.levels:
             if any(b == "humerus" and dof == "elbow_flexion" for b, dof in lv.dofs):
                 continue
-            levels.append(Level(dofs=lv.dofs, scales=tuple(x for x in lv.scales
-                                                           if x not in ("upper_arm:perp", "forearm:par")),
-                                rigid=lv.rigid, bones=tuple(b for b in lv.bones if b != "humerus") or ("ulna",),
-                                max_angle=lv.max_angle, point_to_point=lv.point_to_point))
+            levels.append(replace(lv, scales=tuple(x for x in lv.scales if x not in ("upper_arm:perp", "forearm:par")),
+                                  bones=tuple(b for b in lv.bones if b != "humerus") or ("ulna",)))
         out.append(replace(g, levels=levels))
     return out
 
@@ -339,8 +335,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
         score = None
         if group.search:
             score = _scorer(ref, skel, binding, dom, index, state, group)
-            starts = _coarse_search(ref, skel, binding, dom, index, state, group, has_elbow, keep=group.starts,
-                                    score=score)
+            starts = _coarse_search(skel, state, group, score, has_elbow, keep=group.starts)
         best = None
         for start in starts:
             st, rep = _fit_group(ref, skel, binding, dom, index, start, group, outer_iterations, max_nfev, marks)
@@ -420,7 +415,8 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         rows, tgt, tn = rows[keep], tgt[keep], tn[keep]
         n_matches = n_surface = len(rows)
         rows, tgt = np.concatenate([rows, mark_rows]), np.concatenate([tgt, mark_pts])
-        n_data = n_surface * (3 if level.point_to_point else 1) + 3 * len(mark_rows)   # residuals before the prior
+        n_surface_res = n_surface * (3 if level.point_to_point else 1)
+        n_data = n_surface_res + 3 * len(mark_rows)      # residuals before the prior's
         prob = LevelProblem(ref, state, level, dof_idx)
         sub_rows = skinning.subset(sub, rows)
         rest_rows = rest[rows]
@@ -486,7 +482,7 @@ def _fit_level(ref, skel, binding, dom, index, state, level, outer_iterations, m
         res = least_squares(residuals, x0, jac=jacobian, method=method, max_nfev=max_nfev, x_scale="jac")
         nfev += res.nfev
         state = prob.apply(res.x)
-        cost = float(np.sqrt(np.mean(res.fun[:n_data - 3 * len(mark_rows)] ** 2)))   # the surface's rms
+        cost = float(np.sqrt(np.mean(res.fun[:n_surface_res] ** 2)))   # the surface's rms
     return state, {"parameters": len(dof_idx) + len(level.scales) + RIGID_PARAMETERS[level.rigid],
                    "vertices": int(len(idx)), "matches": int(n_matches), "evaluations": int(nfev),
                    "rms_mm": round(cost, 4) if np.isfinite(cost) else None}
