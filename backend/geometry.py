@@ -292,8 +292,8 @@ class MeshQuery:
         self.faces = np.asarray(faces, np.int64)
         tri = self.verts[self.faces]
         self.centroids = tri.mean(axis=1)
-        radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
-        self.radius_p90 = float(np.percentile(radii, 90))
+        self.radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
+        self.radius_p90 = float(np.percentile(self.radii, 90))
         self.tree = cKDTree(self.centroids)
         self.vtree = cKDTree(self.verts[np.unique(self.faces)])
 
@@ -301,7 +301,9 @@ class MeshQuery:
         """Closest points ``(n, 3)``, distances ``(n,)``, face ids ``(n,)`` and barycentrics ``(n, 3)``.
 
         Candidates are the faces with the ``k`` nearest centroids; points whose answer a farther face could
-        still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates.
+        still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates. A
+        candidate is measured only if it can beat the nearest centroid (a point of its own face): its
+        centroid's distance less its radius bounds its distance from below.
         """
         points = np.asarray(points, float)
         n = len(points)
@@ -315,17 +317,21 @@ class MeshQuery:
                 break
             dc, fi = self.tree.query(points[todo], k=kk)
             dc, fi = dc.reshape(len(todo), -1), fi.reshape(len(todo), -1)
-            q = np.repeat(points[todo], fi.shape[1], axis=0)
-            tri = self.verts[self.faces[fi.ravel()]]
+            bound = np.minimum(dc[:, 0], best_d[todo])
+            row, col = np.nonzero(dc - self.radii[fi] <= bound[:, None])
+            face = fi[row, col]
+            q = points[todo][row]
+            tri = self.verts[self.faces[face]]
             cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
-            d = np.linalg.norm(cp - q, axis=1).reshape(len(todo), -1)
-            j = np.argmin(d, axis=1)
-            rows = np.arange(len(todo))
-            dm = d[rows, j]
-            better = dm < best_d[todo]
-            best_d[todo[better]] = dm[better]
-            best_f[todo[better]] = fi[rows, j][better]
-            best_b[todo[better]] = bary.reshape(len(todo), -1, 3)[rows, j][better]
+            d = np.linalg.norm(cp - q, axis=1)
+            order = np.lexsort((d, row))                    # by row, nearest first
+            first = order[np.r_[True, row[order][1:] != row[order][:-1]]]
+            rows, dm = row[first], d[first]
+            better = dm < best_d[todo[rows]]
+            sel, rows = first[better], rows[better]
+            best_d[todo[rows]] = d[sel]
+            best_f[todo[rows]] = face[sel]
+            best_b[todo[rows]] = bary[sel]
             todo = todo[(dc[:, -1] - self.radius_p90 < best_d[todo]) & (kk < len(self.faces))]
         tri = self.verts[self.faces[best_f]]
         pts = np.einsum("ni,nij->nj", best_b, tri)

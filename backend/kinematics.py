@@ -228,6 +228,9 @@ def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
     phalanges. Because the golden-ratio rule is not supported by data (ANATOMY.md), every phalanx also has a
     longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups' values.
     """
+    cached = skel.index.get("__scale_groups__")
+    if cached is not None:
+        return cached
     ix = skel.bone
     groups: dict[str, tuple[np.ndarray, int]] = {}
     arm = np.array([ix("radius"), ix("ulna")])
@@ -243,6 +246,7 @@ def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
         groups[f"digit{d}:perp"] = (np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal, 0)
         for p in naming.phalanges(d):
             groups[f"{p}:par"] = (np.array([ix(p)]), 1)
+    skel.index["__scale_groups__"] = groups      # immutable skeleton (as its neutral rotations)
     return groups
 
 

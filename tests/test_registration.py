@@ -203,3 +203,19 @@ def test_scan_to_model_matches_pair_each_scan_point_with_its_own_vertex(ref):
     half = np.where(v[:, 1] > np.median(v[:, 1]), np.arange(len(v)), -1)    # a level with half the vertices
     rows, _, _ = reverse_match(index, v, index.normals, half)
     assert len(rows) and np.all(v[rows, 1] > np.median(v[:, 1]))
+
+
+def test_closest_points_equal_a_search_over_every_triangle(ref, rng):
+    """The mesh query's pruned candidates give the exact closest surface points: the same distances as
+    measuring every triangle, for points near the surface and far from it."""
+    v, f = ref.skin_vertices, ref.skin_faces
+    keep = f[np.all(v[f][:, :, 1] < -150.0, axis=1)]            # the fingers: a few thousand triangles
+    pts = v[np.unique(keep)][::7]
+    pts = pts + rng.normal(0.0, 2.0, pts.shape)
+    pts = np.concatenate([pts, pts[:20] + rng.normal(0.0, 25.0, (20, 3))])
+    _, d, _, _ = geometry.MeshQuery(v, keep).closest(pts)
+    tri = v[keep]
+    brute = np.array([np.linalg.norm(geometry.closest_on_triangles(np.repeat(p[None], len(tri), 0), tri[:, 0],
+                                                                   tri[:, 1], tri[:, 2])[0] - p, axis=1).min()
+                      for p in pts])
+    assert np.allclose(d, brute, atol=1e-9)

@@ -15,13 +15,16 @@ near the rest pose), each term named where it is defined:
 
 - eq. 7 is made two-sided: scan points also pull on their nearest model vertices
   (:func:`.correspond.reverse_match`), so a finger cannot lie straight on part of its bent scan;
-- the initialisation landmarks stay in the energy as soft point-to-point terms (:data:`LANDMARK_WEIGHT`),
-  each only in the levels of its own bone;
+- the initialisation landmarks (but the elbow pit, :data:`NOT_IN_ENERGY`) stay in the energy as soft
+  point-to-point terms (:data:`LANDMARK_WEIGHT`), each only in the levels of its own bone;
 - scale factors have a prior (:data:`PRIOR_MM`, :func:`scale_prior_sd`);
-- coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`);
-  the digits' first searches fit several distinct candidates and keep the best (:data:`DIGIT_STARTS`);
+- coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`),
+  scored both ways for the arm and digits; the arm's candidates take the forearm length that puts the
+  elbow pit on its landmark (:func:`_arm_length_from_pit`); the digits' first searches fit several
+  distinct candidates and keep the best (:data:`DIGIT_STARTS`);
 - a second pass: placement, global scale, wrist and every scale factor over the whole posed hand, then
-  the widths and the digits again (:func:`hierarchy`).
+  the widths, the arm (with a line search over its length, :data:`ARM_LENGTH_STEP`) and the digits again
+  (:func:`hierarchy`).
 """
 from __future__ import annotations
 
@@ -42,6 +45,11 @@ MAX_VERTICES_PER_LEVEL = 2500
 # score before its LM cannot always tell the right basin from a neighbouring one.
 DIGIT_STARTS = 3
 DISTINCT_START = np.radians(20.0)
+# The second pass searches the forearm's length in steps of ARM_LENGTH_STEP (relative), refitting the arm's
+# last level at each: along the forearm's tube the length and the elbow angle trade off, and the closest-point
+# energy holds the length where the fit starts (the elbow pit landmark's, about 1% off from its noise);
+# the search's score has a clear minimum at the true length (3.11 and 3.22 at 1% off against 2.80).
+ARM_LENGTH_STEP = 0.01
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
@@ -63,6 +71,8 @@ class Group:
     levels: list = field(default_factory=list)
     search: bool = False         # coarse search of the group's main angles before its levels (_candidates)
     starts: int = 1              # the search's best candidates each fitted; the best fit (by its score) kept
+    rescale: tuple = ()          # (scaling group, step, steps): a line search over that factor after the
+    #                              fit (:func:`_line_search_scale`)
 
 
 def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
@@ -112,14 +122,17 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
     # with the digits posed, together with every scale factor under its prior (in the first pass the palm
     # alone cannot tell its length, so the digits' length factors took up whatever the landmark scale
     # missed, and with the others held the global scale could not move: a flexed middle finger leaves the
-    # initial scale to the wrist width, 17% off for a thin wrist); the widths again; then every digit again.
+    # initial scale to the wrist width, 17% off for a thin wrist); the widths again; then the arm (its first
+    # search ran with the first scale, up to 7% off, and chose the elbow angle for the wrong forearm) and
+    # every digit again.
     whole = Group("whole", [Level(dofs=wrist, rigid="similarity", bones=mc(naming.DIGITS) + tuple(
         b for d in naming.DIGITS for b in naming.phalanges(d)) + ("radius", "ulna", "humerus"),
         scales=tuple(f"{p}:par" for d in naming.DIGITS for p in (naming.metacarpal(d), f"digit{d}"))
         + scal + ("forearm:par",))])
     first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
     digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
-    again = [replace(g, search=True) for g in [thumb] + fingers]
+    again = [replace(arm, search=True, rescale=("forearm:par", ARM_LENGTH_STEP, 3))] + [
+        replace(g, search=True) for g in [thumb] + fingers]
     return first + digits + [whole, scaling] + again
 
 
@@ -191,6 +204,11 @@ TRUNCATE_MM = 12.0
 # Each landmark's offset counts as LANDMARK_WEIGHT**2 surface distances (of the same size) per axis; the
 # landmarks carry about 2 mm of annotation noise, so they steer, the surface decides the details.
 LANDMARK_WEIGHT = 5.0
+# Except the elbow pit: it lies in the crease, where a flexed elbow's skin folds, and as a term it pulled the
+# fit's upper arm 13% too thin in a scan flexed 109 degrees (pose leakage 1.16% with it, 0.80% without, on
+# `make eval-model`'s scans; landmark errors on 20 others unchanged). It sets the arm's length in the arm's
+# searches instead (:func:`_arm_length_from_pit`).
+NOT_IN_ENERGY = ("elbow_pit",)
 # Scale factors are kept near the reference's proportions by a prior (a MAP fit): without it the
 # per-phalanx lengths trade off against the joint angles and run to their bounds. Standard deviations
 # (modelling choices, about twice the synthetic population's, ``synth.VARIATION``): a deviation of one
@@ -235,16 +253,16 @@ def _candidates(skel, group_name):
 
 def _scorer(ref, skel, binding, dom, index, state, group):
     """The coarse searches' score of a state (lower is better): the truncated model-to-scan distance of the
-    group's vertices; for the digits also the scan-to-model distance of the scan points around the digit, to
-    the candidate digit or to the rest of the model (as posed in ``state``), so that a finger cannot hide on
-    its neighbour's surface and leave its own uncovered."""
+    group's vertices; for the digits and the arm also the scan-to-model distance of the scan points around
+    them, to the candidate or to the rest of the model (as posed in ``state``), so that a finger cannot hide
+    on its neighbour's surface and leave its own uncovered, nor the upper arm fold onto the forearm."""
     from scipy.spatial import cKDTree
 
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
-    symmetric = group.name == "thumb" or group.name.startswith("finger")
+    symmetric = _two_sided_search(group)
     if symmetric:
         full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
         others = np.ones(len(full), bool)
@@ -267,23 +285,29 @@ def _scorer(ref, skel, binding, dom, index, state, group):
     return score
 
 
-def _coarse_search(skel, state, group, score, has_elbow=True, keep=1):
+def _two_sided_search(group):
+    return group.name in ("thumb", "arm") or group.name.startswith("finger")
+
+
+def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=None):
     """Try a coarse grid of the group's main angles, scored by ``score`` (:func:`_scorer`); returns the
-    ``keep`` best states, best first (the starting state among them when it scores well)."""
+    ``keep`` best states, best first (the starting state among them when it scores well). ``adjust`` maps
+    each trial state to the one scored (the arm's length for its elbow angle, :func:`_arm_length_from_pit`)."""
     dofs, cands = _candidates(skel, group.name)
     if group.name == "arm" and not has_elbow:     # pronation only: the elbow is not in the scan
         dofs, cands = dofs[:1], sorted({float(c[0]) for c in cands})
         cands = [np.array([c]) for c in cands]
     if not cands:
         return [state]
-    symmetric = group.name == "thumb" or group.name.startswith("finger")
+    digit = group.name == "thumb" or group.name.startswith("finger")
+    adjust = adjust or (lambda st: st)
 
     def search(start, dofs, cands):
         scored = [(score(start), -1, start)]
         for k, values in enumerate(cands):
             angles = start.angles.copy()
             angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
-            trial = State(angles, start.groups, start.rotation, start.translation, start.global_scale)
+            trial = adjust(State(angles, start.groups, start.rotation, start.translation, start.global_scale))
             scored.append((score(trial), k, trial))
         scored.sort(key=lambda t: (t[0], t[1]))
         return [st for _, _, st in scored]
@@ -294,11 +318,40 @@ def _coarse_search(skel, state, group, score, has_elbow=True, keep=1):
             best.append(st)
         if len(best) == keep:
             break
-    if symmetric:
+    if digit:
         # the coupled grid ties the distal joint to its neighbour; real poses need not: refine it alone
         dip = [np.array([np.radians(a)]) for a in range(-10, 91, 10)]
         best = [search(b, [dofs[-1]], dip)[0] for b in best]
     return best
+
+
+ARM_LENGTH_RANGE = (0.7, 1.4)      # forearm length factors the elbow pit may set (as the initialisation)
+
+
+def _arm_length_from_pit(ref, pit_point):
+    """A coarse search's ``adjust`` for the arm: the forearm length factor that puts the reference's elbow
+    pit nearest the given one, for the trial's elbow angle. The initialisation sets that length with the
+    arm straight; in a flexed elbow the pit sinks into the crease, toward the wrist (12% at 110 degrees),
+    and a forearm that short could not score its true pose well."""
+    skel = ref.skeleton
+    pit = [ref.landmark_vertices["elbow_pit"]]
+    sub, rest = skinning.subset(ref.binding, pit), ref.skin_vertices[pit]
+    target = np.asarray(pit_point, float)
+
+    def with_length(st, factor):
+        groups = dict(st.groups, **{"forearm:par": float(factor)})
+        trial = State(st.angles, groups, st.rotation, st.translation, st.global_scale)
+        return trial, skinning.pose_vertices(kinematics.forward(skel, trial.pose(skel)), sub, rest)[0]
+
+    def adjust(st):
+        f0 = st.groups.get("forearm:par", 1.0)
+        _, p0 = with_length(st, f0)
+        _, p1 = with_length(st, 1.05 * f0)
+        dp = (p1 - p0) / (0.05 * f0)          # the pit moves linearly with the forearm's length
+        factor = f0 + float(dp @ (target - p0)) / max(float(dp @ dp), 1e-9)
+        return with_length(st, np.clip(factor, *ARM_LENGTH_RANGE))[0]
+
+    return adjust
 
 
 def without_elbow(groups):
@@ -319,11 +372,13 @@ def without_elbow(groups):
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
                     log=None, has_elbow=True, landmarks=None, digit_starts=DIGIT_STARTS) -> tuple[State, list]:
     """Run the whole hierarchy; returns the final state and a per-level report. ``landmarks`` (name -> scan
-    point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`)."""
+    point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`;
+    the elbow pit only sets the arm's length in its searches)."""
     skel = ref.skeleton
     names = [n for n in (landmarks or {}) if n in ref.landmark_vertices]
-    marks = (np.array([ref.landmark_vertices[n] for n in names], int),
-             np.array([landmarks[n] for n in names], float).reshape(-1, 3))
+    terms = [n for n in names if n not in NOT_IN_ENERGY]
+    marks = (np.array([ref.landmark_vertices[n] for n in terms], int),
+             np.array([landmarks[n] for n in terms], float).reshape(-1, 3))
     binding = ref.binding
     dom = ref.dominant_bones()
     report = []
@@ -335,25 +390,49 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
         score = None
         if group.search:
             score = _scorer(ref, skel, binding, dom, index, state, group)
-            starts = _coarse_search(skel, state, group, score, has_elbow, keep=group.starts)
-        best = None
-        for start in starts:
-            st, rep = _fit_group(ref, skel, binding, dom, index, start, group, outer_iterations, max_nfev, marks)
-            e = score(st) if len(starts) > 1 else 0.0
-            if best is None or e < best[0]:
-                best = (e, st, rep)
-        state = best[1]
-        for info in best[2]:
+            adjust = (_arm_length_from_pit(ref, landmarks["elbow_pit"])
+                      if group.name == "arm" and has_elbow and "elbow_pit" in names else None)
+            starts = _coarse_search(skel, state, group, score, has_elbow, keep=group.starts, adjust=adjust)
+
+        def fit(st, levels):
+            return _fit_group(ref, skel, binding, dom, index, st, group, outer_iterations, max_nfev, marks, levels)
+
+        every = range(1, len(group.levels) + 1)
+        # (choosing among several starts after their first level only, to save time, chose worse: 1.43 against
+        # 1.36 mm on 20 scans; a start's length factors, fitted in the last level, decide its score)
+        tried = [fit(st, every) for st in starts]
+        state, rep = tried[int(np.argmin([score(st) for st, _ in tried]))] if len(tried) > 1 else tried[0]
+        if group.rescale and any(group.rescale[0] in lv.scales for lv in group.levels):
+            state, rep = _line_search_scale(state, rep, group.rescale, score, lambda st: fit(st, every[-1:]))
+        for info in rep:
             report.append(info)
             if log:
                 log(info)
     return state, report
 
 
-def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, max_nfev, marks):
-    """A group's levels, cumulatively (A, A-B, A-B-C)."""
+def _line_search_scale(state, rep, rescale, score, refit):
+    """A line search over one scale factor, where the LM cannot slide (see :data:`ARM_LENGTH_STEP`):
+    the last level is refitted from the factor times (1 + step)^k, k = 1, 2, ... while the score improves,
+    then likewise k = -1, -2, ...; returns the best (state, report)."""
+    name, step, steps = rescale
+    best = (score(state), state, rep)
+    value = state.groups.get(name, 1.0)
+    for sign in (1, -1):
+        for k in range(1, steps + 1):
+            st = replace(state, groups=dict(state.groups, **{name: value * (1 + sign * step) ** k}))
+            st, last = refit(st)
+            e = score(st)
+            if e >= best[0]:
+                break
+            best = (e, st, rep[:-1] + last)
+    return best[1], best[2]
+
+
+def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, max_nfev, marks, levels):
+    """A group's levels, cumulatively (A, A-B, A-B-C); ``levels``: which of those (1 = A, 2 = A-B, ...)."""
     report = []
-    for k in range(1, len(group.levels) + 1):
+    for k in levels:
         levels = group.levels[:k]
         merged = Level(
             dofs=tuple(d for lv in levels for d in lv.dofs), scales=tuple(s for lv in levels for s in lv.scales),

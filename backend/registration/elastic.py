@@ -25,6 +25,9 @@ from .correspond import ScanIndex, surface_match
 SCHEDULE = (60.0, 25.0, 10.0, 4.0, 2.0)
 ITERATIONS_PER_STEP = 2
 LANDMARK_WEIGHT = 2.0
+# The system matrix is symmetric positive definite: a symmetric fill-reducing ordering and no pivoting
+# (SuperLU's symmetric mode) factor it in half the time of the general LU
+SPD_FACTOR = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
 
 
 def graph_laplacian(faces, n):
@@ -67,7 +70,7 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
             for _attempt in range(4):   # never fold: a step that flips faces is redone stiffer
                 A = (sp.diags(c + lm_c) + lam * LtL).tocsc()
                 b = rhs + lm_rhs + lam * (LtL @ X0)
-                X_new = splu(A).solve(b)
+                X_new = splu(A, **SPD_FACTOR).solve(b)
                 if (np.einsum("ij,ij->i", geometry.face_normals(X_new, faces), n0) > 0).all():
                     break
                 lam *= 2.0
