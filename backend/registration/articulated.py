@@ -22,9 +22,9 @@ near the rest pose), each term named where it is defined:
   scored both ways for the arm and digits; the arm's candidates take the forearm length that puts the
   elbow pit on its landmark (:func:`_arm_length_from_pit`); the digits' first searches fit several
   distinct candidates and keep the best (:data:`DIGIT_STARTS`);
-- a second pass: placement, global scale, wrist and every scale factor over the whole posed hand, then
-  the widths, the arm (with a line search over its length, :data:`ARM_LENGTH_STEP`) and the digits again
-  (:func:`hierarchy`).
+- a second pass: placement, global scale, wrist, the digits' main angles and every scale factor over the
+  whole posed hand, then the widths, the arm (with a line search over its length, :data:`ARM_LENGTH_STEP`)
+  and the digits again (:func:`hierarchy`).
 """
 from __future__ import annotations
 
@@ -125,7 +125,11 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
     # initial scale to the wrist width, 17% off for a thin wrist); the widths again; then the arm (its first
     # search ran with the first scale, up to 7% off, and chose the elbow angle for the wrong forearm) and
     # every digit again.
-    whole = Group("whole", [Level(dofs=wrist, rigid="similarity", bones=mc(naming.DIGITS) + tuple(
+    # The digits' main angles move with it (held, a digit posed for the first pass's scale holds the scale
+    # there: 20 scans 1.36 -> 1.15 mm landmark error; poses over 90% of the ranges, 12 scans, 2.64 -> 1.46).
+    bends = tuple((b, "flexion") for d in (2, 3, 4, 5) for b in naming.phalanges(d)) + tuple(
+        (naming.proximal(d), "ulnar_deviation") for d in (2, 3, 4, 5)) + thumb.levels[0].dofs + thumb.levels[1].dofs
+    whole = Group("whole", [Level(dofs=wrist + bends, rigid="similarity", bones=mc(naming.DIGITS) + tuple(
         b for d in naming.DIGITS for b in naming.phalanges(d)) + ("radius", "ulna", "humerus"),
         scales=tuple(f"{p}:par" for d in naming.DIGITS for p in (naming.metacarpal(d), f"digit{d}"))
         + scal + ("forearm:par",))])
