@@ -23,8 +23,8 @@ near the rest pose), each term named where it is defined:
   elbow pit on its landmark (:func:`_arm_length_from_pit`); the digits' first searches fit several
   distinct candidates and keep the best (:data:`DIGIT_STARTS`);
 - a second pass: placement, global scale, wrist, the digits' main angles and every scale factor over the
-  whole posed hand, then the widths, the arm (with a line search over its length, :data:`ARM_LENGTH_STEP`)
-  and the digits again (:func:`hierarchy`).
+  whole posed hand, then the widths, the arm (with a local search of its length and elbow angle,
+  :data:`ARM_LENGTH_STEP`) and the digits again (:func:`hierarchy`).
 """
 from __future__ import annotations
 
@@ -45,11 +45,13 @@ MAX_VERTICES_PER_LEVEL = 2500
 # score before its LM cannot always tell the right basin from a neighbouring one.
 DIGIT_STARTS = 3
 DISTINCT_START = np.radians(20.0)
-# The second pass searches the forearm's length in steps of ARM_LENGTH_STEP (relative), refitting the arm's
-# last level at each: along the forearm's tube the length and the elbow angle trade off, and the closest-point
-# energy holds the length where the fit starts (the elbow pit landmark's, about 1% off from its noise);
-# the search's score has a clear minimum at the true length (3.11 and 3.22 at 1% off against 2.80).
+# The second pass searches the forearm's length and the elbow angle on a local grid, ARM_LENGTH_STEP
+# (relative) and ELBOW_STEP apart: along the forearm's tube the length and the elbow angle trade off, and the
+# closest-point energy holds both where the fit starts (the length the elbow pit landmark's, about 1% off
+# from its noise). The search's score has a clear minimum at the true pose (from the truth, 2.80 against
+# 3.11 and 3.22 at 1% shorter and longer, each with its elbow refitted).
 ARM_LENGTH_STEP = 0.01
+ELBOW_STEP = np.radians(3.0)
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
@@ -71,8 +73,8 @@ class Group:
     levels: list = field(default_factory=list)
     search: bool = False         # coarse search of the group's main angles before its levels (_candidates)
     starts: int = 1              # the search's best candidates each fitted; the best fit (by its score) kept
-    rescale: tuple = ()          # (scaling group, step, steps): a line search over that factor after the
-    #                              fit (:func:`_line_search_scale`)
+    rescale: tuple = ()          # (scaling group, (bone, dof), step, angle step, steps): a local grid over
+    #                              the factor and the angle after the fit (:func:`_trade_off_search`)
 
 
 def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
@@ -135,7 +137,8 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
         + scal + ("forearm:par",))])
     first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
     digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
-    again = [replace(arm, search=True, rescale=("forearm:par", ARM_LENGTH_STEP, 3))] + [
+    again = [replace(arm, search=True, rescale=("forearm:par", ("humerus", "elbow_flexion"), ARM_LENGTH_STEP,
+                                                ELBOW_STEP, 4))] + [
         replace(g, search=True) for g in [thumb] + fingers]
     return first + digits + [whole, scaling] + again
 
@@ -407,7 +410,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
         tried = [fit(st, every) for st in starts]
         state, rep = tried[int(np.argmin([score(st) for st, _ in tried]))] if len(tried) > 1 else tried[0]
         if group.rescale and any(group.rescale[0] in lv.scales for lv in group.levels):
-            state, rep = _line_search_scale(state, rep, group.rescale, score, lambda st: fit(st, every[-1:]))
+            state, rep = _trade_off_search(skel, state, rep, group.rescale, score, lambda st: fit(st, every[-1:]))
         for info in rep:
             report.append(info)
             if log:
@@ -415,22 +418,26 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
     return state, report
 
 
-def _line_search_scale(state, rep, rescale, score, refit):
-    """A line search over one scale factor, where the LM cannot slide (see :data:`ARM_LENGTH_STEP`):
-    the last level is refitted from the factor times (1 + step)^k, k = 1, 2, ... while the score improves,
-    then likewise k = -1, -2, ...; returns the best (state, report)."""
-    name, step, steps = rescale
-    best = (score(state), state, rep)
+def _trade_off_search(skel, state, rep, rescale, score, refit):
+    """A local grid over a scale factor and the angle it trades off with, where the LM cannot slide (see
+    :data:`ARM_LENGTH_STEP`): the factor times 1 + k step and the angle plus l angle_step (|k|, |l| <= steps)
+    are scored without refitting, the best is refitted (the group's last level) and kept if it then scores
+    better than ``state``; returns (state, report)."""
+    name, (bone, dof), step, angle_step, steps = rescale
+    k_dof = skel.dof(bone, dof)
     value = state.groups.get(name, 1.0)
-    for sign in (1, -1):
-        for k in range(1, steps + 1):
-            st = replace(state, groups=dict(state.groups, **{name: value * (1 + sign * step) ** k}))
-            st, last = refit(st)
-            e = score(st)
-            if e >= best[0]:
-                break
-            best = (e, st, rep[:-1] + last)
-    return best[1], best[2]
+
+    def moved(k, m):
+        angles = state.angles.copy()
+        angles[k_dof] = np.clip(angles[k_dof] + m * angle_step, skel.dof_min[k_dof], skel.dof_max[k_dof])
+        return replace(state, angles=angles, groups=dict(state.groups, **{name: value * (1 + k * step)}))
+
+    offsets = range(-steps, steps + 1)
+    best = min(((score(moved(k, m)), k, m) for k in offsets for m in offsets), key=lambda t: t[0])
+    if (best[1], best[2]) == (0, 0):
+        return state, rep
+    st, last = refit(moved(best[1], best[2]))
+    return (st, rep[:-1] + last) if score(st) < score(state) else (state, rep)
 
 
 def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, max_nfev, marks, levels):
