@@ -52,6 +52,10 @@ DISTINCT_START = np.radians(20.0)
 # 3.11 and 3.22 at 1% shorter and longer, each with its elbow refitted).
 ARM_LENGTH_STEP = 0.01
 ELBOW_STEP = np.radians(3.0)
+# The second pass's arm search fits this many distinct candidates, as the digits' first: with the elbow
+# nearly straight the forearm's twist shows only in the upper arm's direction, and a candidate 22 degrees off
+# in pronation scored best before its LM and worse after (pose leakage 2.34% -> 0.92% on one person's scans).
+ARM_STARTS = 3
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
@@ -125,7 +129,8 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
     # alone cannot tell its length, so the digits' length factors took up whatever the landmark scale
     # missed, and with the others held the global scale could not move: a flexed middle finger leaves the
     # initial scale to the wrist width, 17% off for a thin wrist); the widths again; then the arm (its first
-    # search ran with the first scale, up to 7% off, and chose the elbow angle for the wrong forearm) and
+    # search ran with the first scale, up to 7% off, and chose the elbow angle for the wrong forearm; now
+    # with several starts and a search of its length, :data:`ARM_STARTS`, :data:`ARM_LENGTH_STEP`) and
     # every digit again.
     # The digits' main angles move with it (held, a digit posed for the first pass's scale holds the scale
     # there: 20 scans 1.36 -> 1.15 mm landmark error; poses over 90% of the ranges, 12 scans, 2.64 -> 1.46).
@@ -137,9 +142,9 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
         + scal + ("forearm:par",))])
     first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
     digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
-    again = [replace(arm, search=True, rescale=("forearm:par", ("humerus", "elbow_flexion"), ARM_LENGTH_STEP,
-                                                ELBOW_STEP, 4))] + [
-        replace(g, search=True) for g in [thumb] + fingers]
+    arm_again = replace(arm, search=True, starts=ARM_STARTS,
+                        rescale=("forearm:par", ("humerus", "elbow_flexion"), ARM_LENGTH_STEP, ELBOW_STEP, 4))
+    again = [arm_again] + [replace(g, search=True) for g in [thumb] + fingers]
     return first + digits + [whole, scaling] + again
 
 
