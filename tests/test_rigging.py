@@ -32,7 +32,7 @@ def test_joint_centres_inside_and_near_the_artists(makehuman, rigged):
     assert geometry.points_inside(skel.heads[hand], v, f).all()
     mh = dict(zip(names, heads))
     err = [np.linalg.norm(skel.heads[skel.bone(ours)] - mh[theirs]) for ours, theirs in MAKEHUMAN_JOINTS.items()]
-    # issue 8: within 5 mm of the artist's placement on average (4.8 mm measured)
+    # issue 8: within 5 mm of the artist's placement on average (4.7 mm measured)
     assert np.mean(err) <= 5.0, np.round(err, 1)
 
 
