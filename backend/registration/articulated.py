@@ -38,6 +38,7 @@ from .. import geometry, kinematics, naming, skinning
 from ..anatomy.reference import Reference
 from ..rotations import matrix_to_rotvec, rotvec_to_matrix
 from .correspond import ScanIndex, match, reverse_match
+from .init import ARM_LENGTH_RANGE
 
 MAX_VERTICES_PER_LEVEL = 2500
 # The digits' first searches keep this many of their best grid candidates (each differing from the others
@@ -274,7 +275,7 @@ def _scorer(ref, skel, binding, dom, index, state, group):
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
-    symmetric = _two_sided_search(group)
+    symmetric = _is_digit(group) or group.name == "arm"
     if symmetric:
         full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
         others = np.ones(len(full), bool)
@@ -297,8 +298,8 @@ def _scorer(ref, skel, binding, dom, index, state, group):
     return score
 
 
-def _two_sided_search(group):
-    return group.name in ("thumb", "arm") or group.name.startswith("finger")
+def _is_digit(group):
+    return group.name == "thumb" or group.name.startswith("finger")
 
 
 def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=None):
@@ -311,7 +312,7 @@ def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=Non
         cands = [np.array([c]) for c in cands]
     if not cands:
         return [state]
-    digit = group.name == "thumb" or group.name.startswith("finger")
+    digit = _is_digit(group)
     adjust = adjust or (lambda st: st)
 
     def search(start, dofs, cands):
@@ -337,9 +338,6 @@ def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=Non
     return best
 
 
-ARM_LENGTH_RANGE = (0.7, 1.4)      # forearm length factors the elbow pit may set (as the initialisation)
-
-
 def _arm_length_from_pit(ref, pit_point):
     """A coarse search's ``adjust`` for the arm: the forearm length factor that puts the reference's elbow
     pit nearest the given one, for the trial's elbow angle. The initialisation sets that length with the
@@ -351,8 +349,7 @@ def _arm_length_from_pit(ref, pit_point):
     target = np.asarray(pit_point, float)
 
     def with_length(st, factor):
-        groups = dict(st.groups, **{"forearm:par": float(factor)})
-        trial = State(st.angles, groups, st.rotation, st.translation, st.global_scale)
+        trial = replace(st, groups=dict(st.groups, **{"forearm:par": float(factor)}))
         return trial, skinning.pose_vertices(kinematics.forward(skel, trial.pose(skel)), sub, rest)[0]
 
     def adjust(st):
@@ -438,24 +435,25 @@ def _trade_off_search(skel, state, rep, rescale, score, refit):
         return replace(state, angles=angles, groups=dict(state.groups, **{name: value * (1 + k * step)}))
 
     offsets = range(-steps, steps + 1)
-    best = min(((score(moved(k, m)), k, m) for k in offsets for m in offsets), key=lambda t: t[0])
-    if (best[1], best[2]) == (0, 0):
+    scores = {(k, m): score(moved(k, m)) for k in offsets for m in offsets}
+    k, m = min(scores, key=scores.get)
+    if (k, m) == (0, 0):
         return state, rep
-    st, last = refit(moved(best[1], best[2]))
-    return (st, rep[:-1] + last) if score(st) < score(state) else (state, rep)
+    st, last = refit(moved(k, m))
+    return (st, rep[:-1] + last) if score(st) < scores[0, 0] else (state, rep)
 
 
 def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, max_nfev, marks, levels):
     """A group's levels, cumulatively (A, A-B, A-B-C); ``levels``: which of those (1 = A, 2 = A-B, ...)."""
     report = []
     for k in levels:
-        levels = group.levels[:k]
+        upto = group.levels[:k]
         merged = Level(
-            dofs=tuple(d for lv in levels for d in lv.dofs), scales=tuple(s for lv in levels for s in lv.scales),
-            rigid=next((lv.rigid for lv in reversed(levels) if lv.rigid), ""),
-            bones=tuple(dict.fromkeys(b for lv in levels for b in lv.bones)),
-            max_angle=min(lv.max_angle for lv in levels),
-            point_to_point=any(lv.point_to_point for lv in levels))
+            dofs=tuple(d for lv in upto for d in lv.dofs), scales=tuple(s for lv in upto for s in lv.scales),
+            rigid=next((lv.rigid for lv in reversed(upto) if lv.rigid), ""),
+            bones=tuple(dict.fromkeys(b for lv in upto for b in lv.bones)),
+            max_angle=min(lv.max_angle for lv in upto),
+            point_to_point=any(lv.point_to_point for lv in upto))
         t0 = time.perf_counter()
         state, info = _fit_level(ref, skel, binding, dom, index, state, merged, outer_iterations, max_nfev, marks)
         info.update(group=group.name, level="ABC"[:k], seconds=round(time.perf_counter() - t0, 3))

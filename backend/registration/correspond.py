@@ -81,12 +81,12 @@ def reverse_match(index: ScanIndex, model_points, model_normals, rows_of, max_an
     nrm = index.normals[index.sample]
     # only scan points within max_dist of the level's box can be matched to one of its vertices
     mine = model_points[rows_of >= 0]
-    inside = np.all((pts >= mine.min(axis=0) - max_dist) & (pts <= mine.max(axis=0) + max_dist), axis=1)
+    lo, hi = mine.min(axis=0), mine.max(axis=0)
+    inside = np.all((pts >= lo - max_dist) & (pts <= hi + max_dist), axis=1)
     pts, nrm = pts[inside], nrm[inside]
     # and only model vertices within max_dist of those points can be their nearest (exact, and a far smaller
     # tree than the whole model's for a finger's level)
-    near = np.flatnonzero(np.all((model_points >= mine.min(axis=0) - 2 * max_dist)
-                                 & (model_points <= mine.max(axis=0) + 2 * max_dist), axis=1))
+    near = np.flatnonzero(np.all((model_points >= lo - 2 * max_dist) & (model_points <= hi + 2 * max_dist), axis=1))
     d, j = cKDTree(model_points[near]).query(pts, k=k, distance_upper_bound=max_dist)
     j = near[np.minimum(j, len(near) - 1)]           # (misses, j = len(near), are masked below)
     valid = np.isfinite(d)

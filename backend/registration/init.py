@@ -49,19 +49,23 @@ def _frame(first, second):
     return np.column_stack([a, b, np.cross(a, b)])
 
 
-def _scale_cues(ref: Reference, landmarks: dict, src, dst) -> list[float]:
-    """Estimates of the global scale, each the scan's distance over the reference's: the wrist width, the
-    wrist to the middle fingertip, and to the elbow pit when there. Posed, each comes out short more than
-    long: a flexed middle finger brings its tip nearer; the radial wrist landmark moves with the thumb (its
-    skin is half the first metacarpal's), narrowing the wrist; a flexed elbow's pit sinks toward the wrist.
-    Measured on 52 synthetic scans in random poses, the ratio to the true scale averaged 0.90 (sd 0.07)
-    for the width, 0.78 for the length, 0.95 (sd 0.04) for the pit; the largest of them 0.94 (sd 0.05)."""
+ARM_LENGTH_RANGE = (0.7, 1.4)      # forearm length factors the elbow pit may set
+
+
+def _scale_cues(ref: Reference, landmarks: dict, src, dst) -> dict:
+    """Estimates of the global scale, each the scan's distance over the reference's: ``width`` (the wrist
+    width), ``length`` (the wrist to the middle fingertip) and ``pit`` (to the elbow pit, when there). Posed,
+    each comes out short more than long: a flexed middle finger brings its tip nearer; the radial wrist
+    landmark moves with the thumb (its skin is half the first metacarpal's), narrowing the wrist; a flexed
+    elbow's pit sinks toward the wrist. Measured on 52 synthetic scans in random poses, the ratio to the true
+    scale averaged 0.90 (sd 0.07) for the width, 0.78 for the length, 0.95 (sd 0.04) for the pit; the
+    largest of them 0.94 (sd 0.05)."""
     mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
-    cues = [np.linalg.norm(dst[0] - dst[1]) / np.linalg.norm(src[0] - src[1]),
-            np.linalg.norm(dst[2] - mid_scan) / np.linalg.norm(src[2] - mid_ref)]
+    cues = {"width": np.linalg.norm(dst[0] - dst[1]) / np.linalg.norm(src[0] - src[1]),
+            "length": np.linalg.norm(dst[2] - mid_scan) / np.linalg.norm(src[2] - mid_ref)}
     if "elbow_pit" in landmarks:
-        cues.append(np.linalg.norm(np.asarray(landmarks["elbow_pit"], float) - mid_scan)
-                    / np.linalg.norm(ref.landmarks["elbow_pit"] - mid_ref))
+        cues["pit"] = (np.linalg.norm(np.asarray(landmarks["elbow_pit"], float) - mid_scan)
+                       / np.linalg.norm(ref.landmarks["elbow_pit"] - mid_ref))
     return cues
 
 
@@ -89,6 +93,7 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
         raise AnatomicHandError(f"the wrist landmarks are {wrist_scan:.1f} mm apart, implausible for a hand "
                                 f"(the reference's are {wrist_ref:.1f} mm): check the landmark units")
     s, R, t = similarity(src, dst)
+    cues = _scale_cues(ref, landmarks, src, dst)
     if scan_points is not None and scan_normals is not None:
         mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
         axis_scan = forearm_axis(scan_points, scan_normals, mid_scan, dst[2] - mid_scan)
@@ -97,17 +102,12 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
             axis_ref = ref.skeleton.frames[r][1]                     # toward the elbow
             ru_ref, ru_scan = src[0] - src[1], dst[0] - dst[1]       # ulnar -> radial
             R = _frame(axis_scan, ru_scan) @ _frame(axis_ref, ru_ref).T
-            cues = _scale_cues(ref, landmarks, src, dst)
-            s = min(max(cues), 1.3 * cues[0])     # a misplaced landmark cannot blow the hand up
+            s = min(max(cues.values()), 1.3 * cues["width"])     # a misplaced landmark cannot blow the hand up
             t = mid_scan - s * R @ mid_ref
     h = skel.heads[skel.bone("wrist")]
     groups = {}
-    if "elbow_pit" in landmarks:
-        mid_ref = 0.5 * (src[0] + src[1])
-        mid_scan = 0.5 * (dst[0] + dst[1])
-        arm_ref = np.linalg.norm(ref.landmarks["elbow_pit"] - mid_ref)
-        arm_scan = np.linalg.norm(np.asarray(landmarks["elbow_pit"], float) - mid_scan)
-        groups["forearm:par"] = float(np.clip(arm_scan / (s * arm_ref), 0.7, 1.4))
+    if "pit" in cues:
+        groups["forearm:par"] = float(np.clip(cues["pit"] / s, *ARM_LENGTH_RANGE))
     pose = Pose(angles=np.zeros(skel.n_dofs), root_rotation=matrix_to_rotvec(R),
                 root_translation=t + s * R @ h - h, scales=bone_scales(skel, groups), global_scale=float(s))
     return pose, groups
