@@ -19,7 +19,7 @@ near the rest pose), each term named where it is defined:
   point-to-point terms (:data:`LANDMARK_WEIGHT`), each only in the levels of its own bone;
 - scale factors have a prior (:data:`PRIOR_MM`, :func:`scale_prior_sd`);
 - coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`),
-  scored both ways for the arm and digits; the arm's candidates take the forearm length that puts the
+  scored both ways for the wrist, arm and digits; the arm's candidates take the forearm length that puts the
   elbow pit on its landmark (:func:`_arm_length_from_pit`); the digits' first searches fit several
   distinct candidates and keep the best (:data:`DIGIT_STARTS`);
 - a second pass: placement, global scale, wrist, the digits' main angles and every scale factor over the
@@ -100,9 +100,11 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
                         # paper, whose scans lacked the elbow: it set the length from the elbow pit only)
                         Level(dofs=(("humerus", "elbow_flexion"),), scales=("forearm:par",), bones=("humerus",),
                               max_angle=37.0)])
-    # table 1's "Root, M5": the palm and the forearm; the global scale rides along (the landmark
-    # initialisation's scale is rough when the middle finger is flexed)
-    rigid = Group("rigid", [Level(rigid="similarity", bones=mc((1, 2, 3, 4, 5)) + ("radius", "ulna"))])
+    # table 1's "Root, M5": the palm and the forearm, translation and rotation only, as in the paper. (With
+    # the global scale riding along, the forearm's girth set it: from the true pose with every factor at 1,
+    # two slender subjects' scales came out 5.4% and 13.4% low, 6.1% and 14.2% with the forearm alone,
+    # 3.2% and 2.2% with the palm alone; the whole hand's level in the second pass fits it instead.)
+    rigid = Group("rigid", [Level(rigid="full", bones=mc((1, 2, 3, 4, 5)) + ("radius", "ulna"))])
     scal = ("forearm:perp", "upper_arm:perp", "palm:perp") + tuple(f"digit{d}:perp" for d in naming.DIGITS)
     scaling = Group("scaling", [Level(scales=scal, bones=("ulna", "radius", "humerus") + palm_bones, max_angle=37.0)])
     thumb = Group("thumb", [
@@ -266,16 +268,19 @@ def _candidates(skel, group_name):
 
 def _scorer(ref, skel, binding, dom, index, state, group):
     """The coarse searches' score of a state (lower is better): the truncated model-to-scan distance of the
-    group's vertices; for the digits and the arm also the scan-to-model distance of the scan points around
-    them, to the candidate or to the rest of the model (as posed in ``state``), so that a finger cannot hide
-    on its neighbour's surface and leave its own uncovered, nor the upper arm fold onto the forearm."""
+    group's vertices; for the hand (the wrist's search), the digits and the arm also the scan-to-model
+    distance of the scan points around them, to the candidate or to the rest of the model (as posed in
+    ``state``), so that a finger cannot hide on its neighbour's surface and leave its own uncovered, nor the
+    upper arm fold onto the forearm, nor the palm, its fingers still straight, lie along a flexed finger (a
+    wrist flexed 18 and deviated 20 degrees was found at 20 and -10, 12 mm landmark error; 2.9 mm scored
+    both ways)."""
     from scipy.spatial import cKDTree
 
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
     idx = _relevant_vertices(ref, skel, dom, bones)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
-    symmetric = _is_digit(group) or group.name == "arm"
+    symmetric = _is_digit(group) or group.name in ("arm", "hand")
     if symmetric:
         full = skinning.pose_vertices(kinematics.forward(skel, state.pose(skel)), binding, ref.skin_vertices)
         others = np.ones(len(full), bool)
