@@ -50,13 +50,6 @@ def _frame(first, second):
 
 
 ARM_LENGTH_RANGE = (0.7, 1.4)      # forearm length factors the elbow pit may set
-# The largest scale cue comes out short in a posed hand and about right at rest; how far the length cue
-# falls below it tells which: the initial scale is the largest cue times 1 + POSED_SCALE_GAIN (1 - length /
-# largest). Ratios to the true scale on synthetic scans (:func:`_scale_cues`), largest cue alone -> corrected:
-# 72 scans in random poses (central 60%, 90%, 100% of the ranges) 0.914-0.945 -> 0.964-1.004 on average
-# (sd 0.07-0.09), 12 at rest 1.028 -> 1.041. The fit's global scale is not refitted before the second pass's
-# whole-hand level, and from a start 8% low it settled low (a ring finger 17 mm off).
-POSED_SCALE_GAIN = 0.4
 
 
 def _scale_cues(ref: Reference, landmarks: dict, src, dst) -> dict:
@@ -66,7 +59,7 @@ def _scale_cues(ref: Reference, landmarks: dict, src, dst) -> dict:
     landmark moves with the thumb (its skin is half the first metacarpal's), narrowing the wrist; a flexed
     elbow's pit sinks toward the wrist. Measured on 52 synthetic scans in random poses, the ratio to the true
     scale averaged 0.90 (sd 0.07) for the width, 0.78 for the length, 0.95 (sd 0.04) for the pit; the
-    largest of them 0.94 (sd 0.05); at rest the length is right (0.99, sd 0.02). See :data:`POSED_SCALE_GAIN`."""
+    largest of them 0.94 (sd 0.05)."""
     mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
     cues = {"width": np.linalg.norm(dst[0] - dst[1]) / np.linalg.norm(src[0] - src[1]),
             "length": np.linalg.norm(dst[2] - mid_scan) / np.linalg.norm(src[2] - mid_ref)}
@@ -88,8 +81,7 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
 
     With the scan's points, the orientation comes from the forearm (its axis from the points proximal to
     the wrist, the radial-ulnar axis from the wrist landmarks), which a flexed middle finger cannot tilt,
-    and the scale is the largest of the landmarks' estimates, raised as far as the hand looks posed
-    (:data:`POSED_SCALE_GAIN`).
+    and the scale is the largest of the landmarks' estimates (:func:`_scale_cues`).
     """
     check_required(landmarks)
     skel = ref.skeleton
@@ -110,8 +102,11 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
             axis_ref = ref.skeleton.frames[r][1]                     # toward the elbow
             ru_ref, ru_scan = src[0] - src[1], dst[0] - dst[1]       # ulnar -> radial
             R = _frame(axis_scan, ru_scan) @ _frame(axis_ref, ru_ref).T
-            largest = max(cues.values())      # (the width bound: a misplaced landmark cannot blow the hand up)
-            s = min(largest * (1.0 + POSED_SCALE_GAIN * (1.0 - cues["length"] / largest)), 1.3 * cues["width"])
+            # (raising it for a posed hand, by 0.4 of the length cue's shortfall against the largest, made it
+            # unbiased, 0.96-1.00 of the truth on 72 posed scans, and the fits of hard scans better, 1.23 mm
+            # against 1.46; but the five poses of one person then ended 2-4% apart in global scale, whose
+            # valley against the scale factors is flat: pose leakage 1.12% against 0.49%)
+            s = min(max(cues.values()), 1.3 * cues["width"])     # a misplaced landmark cannot blow the hand up
             t = mid_scan - s * R @ mid_ref
     h = skel.heads[skel.bone("wrist")]
     groups = {}
