@@ -70,7 +70,7 @@ def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
     if len(idx):
         t = binding.twist_t[idx]
         R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = _rotvec(R_r.T @ R_u)                     # SLERP from the radius' to the ulna's rotation
+        rel = matrix_to_rotvec(R_r.T @ R_u)                     # SLERP from the radius' to the ulna's rotation
         angle = np.linalg.norm(rel)
         axis = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
         Rt = R_r @ axis_angle(np.broadcast_to(axis, (len(t), 3)), t * angle)
@@ -84,17 +84,6 @@ def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
     return M
 
 
-def _rotvec(R):
-    """Rotation vector of one rotation matrix (angle below pi: forearm twists stay well inside)."""
-    c = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
-    angle = np.arccos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = np.sin(angle)
-    if s < 1e-9:
-        return matrix_to_rotvec(R)
-    return v * (angle / (2.0 * s))
-
-
 def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
     """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map: the
     radius' rotation followed by ``t`` of the pronation (SLERP), scaling blended linearly."""
@@ -102,7 +91,7 @@ def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
     r, u = binding.radius, binding.ulna
     t = binding.twist_t[idx]
     R_r, R_u = state.rotations[r], state.rotations[u]
-    rel = _rotvec(R_r.T @ R_u)
+    rel = matrix_to_rotvec(R_r.T @ R_u)
     angle = np.linalg.norm(rel)
     a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
     w = v_rest[idx] - binding.pivot

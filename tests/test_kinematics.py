@@ -98,3 +98,20 @@ def test_scaling_groups_multiply(skel):
 def test_bad_angle_vector_is_rejected(skel):
     with pytest.raises(ValueError):
         K.forward(skel, K.Pose(angles=np.zeros(3)))
+
+
+def test_matrix_to_rotvec_matches_scipy_at_every_angle(rng):
+    """The one-matrix fast path and the batched path agree with scipy, near the identity and near pi too."""
+    from scipy.spatial.transform import Rotation
+
+    from anatomic_hand.backend.rotations import matrix_to_rotvec
+
+    axes = rng.normal(size=(400, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 300), [0.0, 1e-10, 1e-6, 2.6, 2.7, np.pi - 1e-6]])
+    rotvecs = axes[:len(angles)] * angles[:, None]
+    R = Rotation.from_rotvec(rotvecs).as_matrix()
+    expected = Rotation.from_matrix(R).as_rotvec()
+    one = np.array([matrix_to_rotvec(m) for m in R])
+    assert np.abs(one - expected).max() < 1e-9
+    assert np.abs(matrix_to_rotvec(R) - expected).max() < 1e-9

@@ -219,3 +219,30 @@ def test_closest_points_equal_a_search_over_every_triangle(ref, rng):
                                                                    tri[:, 1], tri[:, 2])[0] - p, axis=1).min()
                       for p in pts])
     assert np.allclose(d, brute, atol=1e-9)
+
+
+def test_wrist_search_moves_the_hand_and_keeps_the_forearm(ref, rng):
+    """The wrist's candidates with the angles in the forearm's DOFs turn the root so that the forearm stays
+    where the initialisation put it, while the hand turns as far as with the angles in the hand's DOFs."""
+    from anatomic_hand.backend import kinematics
+    from anatomic_hand.backend.registration import articulated as A
+
+    skel = ref.skeleton
+    pose = kinematics.Pose(angles=np.zeros(skel.n_dofs), root_rotation=rng.normal(size=3),
+                           root_translation=rng.normal(size=3) * 10, scales=None)
+    state = A.State(pose.angles, {}, rotvec_to_matrix(pose.root_rotation), pose.root_translation, 1.0)
+    dofs, cands = A._candidates(skel, "hand")
+    adjust = A._keep_forearm(skel, state)
+    r, h = skel.bone("radius"), skel.bone("metacarpal3")
+    start = kinematics.forward(skel, state.pose(skel))
+    turned = {}
+    for values in cands:
+        angles = state.angles.copy()
+        angles[dofs] = values
+        st = kinematics.forward(skel, adjust(A.State(angles, {}, state.rotation, state.translation, 1.0)).pose(skel))
+        assert np.allclose(st.frames[r], start.frames[r], atol=1e-9)
+        assert np.allclose(st.heads[r], start.heads[r], atol=1e-9)
+        turn = np.degrees(np.arccos(np.clip((np.trace(st.frames[h] @ start.frames[h].T) - 1) / 2, -1, 1)))
+        turned.setdefault(tuple(np.round(values[:2] + values[2:], 6)), []).append(turn)
+    # each wrist angle pair is tried in both places, and turns the hand about as far in either
+    assert all(len(t) == len(A.WRIST_SHARES) and max(t) - min(t) < 12.0 for t in turned.values())

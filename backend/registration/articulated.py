@@ -19,9 +19,10 @@ near the rest pose), each term named where it is defined:
   point-to-point terms (:data:`LANDMARK_WEIGHT`), each only in the levels of its own bone;
 - scale factors have a prior (:data:`PRIOR_MM`, :func:`scale_prior_sd`);
 - coarse searches of the main angles before the wrist, arm and digit groups (:func:`_coarse_search`),
-  scored both ways for the wrist, arm and digits; the arm's candidates take the forearm length that puts the
-  elbow pit on its landmark (:func:`_arm_length_from_pit`); the digits' first searches fit several
-  distinct candidates and keep the best (:data:`DIGIT_STARTS`);
+  scored both ways for the wrist, arm and digits; the wrist's candidates put its angles in the hand's or
+  in the forearm's DOFs (:data:`WRIST_SHARES`); the arm's take the forearm length that puts the elbow pit
+  on its landmark (:func:`_arm_length_from_pit`); the digits' searches fit several distinct candidates and
+  keep the best (:data:`DIGIT_STARTS`, :data:`AGAIN_DIGIT_STARTS`);
 - a second pass: placement, global scale, wrist, the digits' main angles and every scale factor over the
   whole posed hand, then the widths, the arm (with a local search of its length and elbow angle,
   :data:`ARM_LENGTH_STEP`) and the digits again (:func:`hierarchy`).
@@ -41,11 +42,22 @@ from .correspond import ScanIndex, match, reverse_match
 from .init import ARM_LENGTH_RANGE
 
 MAX_VERTICES_PER_LEVEL = 2500
+# The coarse searches score each candidate on fewer points: at most SCORE_VERTICES of the group's vertices
+# and SCORE_SCAN_POINTS scan points around them (a coarse grid needs the score's shape, not its last decimal).
+SCORE_VERTICES = 1000
+SCORE_SCAN_POINTS = 2000
 # The digits' first searches keep this many of their best grid candidates (each differing from the others
 # by DISTINCT_START in some searched angle), fit each and keep the fit that scores best: a finger's grid
 # score before its LM cannot always tell the right basin from a neighbouring one.
 DIGIT_STARTS = 3
 DISTINCT_START = np.radians(20.0)
+# The second pass's digit searches fit this many distinct candidates too (the current pose among them when
+# it scores best): in the first pass a finger is searched while its neighbours are still straight, and a
+# straight neighbour explains its own straight scan well enough that it may settle on the next, flexed
+# finger; by the second pass its true pose scores better, but only after its LM (a straight index finger
+# found flexed 47 / 60 / 54 degrees on the flexed middle finger's scan, 15.4 -> 8.1 mm landmark error; 12
+# poses drawn over the full ranges 3.80 -> 3.15 mm).
+AGAIN_DIGIT_STARTS = 2
 # The second pass searches the forearm's length and the elbow angle on a local grid, ARM_LENGTH_STEP
 # (relative) and ELBOW_STEP apart: along the forearm's tube the length and the elbow angle trade off, and the
 # closest-point energy holds both where the fit starts (the length the elbow pit landmark's, about 1% off
@@ -57,6 +69,13 @@ ELBOW_STEP = np.radians(3.0)
 # nearly straight the forearm's twist shows only in the upper arm's direction, and a candidate 22 degrees off
 # in pronation scored best before its LM and worse after (pose leakage 2.34% -> 0.92% on one person's scans).
 ARM_STARTS = 3
+# The wrist's flexion and deviation are each split between the hand's DOFs and the forearm's (paper 1's
+# radiocarpal and midcarpal joints; the synthetic scans split them at random, ``synth.WRIST_SPLIT``). The
+# two do not commute: after a flexion, a deviation before it and one after it turn the hand about different
+# axes, so the wrist's search tries the whole angle in the hand's DOFs and in the forearm's (a wrist flexed
+# 63 and deviated 29 degrees, split 30 / 33 and 6 / 23, was found at 55 / -15 in the hand's alone, 34
+# degrees off; with both shares tried, at 60 / 30 in the forearm's).
+WRIST_SHARES = (1.0, 0.0)
 RIGID_PARAMETERS = {"": 0, "roll": 1, "full": 6, "similarity": 7}
 SCALE_RANGE = (np.log(0.6), np.log(1.6))   # scale factors stay within 0.6 - 1.6 (dummy variables too)
 
@@ -147,7 +166,7 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
     digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
     arm_again = replace(arm, search=True, starts=ARM_STARTS,
                         rescale=("forearm:par", ("humerus", "elbow_flexion"), ARM_LENGTH_STEP, ELBOW_STEP, 4))
-    again = [arm_again] + [replace(g, search=True) for g in [thumb] + fingers]
+    again = [arm_again] + [replace(g, search=True, starts=AGAIN_DIGIT_STARTS) for g in [thumb] + fingers]
     return first + digits + [whole, scaling] + again
 
 
@@ -243,8 +262,12 @@ def _candidates(skel, group_name):
     """Coarse grids of joint angles tried before a group's LM: (dof indices, list of value vectors)."""
     deg = np.radians
     if group_name == "hand":
-        dofs = [skel.dof("metacarpal3", "flexion"), skel.dof("metacarpal3", "ulnar_deviation")]
-        return dofs, [np.array([deg(a), deg(b)]) for a in range(-60, 61, 15) for b in (-15, 0, 15, 30)]
+        # the wrist's angles (flexion, deviation) each in the hand's DOFs or the forearm's (WRIST_SHARES), the
+        # forearm held in place by :func:`_keep_forearm`
+        dofs = [skel.dof("metacarpal3", "flexion"), skel.dof("metacarpal3", "ulnar_deviation"),
+                skel.dof("radius", "flexion"), skel.dof("radius", "ulnar_deviation")]
+        return dofs, [np.array([deg(a) * s, deg(b) * s, deg(a) * (1 - s), deg(b) * (1 - s)])
+                      for s in WRIST_SHARES for a in range(-60, 61, 15) for b in (-15, 0, 15, 30)]
     if group_name == "arm":
         dofs = [skel.dof("ulna", "pronation"), skel.dof("humerus", "elbow_flexion")]
         return dofs, [np.array([deg(a), deg(b)]) for a in range(-75, 71, 15) for b in range(0, 141, 20)]
@@ -277,7 +300,7 @@ def _scorer(ref, skel, binding, dom, index, state, group):
     from scipy.spatial import cKDTree
 
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
-    idx = _relevant_vertices(ref, skel, dom, bones)
+    idx = _relevant_vertices(ref, skel, dom, bones, SCORE_VERTICES)
     sub = skinning.subset(binding, idx)
     rest = ref.skin_vertices[idx]
     symmetric = _is_digit(group) or group.name in ("arm", "hand")
@@ -289,6 +312,7 @@ def _scorer(ref, skel, binding, dom, index, state, group):
         reach = np.linalg.norm(full[~others] - base, axis=1).max() * 2.2
         sample = index.vertices[index.sample]            # the scan's even subset is dense enough to score
         near = sample[np.linalg.norm(sample - base, axis=1) < reach]
+        near = near[np.linspace(0, len(near) - 1, min(len(near), SCORE_SCAN_POINTS)).astype(int)]
         d_rest = np.minimum(cKDTree(full[others]).query(near, k=1)[0], TRUNCATE_MM)
 
     def score(st):
@@ -341,6 +365,20 @@ def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=Non
         dip = [np.array([np.radians(a)]) for a in range(-10, 91, 10)]
         best = [search(b, [dofs[-1]], dip)[0] for b in best]
     return best
+
+
+def _keep_forearm(skel, state):
+    """A coarse search's ``adjust`` for the wrist: turns the root (about the wrist) so that the forearm keeps
+    its orientation in ``state`` whatever the trial's forearm angles (placed by the initialisation along the
+    scan's forearm, it must stay there while the search moves the wrist's angles into the forearm's DOFs)."""
+    r = skel.bone("radius")
+    target = kinematics.forward(skel, state.pose(skel)).frames[r]
+
+    def adjust(st):
+        frame = kinematics.forward(skel, st.pose(skel)).frames[r]
+        return replace(st, rotation=target @ frame.T @ st.rotation)
+
+    return adjust
 
 
 def _arm_length_from_pit(ref, pit_point):
@@ -405,7 +443,8 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
         if group.search:
             score = _scorer(ref, skel, binding, dom, index, state, group)
             adjust = (_arm_length_from_pit(ref, landmarks["elbow_pit"])
-                      if group.name == "arm" and has_elbow and "elbow_pit" in names else None)
+                      if group.name == "arm" and has_elbow and "elbow_pit" in names
+                      else _keep_forearm(skel, state) if group.name == "hand" else None)
             starts = _coarse_search(skel, state, group, score, has_elbow, keep=group.starts, adjust=adjust)
 
         def fit(st, levels):
@@ -466,14 +505,16 @@ def _fit_group(ref, skel, binding, dom, index, state, group, outer_iterations, m
     return state, report
 
 
-def _relevant_vertices(ref, skel, dom, bones):
+def _relevant_vertices(ref, skel, dom, bones, most=MAX_VERTICES_PER_LEVEL):
+    """The reference vertices dominated by ``bones`` (every vertex for none), at most ``most`` of them,
+    evenly spread over the vertex order."""
     if not bones:
         idx = np.arange(len(ref.skin_vertices))
     else:
         ids = [skel.bone(b) for b in bones]
         idx = np.flatnonzero(np.isin(dom, ids))
-    if len(idx) > MAX_VERTICES_PER_LEVEL:
-        idx = idx[np.linspace(0, len(idx) - 1, MAX_VERTICES_PER_LEVEL).astype(int)]
+    if len(idx) > most:
+        idx = idx[np.linspace(0, len(idx) - 1, most).astype(int)]
     return idx
 
 
