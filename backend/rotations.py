@@ -40,15 +40,14 @@ def matrix_to_rotvec(R) -> np.ndarray:
 
     R = np.asarray(R, dtype=float)
     if R.shape == (3, 3):
-        # one matrix (the fit's root, the forearm's twist: thousands of calls): from its skew part, whose
-        # length is 2 sin(angle), unless the angle nears pi, where the skew part vanishes and scipy's
-        # quaternion route keeps the axis
-        v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-        if c > -0.9:
-            s = 0.5 * float(np.sqrt(v @ v))
-            angle = np.arctan2(s, c)
-            return v * (0.5 if s < 1e-12 else angle / (2.0 * s))
+        # one matrix (the fit's root, the forearm's twist: thousands of calls): from its trace and skew part,
+        # unless the angle nears 0 or pi, where the skew part vanishes and scipy's quaternion route keeps
+        # the precision and the axis
+        c = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
+        angle = np.arccos(c)
+        s = np.sin(angle)
+        if s >= 1e-9 and c > -0.9:
+            return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) * (angle / (2.0 * s))
     flat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec()
     return flat.reshape(R.shape[:-2] + (3,))
 
