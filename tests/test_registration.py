@@ -246,3 +246,22 @@ def test_wrist_search_moves_the_hand_and_keeps_the_forearm(ref, rng):
         turned.setdefault(tuple(np.round(values[:2] + values[2:], 6)), []).append(turn)
     # each wrist angle pair is tried in both places, and turns the hand about as far in either
     assert all(len(t) == len(A.WRIST_SHARES) and max(t) - min(t) < 12.0 for t in turned.values())
+
+
+def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
+    """With the scan's surface area beyond the wrist among its estimates, the initial scale of posed scans
+    comes nearer the truth than from the landmarks alone, which curled fingers and a moved thumb shorten."""
+    from anatomic_hand.backend.registration.correspond import ScanIndex
+
+    with_area, landmarks_only = [], []
+    for seed in range(5, 11):
+        rng = np.random.default_rng(seed)
+        subject = synth.make_subject(ref, rng, pose="random")
+        scan = synth.simulate_scan(ref, subject, rng, holes=True, noise_mm=0.2)
+        index = ScanIndex.build(scan.vertices, scan.faces)
+        g = subject.pose.global_scale
+        landmarks_only.append(initial_pose(ref, scan.landmarks, scan.vertices, index.normals)[0].global_scale / g)
+        with_area.append(initial_pose(ref, scan.landmarks, scan.vertices, index.normals,
+                                      scan.faces)[0].global_scale / g)
+    err, err0 = np.abs(np.array(with_area) - 1.0), np.abs(np.array(landmarks_only) - 1.0)
+    assert err.mean() < 0.7 * err0.mean() and err.max() < 0.12, (with_area, landmarks_only)

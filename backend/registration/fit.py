@@ -111,7 +111,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     check_required(landmarks)
     index = ScanIndex.build(v, f)
     _check_landmarks_on_scan(index, landmarks)
-    pose0, groups0 = initial_pose(ref, landmarks, v, index.normals)
+    pose0, groups0 = initial_pose(ref, landmarks, v, index.normals, f)
     state = State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
                   translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
     report = {"stages": {}}

@@ -76,12 +76,30 @@ def check_required(landmarks: dict):
                                 f"{', '.join(REQUIRED)} (and elbow_pit when the elbow was scanned)")
 
 
-def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals=None) -> tuple[Pose, dict]:
+def hand_area(vertices, faces, wrist_mid, to_elbow) -> float:
+    """Surface area (mm^2) of the triangles whose centroids lie on the hand's side of the plane through the
+    wrist's midpoint across the forearm's axis (``to_elbow``, a unit vector).
+
+    Its square root over the reference's is a scale estimate that no pose shortens (skin area barely changes
+    with the pose; holes make it a little small). Against the true scale on synthetic scans with holes:
+    0.994 (sd 0.030, lowest 0.949) over the 20 of `make eval`, 0.964 (sd 0.059, lowest 0.841) over 12 poses
+    drawn over the full ranges, where the largest landmark estimate came to 0.914 (sd 0.086, lowest 0.768).
+    With it among the estimates those 12 poses fit to 1.63 mm landmark error instead of 3.15, none over
+    3 mm (was 2: fits from starts 19% and 23% too small, now 0.88 and 1.98 mm)."""
+    v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    distal = ((a + b + c) / 3.0 - wrist_mid) @ to_elbow < 0.0
+    return 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)[distal], axis=1).sum())
+
+
+def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals=None,
+                 scan_faces=None) -> tuple[Pose, dict]:
     """Pose (rigid + global scale) and scaling-group values from the scan's landmarks.
 
     With the scan's points, the orientation comes from the forearm (its axis from the points proximal to
     the wrist, the radial-ulnar axis from the wrist landmarks), which a flexed middle finger cannot tilt,
-    and the scale is the largest of the landmarks' estimates (:func:`_scale_cues`).
+    and the scale is the largest of the landmarks' estimates (:func:`_scale_cues`); with its triangles too,
+    of those and the hand's surface area (:func:`hand_area`).
     """
     check_required(landmarks)
     skel = ref.skeleton
@@ -102,6 +120,9 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
             axis_ref = ref.skeleton.frames[r][1]                     # toward the elbow
             ru_ref, ru_scan = src[0] - src[1], dst[0] - dst[1]       # ulnar -> radial
             R = _frame(axis_scan, ru_scan) @ _frame(axis_ref, ru_ref).T
+            if scan_faces is not None:
+                cues["area"] = np.sqrt(hand_area(scan_points, scan_faces, mid_scan, axis_scan)
+                                       / hand_area(ref.skin_vertices, ref.skin_faces, mid_ref, axis_ref))
             # (raising it for a posed hand, by 0.4 of the length cue's shortfall against the largest, made it
             # unbiased, 0.96-1.00 of the truth on 72 posed scans, and the fits of hard scans better, 1.23 mm
             # against 1.46; but the five poses of one person then ended 2-4% apart in global scale, whose
