@@ -70,7 +70,7 @@ def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
     if len(idx):
         t = binding.twist_t[idx]
         R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = matrix_to_rotvec(R_r.T @ R_u)                     # SLERP from the radius' to the ulna's rotation
+        rel = matrix_to_rotvec(R_r.T @ R_u)            # SLERP from the radius' to the ulna's rotation
         angle = np.linalg.norm(rel)
         axis = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
         Rt = R_r @ axis_angle(np.broadcast_to(axis, (len(t), 3)), t * angle)

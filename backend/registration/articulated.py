@@ -442,9 +442,11 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
         score = None
         if group.search:
             score = _scorer(ref, skel, binding, dom, index, state, group)
-            adjust = (_arm_length_from_pit(ref, landmarks["elbow_pit"])
-                      if group.name == "arm" and has_elbow and "elbow_pit" in names
-                      else _keep_forearm(skel, state) if group.name == "hand" else None)
+            adjust = None
+            if group.name == "arm" and has_elbow and "elbow_pit" in names:
+                adjust = _arm_length_from_pit(ref, landmarks["elbow_pit"])
+            elif group.name == "hand":
+                adjust = _keep_forearm(skel, state)
             starts = _coarse_search(skel, state, group, score, has_elbow, keep=group.starts, adjust=adjust)
 
         def fit(st, levels):

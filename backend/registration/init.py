@@ -6,6 +6,7 @@ import numpy as np
 
 from ..anatomy.reference import Reference
 from ..errors import AnatomicHandError
+from ..geometry import face_areas
 from ..kinematics import Pose, bone_scales
 from ..rotations import matrix_to_rotvec
 
@@ -87,9 +88,8 @@ def hand_area(vertices, faces, wrist_mid, to_elbow) -> float:
     With it among the estimates those 12 poses fit to 1.63 mm landmark error instead of 3.15, none over
     3 mm (was 2: fits from starts 19% and 23% too small, now 0.88 and 1.98 mm)."""
     v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    distal = ((a + b + c) / 3.0 - wrist_mid) @ to_elbow < 0.0
-    return 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)[distal], axis=1).sum())
+    distal = (v[f].mean(axis=1) - wrist_mid) @ to_elbow < 0.0
+    return float(face_areas(v, f[distal]).sum())
 
 
 def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals=None,
