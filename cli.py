@@ -15,7 +15,6 @@ def _demo_with_blender(args):
     from pathlib import Path
 
     from .addon import headless
-    from .backend.errors import AnatomicHandError
 
     backend_cli.cmd_demo(args)
     out = Path(args.out)
@@ -25,9 +24,9 @@ def _demo_with_blender(args):
         print(f"demo: {out}/hand.blend: the rigged hand with shape-key sliders, the fist baked from muscle "
               f"contractions (Action + Mesh Cache) and the personal hand ({time.perf_counter() - t0:.0f} s)")
         t0 = time.perf_counter()
-        headless.demo_renders(out)
+        headless.demo_renders(out, overwrite=args.overwrite)
         print(f"demo: renders and {out}/renders/contact_sheet.png ({time.perf_counter() - t0:.0f} s)")
-    except AnatomicHandError as e:      # no bpy module: the rest of the demo stands
+    except headless.NoBlender as e:      # no bpy module: the rest of the demo stands
         print(f"demo: no hand.blend or renders ({e})")
     print(f"demo: everything is in {out}/")
 
@@ -37,14 +36,15 @@ def _rig_with_blender(args):
     from pathlib import Path
 
     from .addon import headless
-    from .backend.errors import AnatomicHandError
 
-    rigged, factor = backend_cli.cmd_rig(args)
-    try:
-        headless.rig_blend(args.mesh, rigged, factor, Path(args.out))
-        print(f"rigged mesh written to {args.out}/rigged.blend")
-    except AnatomicHandError as e:      # no bpy module: skeleton.json and weights.npz stand
-        print(f"no rigged.blend ({e})")
+    def blend(folder, rigged, factor):
+        try:
+            headless.rig_blend(args.mesh, rigged, factor, Path(folder))
+            print(f"rigged mesh written to {args.out}/rigged.blend")
+        except headless.NoBlender as e:      # no bpy module: skeleton.json and weights.npz stand
+            print(f"no rigged.blend ({e})")
+
+    backend_cli.cmd_rig(args, also=blend)
 
 
 def main(argv=None):

@@ -5,7 +5,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ..backend import outputs
 from ..backend.errors import AnatomicHandError
+
+
+class NoBlender(AnatomicHandError):
+    """The bpy module is not installed (commands that only add Blender files go on without them)."""
 
 
 def _bpy():
@@ -13,8 +18,8 @@ def _bpy():
     try:
         import bpy
     except ImportError:
-        raise AnatomicHandError("this command needs Blender's Python module: pip install 'bpy==5.0.*' "
-                                "(Python 3.11)") from None
+        raise NoBlender("this command needs Blender's Python module: pip install 'bpy==5.0.*' "
+                        "(Python 3.11)") from None
     if not hasattr(bpy.types.Object, "anatomic_hand_muscles"):
         from . import register
 
@@ -24,8 +29,8 @@ def _bpy():
 
 def cmd_blend(args):
     """A .blend with the rigged hand, made by the same code as "Add > Anatomic Hand"."""
+    outputs.check_file(args.out, ".blend", "blend", args.overwrite)
     bpy = _bpy()
-    from ..backend import io
     from .operators import make_hand
 
     t0 = time.perf_counter()
@@ -38,15 +43,23 @@ def cmd_blend(args):
 
         add_shape_model(bpy.context, arm, None if model == "builtin" else model)
     out = Path(args.out)
-    with io.atomic_path(out) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+    with outputs.output_file(out, ".blend", "blend", args.overwrite) as tmp:
+        save_copy(bpy, tmp)
     print(f"rigged {args.side} hand written to {out} in {time.perf_counter() - t0:.1f} s")  # noqa: T201
 
 
+def save_copy(bpy, path):
+    """Save the open file as a compressed copy at ``path`` (a name that does not exist yet, so Blender keeps
+    no ``.blend1`` backup of it)."""
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, compress=True)
+
+
 def add_commands(sub):
+    from ..backend.cli import add_out, add_side, count, real
+
     b = sub.add_parser("blend", help="write a .blend with the rigged hand (needs the bpy module)")
-    b.add_argument("--out", required=True, help=".blend file to write")
-    b.add_argument("--side", choices=("right", "left"), default="right")
+    add_out(b, "file", ".blend file to write")
+    add_side(b)
     b.add_argument("--no-bones", action="store_true", help="leave out the bone meshes")
     b.add_argument("--landmarks", action="store_true", help="add the 22 landmarks as empties")
     b.add_argument("--reference", default=None, metavar="DIR",
@@ -61,22 +74,27 @@ def add_commands(sub):
                         "blend: a .blend's frames; scan: a fit folder's registered.ply over its scan")
     r.add_argument("source", nargs="?", default=None,
                    help="model.npz or 'builtin' (model, random), KEYS.json (animation), FILE.blend, FIT_DIR (scan)")
-    r.add_argument("--out", required=True, help="folder for the PNGs, contact_sheet.png and render_report.json")
-    r.add_argument("--samples", type=int, default=16)
+    add_out(r, "folder", "folder for the PNGs, contact_sheet.png and render_report.json")
+    r.add_argument("--samples", type=count(1, 4096), default=16)
     r.add_argument("--resolution", default="480x640", help="WIDTHxHEIGHT")
     r.add_argument("--background", choices=("studio", "transparent"), default="studio")
     r.add_argument("--view", choices=("palmar", "dorsal"), default="palmar")
-    r.add_argument("--modes", type=int, default=4, help="model: the first modes; random: vary this many")
-    r.add_argument("--sd", type=float, nargs="+", default=[-3.0, 0.0, 3.0], help="model: standard deviations")
-    r.add_argument("--count", type=int, default=8, help="random: how many hands")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--step", type=int, default=4, help="animation: render every STEP-th frame")
+    r.add_argument("--modes", type=count(1, 100), default=4, help="model: the first modes; random: vary this many")
+    r.add_argument("--sd", type=real(-5.0, 5.0), nargs="+", default=[-3.0, 0.0, 3.0],
+                   help="model: standard deviations")
+    r.add_argument("--count", type=count(1, 500), default=8, help="random: how many hands")
+    r.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=0)
+    r.add_argument("--step", type=count(1, 100000), default=4, help="animation: render every STEP-th frame")
     r.add_argument("--frames", default=None, help="blend: START:END[:STEP] (default: the current frame)")
     r.add_argument("--scan", default=None, help="scan: the scan file that was fitted")
     r.add_argument("--units", choices=("mm", "cm", "m"), default="mm", help="scan: units of the scan")
-    r.add_argument("--columns", type=int, default=None, help="columns of the contact sheet")
-    r.add_argument("--side", choices=("right", "left"), default="right")
+    r.add_argument("--columns", type=count(1, 100), default=None, help="columns of the contact sheet")
+    add_side(r)
     r.set_defaults(func=cmd_render)
+
+
+RENDER_RATE = 2e6           # pixel-samples per second of Cycles on one CPU core, hand alone (make demo's renders)
+MAX_RENDER_HOURS = 4.0     # a batch estimated to take longer is refused at the door
 
 
 def _resolution(text):
@@ -252,11 +270,14 @@ def _scan_jobs(bpy, args, settings):
 
 def cmd_render(args):
     """Batch renders with Cycles on the CPU and a contact sheet (see addon/render.py)."""
+    outputs.check_folder(args.out, args.overwrite, "render")
+    if args.what in ("animation", "blend", "scan") and not args.source:
+        raise AnatomicHandError(f"render {args.what} needs its source: "
+                                + {"animation": "KEYS.json", "blend": "FILE.blend", "scan": "FIT_DIR"}[args.what])
+    settings = render_settings(args)
     bpy = _bpy()
     from . import render as R
 
-    settings = R.Settings(samples=args.samples, resolution=_resolution(args.resolution), background=args.background,
-                          view=args.view)
     if args.what != "blend":
         bpy.ops.wm.read_factory_settings(use_empty=True)
     make = {"model": _model_jobs, "random": _model_jobs, "animation": _animation_jobs, "blend": _blend_jobs,
@@ -266,13 +287,27 @@ def cmd_render(args):
     jobs = make(bpy, args, settings)
     if not jobs:
         raise AnatomicHandError("nothing to render")
+    w, h = settings.resolution
+    hours = len(jobs) * w * h * settings.samples / RENDER_RATE / 3600
+    if hours > MAX_RENDER_HOURS:
+        raise AnatomicHandError(f"{len(jobs)} pictures of {w}x{h} at {settings.samples} samples would take about "
+                                f"{hours:.0f} hours on the CPU; render fewer, smaller or with fewer samples")
     out = Path(args.out)
-    rep = R.run_batch(jobs, out, bpy.context.scene, args.columns)
+    with outputs.output_folder(out, "render", args.overwrite) as tmp:
+        rep = R.run_batch(jobs, tmp, bpy.context.scene, args.columns)
+        if not rep["pictures"]:
+            raise AnatomicHandError(f"every picture failed: {rep['failures'][0]['reason']}")
     print(f"{len(rep['pictures'])} pictures rendered into {out} in {rep['seconds']:.0f} s"  # noqa: T201
           + (f", contact sheet {out}/contact_sheet.png" if rep.get("contact_sheet") else "")
           + (f"; {len(rep['failures'])} failed (see {out}/render_report.json)" if rep["failures"] else ""))
-    if not rep["pictures"]:
-        raise AnatomicHandError(f"every picture failed: {rep['failures'][0]['reason']}")
+
+
+def render_settings(args):
+    """The render settings of the command's options, checked before Blender starts."""
+    from .render import Settings
+
+    return Settings(samples=args.samples, resolution=_resolution(args.resolution), background=args.background,
+                    view=args.view)
 
 
 def demo_blend(out: Path):
@@ -288,6 +323,7 @@ def demo_blend(out: Path):
     from .shape import add_shape_model
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.context.preferences.filepaths.save_version = 0     # no hand.blend1 when the demo runs again
     context = bpy.context
     arm = make_hand(context, "right", with_bones=True, with_landmarks=True)
     add_shape_model(context, arm, str(out / "model.npz"))
@@ -313,10 +349,11 @@ def demo_blend(out: Path):
     context.view_layer.objects.active = arm
     bake_muscles(context, arm)
     with io.atomic_path(blend) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+        tmp.unlink()
+        save_copy(bpy, tmp)
 
 
-def demo_renders(out: Path, samples=8, resolution="300x400"):
+def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):
     """Renders of the demo (random hands and the first mode of the model, the baked fist) and one contact
     sheet of them all."""
     from argparse import Namespace
@@ -325,7 +362,8 @@ def demo_renders(out: Path, samples=8, resolution="300x400"):
     from . import render as R
 
     common = dict(samples=samples, resolution=resolution, background="studio", view="palmar", columns=None,
-                  side="right", seed=3, sd=[-3.0, 3.0], step=6, frames=None, scan=None, units="mm")
+                  side="right", seed=3, sd=[-3.0, 3.0], step=6, frames=None, scan=None, units="mm",
+                  overwrite=overwrite)
     pictures_done = []
     for what, source, sub, extra in (("model", str(out / "model.npz"), "modes", {"modes": 2, "count": 0}),
                                      ("random", str(out / "model.npz"), "random", {"modes": 6, "count": 4}),
@@ -334,7 +372,7 @@ def demo_renders(out: Path, samples=8, resolution="300x400"):
         rep = io.read_json(out / "renders" / sub / "render_report.json", "render report")
         pictures_done += [out / "renders" / sub / p for p in rep["pictures"]]
     sheet = pictures.contact_sheet([R.read_png(p) for p in pictures_done], columns=6)
-    with io.atomic_path(out / "renders" / "contact_sheet.png") as tmp:
+    with outputs.output_file(out / "renders" / "contact_sheet.png", ".png", "demo", overwrite=True) as tmp:
         tmp.write_bytes(pictures.png_bytes(sheet))
 
 
@@ -351,5 +389,4 @@ def rig_blend(mesh_path, rigged, factor, out: Path):
     ob = bpy.data.objects.new(Path(mesh_path).stem, _new_mesh(Path(mesh_path).stem, rig.to_blender(v_mm), f))
     bpy.context.scene.collection.objects.link(ob)
     apply_rig(bpy.context, ob, rigged, v_mm)
-    with io.atomic_path(out / "rigged.blend") as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
+    save_copy(bpy, out / "rigged.blend")          # out is the command's temporary output folder

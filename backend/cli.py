@@ -1,23 +1,107 @@
-"""The ``anatomic-hand`` command line. Errors print one line (no traceback) and exit with status 2."""
+"""The ``anatomic-hand`` command line. Errors print one line (no traceback) and exit with status 2.
+
+Every command checks its inputs and its output at the door, before any work, and writes through
+:mod:`.outputs`: nothing is left behind when it fails or is interrupted, and nothing it did not write is
+replaced without ``--overwrite``.
+"""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from . import outputs
+from .anatomy.tables import INIT_LANDMARKS
 from .errors import AnatomicHandError
+
+MAX_SYNTH_SCANS = 1000
+MAX_SAMPLES = 10000            # model-sample: hands (each ~0.5 MB of PLY)
+MAX_ANIMATION_FRAMES = 20000   # animate: about 5 minutes of simulation and 3 GB of point cache
+MAX_POPULATION = 2000          # model: synthetic subjects
+MAX_WORKERS = 256
+MIN_FREE_MARGIN = 1.2          # an output must fit the free disk with this margin
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with usage errors in one line (the command's name, the fault, where to read more)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def count(lo, hi):
+    """An argparse type: a whole number in [lo, hi]."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"expected a whole number from {lo} to {hi}, got {value}")
+        return value
+    return parse
+
+
+def real(lo, hi, lo_open=False):
+    """An argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``)."""
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not np.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
+            raise argparse.ArgumentTypeError(f"expected a number {'above' if lo_open else 'from'} {lo:g} "
+                                             f"{'and at most' if lo_open else 'to'} {hi:g}, got {text}")
+        return value
+    return parse
+
+
+def add_out(parser, kind, help):
+    """``--out`` and ``--overwrite``, the same on every command."""
+    parser.add_argument("--out", required=True, help=help)
+    parser.add_argument("--overwrite", action="store_true",
+                        help=f"write into an existing {kind} that anatomic-hand did not write (only this command's "
+                             f"files are replaced)")
+
+
+def add_side(parser, choices=("right", "left"), default="right", help=None):
+    parser.add_argument("--side", choices=choices, default=default, help=help)
+
+
+def add_reference(parser):
+    parser.add_argument("--reference", default=None, metavar="DIR",
+                        help="a reference folder (reference --out, warp --out) instead of the built-in reference")
+
+
+def check_disk(folder, need_bytes, what):
+    """Refuse an output that would not fit the free disk where it goes."""
+    import shutil
+
+    anc = Path(os.path.abspath(folder))
+    while not anc.exists():
+        anc = anc.parent
+    free = shutil.disk_usage(anc).free
+    if need_bytes * MIN_FREE_MARGIN > free:
+        raise AnatomicHandError(f"{what} would take about {_size(need_bytes)}, but {anc} has {_size(free)} free")
+
+
+def _size(n_bytes) -> str:
+    return f"{n_bytes / 2 ** 30:.1f} GB" if n_bytes >= 2 ** 30 else f"{n_bytes / 2 ** 20:.0f} MB"
 
 
 def cmd_reference(args):
     from .anatomy.reference import reference
 
+    outputs.check_folder(args.out, args.overwrite, "reference")
     t0 = time.perf_counter()
     ref = reference(args.side)
     out = Path(args.out)
-    write_reference(ref, out)
+    with outputs.output_folder(out, "reference", args.overwrite) as tmp:
+        write_reference(ref, tmp)
     print(f"reference ({args.side}) written to {out} in {time.perf_counter() - t0:.1f} s: "
           f"{len(ref.skin_vertices)} skin vertices, {len(ref.low_faces)} mechanical triangles, "
           f"{len(ref.bones)} bone meshes")
@@ -34,11 +118,13 @@ def cmd_weights(args):
     from . import io
     from .weights import heat_weights
 
+    outputs.check_file(args.out, ".npz", "weights", args.overwrite, inputs=(args.mesh, args.skeleton))
     t0 = time.perf_counter()
     v, f = io.read_mesh(args.mesh, args.units)
-    names, _parents, heads, tails = io.read_skeleton_segments(args.skeleton, args.units)
-    W = heat_weights(v, f, heads, tails)
-    io.write_weights(args.out, W, names)
+    names, parents, heads, tails = io.read_skeleton_segments(args.skeleton, args.units)
+    W = heat_weights(v, f, heads, tails, parents=parents)
+    with outputs.output_file(args.out, ".npz", "weights", args.overwrite) as tmp:
+        io.write_weights(tmp, W, names)
     print(f"weights for {len(v)} vertices x {len(names)} bones written to {args.out} "
           f"in {time.perf_counter() - t0:.2f} s")
 
@@ -56,30 +142,41 @@ def write_synthetic_scan(stem: Path, ref, subject, scan):
 def cmd_synth(args):
     from . import synth
 
+    outputs.check_folder(args.out, args.overwrite, "synth")
+    check_disk(args.out, args.count * 3 * 2 ** 20, f"{args.count} scans")
     ref = _reference_for(args.reference, args.side)[0]
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for k in range(args.count):
-        subject = synth.make_subject(ref, rng, pose=args.pose)
-        scan = synth.simulate_scan(ref, subject, rng, noise_mm=args.noise_mm, holes=args.holes)
-        stem = out / f"scan_{k:03d}"
-        write_synthetic_scan(stem, ref, subject, scan)
-        print(f"{stem}.ply: {len(scan.vertices)} vertices, elbow {'in' if scan.has_elbow else 'not in'} the scan")
+    with outputs.output_folder(out, "synth", args.overwrite, inputs=_reference_files(args.reference)) as tmp:
+        for k in range(args.count):
+            subject = synth.make_subject(ref, rng, pose=args.pose)
+            scan = synth.simulate_scan(ref, subject, rng, noise_mm=args.noise_mm, holes=args.holes)
+            write_synthetic_scan(tmp / f"scan_{k:03d}", ref, subject, scan)
+            print(f"{out / f'scan_{k:03d}'}.ply: {len(scan.vertices)} vertices, elbow "
+                  f"{'in' if scan.has_elbow else 'not in'} the scan")
 
 
-def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False, no_elastic=False, reference_dir=None):
+def fit_file(scan, landmarks, out, units="mm", side=None, elastic_only=False, no_elastic=False, reference_dir=None,
+             overwrite=False):
     """Fit one scan file and write the fit folder (nothing is left behind on failure). Returns the report."""
     import json
 
     from . import io
     from .registration import fit
 
-    v, f = io.read_mesh(scan, units)
+    outputs.check_folder(out, overwrite, "fit")
     lms = io.read_landmarks(landmarks, units)
+    missing = [n for n in INIT_LANDMARKS if n not in lms]
+    if missing:
+        raise AnatomicHandError(f"{landmarks} lacks {', '.join(missing)}; the fit needs {', '.join(INIT_LANDMARKS)} "
+                                f"(and elbow_pit when the elbow was scanned)")
     ref = _reference_for(reference_dir, side)[0]
-    res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only)
-    with io.atomic_folder(out) as tmp:
+    v, f = io.read_mesh(scan, units)
+    res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only,
+              side="check" if side else "follow")
+    ref = res.reference
+    inputs = (scan, landmarks, *_reference_files(reference_dir))
+    with outputs.output_folder(out, "fit", overwrite, inputs=inputs) as tmp:
         faces = ref.skin_faces
         io.write_ply(tmp / "articulated.ply", res.articulated, faces)
         io.write_ply(tmp / "registered.ply", res.registered, faces)
@@ -94,16 +191,17 @@ def fit_file(scan, landmarks, out, units="mm", side="right", elastic_only=False,
                                                                       for k, x in res.joints.items()}})
         io.write_json(tmp / "landmarks.json", io.landmark_file(res.landmarks))
         (tmp / "report.json").write_text(json.dumps(res.report, indent=1))
-        with open(tmp / "observed.npz", "wb") as fh:
-            np.savez_compressed(fh, observed=res.observed)
+        io.write_npz(tmp / "observed.npz", observed=res.observed)
         io.write_rest_skeleton(tmp / "normalised_skeleton.npz", res.rest_shape, skel.names)
     return res.report
 
 
 def cmd_fit(args):
     report = fit_file(args.scan, args.landmarks, args.out, args.units, args.side, args.elastic_only, args.no_elastic,
-                      args.reference)
+                      args.reference, args.overwrite)
     d = report["distances"]["model_to_scan"]
+    if report["side_from_scan"]:
+        print(f"the scan shows a {report['side']} hand: fitted as one (pass --side to insist on a side)")
     print(f"fit written to {args.out} in {report['seconds']:.1f} s; model-to-scan distance median {d['median']:.3f} mm")
 
 
@@ -134,14 +232,51 @@ def batch_jobs(scans_dir, out_dir):
         jobs.append((scan, scans_dir / f"{scan.stem}.landmarks.json", target))
     if not jobs and not done:
         raise AnatomicHandError(f"no scans (*.ply) in {scans_dir}")
+    if jobs and not any(lm.is_file() for _, lm, _ in jobs):
+        raise AnatomicHandError(f"no scan in {scans_dir} has its landmark file (for {jobs[0][0].name}: "
+                                f"{jobs[0][1].name}); each SCAN.ply needs a SCAN.landmarks.json beside it")
     return jobs, done
 
 
+class Progress:
+    """A progress bar on stderr, only where stderr is a terminal (in a pipe or a log it would be noise); an
+    error printed while it is open starts on a line of its own."""
+
+    open = False
+
+    @classmethod
+    def show(cls, k, n, text):
+        if not sys.stderr.isatty():
+            return
+        bar = "#" * int(30 * k / max(n, 1))
+        print(f"\r[{bar:<30}] {k}/{n} {text}", end="\n" if k == n else "", file=sys.stderr, flush=True)
+        cls.open = k != n
+
+    @classmethod
+    def close(cls):
+        if cls.open:
+            print(file=sys.stderr)
+            cls.open = False
+
+
 def _progress(k, n, item):
-    bar = "#" * int(30 * k / max(n, 1))
-    state = "ok" if item["ok"] else "FAILED"
-    print(f"\r[{bar:<30}] {k}/{n} {Path(item['scan']).name}: {state}", end="\n" if k == n else "",
-          file=sys.stderr, flush=True)
+    Progress.show(k, n, f"{Path(item['scan']).name}: {'ok' if item['ok'] else 'FAILED'}")
+
+
+def _scheduler_client(address):
+    """A dask client of a running scheduler, reached before any work (a wrong address fails in seconds)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise AnatomicHandError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
+    try:
+        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError, TypeError) as e:
+        raise AnatomicHandError(f"cannot reach the dask scheduler at {address} within {SCHEDULER_TIMEOUT_S} s "
+                                f"({type(e).__name__}: {e})") from None
+
+
+SCHEDULER_TIMEOUT_S = 10
 
 
 def cmd_fit_batch(args):
@@ -150,33 +285,41 @@ def cmd_fit_batch(args):
     from . import io
 
     jobs, done = batch_jobs(args.scans_dir, args.out)
+    outputs.check_folder(args.out, args.overwrite, "fit-batch")
+    if args.reference is not None:
+        _reference_for(args.reference, args.side)           # a bad reference folder fails here, not in every job
+    client = _scheduler_client(args.scheduler) if args.scheduler else None
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    params = (args.units, args.side, args.elastic_only, getattr(args, "reference", None))
+    params = (args.units, args.side, args.elastic_only, args.reference)
     results = []
-    if args.scheduler:
-        try:
-            from dask.distributed import Client, as_completed as dask_completed
-        except ImportError:
-            raise AnatomicHandError("--scheduler needs dask.distributed: pip install 'dask[distributed]'") from None
-        with Client(args.scheduler) as client:
-            futures = [client.submit(_batch_item, str(s), str(lm), str(t), *params, pure=False) for s, lm, t in jobs]
-            for k, fut in enumerate(dask_completed(futures), 1):
-                results.append(fut.result())
-                _progress(k, len(jobs), results[-1])
-    else:
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            futures = [pool.submit(_batch_item, s, lm, t, *params) for s, lm, t in jobs]
-            for k, fut in enumerate(as_completed(futures), 1):
-                results.append(fut.result())
-                _progress(k, len(jobs), results[-1])
-    failures = [r for r in results if not r["ok"]]
-    previous = io.read_json(out / "failures.json", "failures") if (out / "failures.json").is_file() else []
-    kept = [f for f in previous if not (out / Path(f["scan"]).stem / "report.json").is_file()
-            and f["scan"] not in {r["scan"] for r in results}]
-    io.write_json(out / "failures.json", kept + [{"scan": r["scan"], "reason": r["reason"]} for r in failures])
+    with outputs.marked_folder(out, "fit-batch", args.overwrite):
+        if client is not None:
+            from dask.distributed import as_completed as dask_completed
+
+            with client:
+                futures = [client.submit(_batch_item, str(s), str(lm), str(t), *params, pure=False)
+                           for s, lm, t in jobs]
+                for k, fut in enumerate(dask_completed(futures), 1):
+                    results.append(fut.result())
+                    _progress(k, len(jobs), results[-1])
+        else:
+            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+                futures = [pool.submit(_batch_item, s, lm, t, *params) for s, lm, t in jobs]
+                for k, fut in enumerate(as_completed(futures), 1):
+                    results.append(fut.result())
+                    _progress(k, len(jobs), results[-1])
+        failures = [r for r in results if not r["ok"]]
+        previous = io.read_json(out / "failures.json", "failures") if (out / "failures.json").is_file() else []
+        previous = previous if isinstance(previous, list) else []
+        kept = [f for f in previous if isinstance(f, dict) and "scan" in f
+                and not (out / Path(str(f["scan"])).stem / "report.json").is_file()
+                and f["scan"] not in {r["scan"] for r in results}]
+        io.write_json(out / "failures.json", kept + [{"scan": r["scan"], "reason": r["reason"]} for r in failures])
     print(f"fit-batch: {len(results) - len(failures)} fitted, {len(failures)} failed, {done} already done "
           f"-> {out}" + (f" (see {out}/failures.json)" if failures else ""))
+    if failures:
+        raise AnatomicHandError(f"{len(failures)} of {len(results)} scans failed (first: "
+                                f"{Path(failures[0]['scan']).name}: {failures[0]['reason']}); see {out}/failures.json")
 
 
 def evaluate(fit_dir, truth_path):
@@ -188,37 +331,66 @@ def evaluate(fit_dir, truth_path):
     """
     from . import geometry, io
 
+    from . import schema
+
     fit_dir = Path(fit_dir)
+    if not (fit_dir / "landmarks.json").is_file() or not (fit_dir / "joints.json").is_file():
+        raise AnatomicHandError(f"{fit_dir} is not a fit folder (anatomic-hand fit --out); it lacks landmarks.json "
+                                f"or joints.json")
     truth = io.read_json(truth_path, "truth file")
-    lms = io.read_json(fit_dir / "landmarks.json", "fit landmarks")["landmarks"]
-    joints = io.read_json(fit_dir / "joints.json", "fit joints")["joints"]
-    seen_elbow = truth.get("scan", {}).get("has_elbow", True)
-    lm_err = {k: float(np.linalg.norm(np.subtract(lms[k], v))) for k, v in truth["landmarks"].items() if k in lms}
-    jt_err = {k: float(np.linalg.norm(np.subtract(joints[k], v))) for k, v in truth["joints"].items() if k in joints}
+    tw = schema.Where(Path(truth_path).name)
+    schema.mapping(truth, tw, ["landmarks", "joints"])
+    lms = _points_of(io.read_json(fit_dir / "landmarks.json", "fit landmarks"), "landmarks",
+                     schema.Where(fit_dir / "landmarks.json"))
+    joints = _points_of(io.read_json(fit_dir / "joints.json", "fit joints"), "joints",
+                        schema.Where(fit_dir / "joints.json"))
+    t_lms, t_joints = _points_of(truth, "landmarks", tw), _points_of(truth, "joints", tw)
+    scan_info = truth.get("scan", {})
+    seen_elbow = scan_info.get("has_elbow", True) if isinstance(scan_info, dict) else True
+    lm_err = {k: float(np.linalg.norm(lms[k] - v)) for k, v in t_lms.items() if k in lms}
+    jt_err = {k: float(np.linalg.norm(joints[k] - v)) for k, v in t_joints.items() if k in joints}
+    if not lm_err or not jt_err:
+        raise AnatomicHandError(f"{truth_path} shares no landmark or no joint with the fit in {fit_dir}: is it the "
+                                f"truth of this scan?")
     hidden = set() if seen_elbow else {"elbow_pit", "elbow"}
 
     def summary(err):
-        seen = [v for k, v in err.items() if k not in hidden]
+        seen = [v for k, v in err.items() if k not in hidden] or list(err.values())
         return {"mean": float(np.mean(seen)), "mean_all": float(np.mean(list(err.values()))), "per_item": err,
                 "not_in_scan": sorted(hidden & set(err))}
 
     out = {"landmark_error_mm": summary(lm_err), "joint_error_mm": summary(jt_err)}
-    truth_mesh = Path(str(truth_path).replace(".truth.json", ".truth.ply"))
-    if truth_mesh.is_file() and (fit_dir / "observed.npz").is_file():
+    name = Path(truth_path).name
+    truth_mesh = Path(truth_path).with_name(name[:-len(".truth.json")] + ".truth.ply") \
+        if name.endswith(".truth.json") else None
+    if truth_mesh is not None and truth_mesh.is_file() and (fit_dir / "observed.npz").is_file():
         tv, tf = io.read_mesh(truth_mesh)
         rv, _ = io.read_mesh(fit_dir / "registered.ply")
-        observed = np.load(fit_dir / "observed.npz")["observed"]
+        observed = io.read_npz(fit_dir / "observed.npz", "fit's observed vertices", ("observed",))["observed"]
+        if observed.shape != (len(rv),) or observed.dtype != bool or not observed.any():
+            raise AnatomicHandError(f"{fit_dir}/observed.npz does not match registered.ply")
         _, d, _, _ = geometry.MeshQuery(tv, tf).closest(rv[observed])
         out["surface_error_mm"] = {"mean": float(d.mean()), "median": float(np.median(d)),
                                    "p95": float(np.percentile(d, 95)), "observed_vertices": int(observed.sum())}
     return out
 
 
+def _points_of(doc, key, where) -> dict:
+    """The ``{name: [x, y, z]}`` mapping under ``key`` of a landmark, joint or truth document, checked."""
+    from . import schema
+
+    schema.mapping(doc, where, [key])
+    return {k: schema.vector(v, where[key][k]) for k, v in schema.mapping(doc[key], where[key]).items()}
+
+
 def cmd_evaluate(args):
     from . import io
 
+    target = Path(args.fit_dir) / "evaluation.json"
+    outputs.check_file(target, ".json", "evaluate", args.overwrite, inputs=(args.truth,))
     ev = evaluate(args.fit_dir, args.truth)
-    io.write_json(Path(args.fit_dir) / "evaluation.json", ev)
+    with outputs.output_file(target, ".json", "evaluate", args.overwrite) as tmp:
+        io.write_json(tmp, {"written_by": outputs.written_by("evaluate"), **ev})
     surf = ev.get("surface_error_mm")
     print(f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joint-centre error "
           f"{ev['joint_error_mm']['mean']:.2f} mm" + (f", surface error {surf['mean']:.3f} mm" if surf else "")
@@ -246,11 +418,13 @@ def cmd_model(args):
     from . import io, shape_model
     from .anatomy.reference import reference
 
+    outputs.check_file(args.out, ".npz", "model", args.overwrite)
     t0 = time.perf_counter()
     if args.fit_dirs:
         shapes, sources = [], []
+        dirs = fit_dirs(args.fit_dirs)
         ref = reference(args.side)
-        for d in fit_dirs(args.fit_dirs):
+        for d in dirs:
             shape, names = io.read_fit_shape(d)
             if tuple(names) != ref.skeleton.names:
                 raise AnatomicHandError(f"{d} is a fit of a {names[0].rsplit('.', 1)[-1]} hand; pass --side to match")
@@ -266,7 +440,8 @@ def cmd_model(args):
         model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
                                   variance=args.variance, seed=args.seed,
                                   sources=[f"synthetic subject {k} (seed {args.seed})" for k in range(len(shapes))])
-    io.write_model(args.out, model)
+    with outputs.output_file(args.out, ".npz", "model", args.overwrite) as tmp:
+        io.write_model(tmp, model)
     comp = model.compactness()
     print(f"shape model of {len(model.scores)} hands written to {args.out} in {time.perf_counter() - t0:.1f} s: "
           f"{model.n_modes} modes, the first explains {100 * comp[0]:.1f}%, "
@@ -276,11 +451,14 @@ def cmd_model(args):
 def cmd_model_report(args):
     from . import io, model_report
 
+    outputs.check_folder(args.out, args.overwrite, "model-report")
     model = io.read_model(args.model)
-    rep = model_report.write_report(model, args.out)
+    with outputs.output_folder(args.out, "model-report", args.overwrite) as tmp:
+        rep = model_report.write_report(model, tmp)
     q = rep["quality"]
-    gen = q.get("generalisation_mm", [])
-    five = f", generalisation with 5 modes {gen[min(5, len(gen) - 1)]:.2f} mm" if gen else ""
+    gen = q.get("generalisation_mm", [])     # entry k: the error with k + 1 modes
+    shown = min(5, len(gen))
+    five = f", generalisation with {shown} modes {gen[shown - 1]:.2f} mm" if gen else ""
     print(f"model report written to {args.out} (report.json, curves.svg, modes.png, modes.svg); "
           f"{rep['n_modes']} modes{five}")
 
@@ -288,27 +466,41 @@ def cmd_model_report(args):
 def cmd_model_sample(args):
     from . import io, shape_model
 
+    outputs.check_folder(args.out, args.overwrite, "model-sample")
     model = io.read_model(args.model)
+    _check_modes(args.modes, model)
+    per_hand = 12 * len(model.mean) + 13 * len(model.faces) + 200
+    check_disk(args.out, args.count * per_hand, f"{args.count} hands")
     z = shape_model.sample(model, args.count, args.seed, n_modes=args.modes)
     out = Path(args.out)
-    for k, zk in enumerate(z):
-        io.write_ply(out / f"hand_{k:03d}.ply", model.instance(zk), model.faces)
-    hands = {f"hand_{k:03d}": np.round(zk, 6).tolist() for k, zk in enumerate(z)}
-    io.write_json(out / "coefficients.json", {"units": "standard deviations", "hands": hands})
+    with outputs.output_folder(out, "model-sample", args.overwrite) as tmp:
+        for k, zk in enumerate(z):
+            io.write_ply(tmp / f"hand_{k:03d}.ply", model.instance(zk), model.faces)
+        hands = {f"hand_{k:03d}": np.round(zk, 6).tolist() for k, zk in enumerate(z)}
+        io.write_json(tmp / "coefficients.json", {"units": "standard deviations", "hands": hands})
     print(f"{len(z)} random hands written to {out} (hand_NNN.ply, coefficients.json)")
 
 
 def cmd_model_project(args):
     from . import io, shape_model
 
+    outputs.check_file(args.out, ".json", "model-project", args.overwrite, inputs=(args.model, args.mesh))
     model = io.read_model(args.model)
+    _check_modes(args.modes, model)
     v, _ = io.read_mesh(args.mesh, args.units)
     p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)
-    io.write_json(args.out, {"units": "standard deviations", "coefficients": np.round(p.z, 6).tolist(),
-                             "residual_mm": p.residual_mm, "rotation": p.rotation.tolist(),
-                             "translation": p.translation.tolist()})
+    shape_model.check_projection(model, v, p, align=not args.no_align)
+    with outputs.output_file(args.out, ".json", "model-project", args.overwrite) as tmp:
+        io.write_json(tmp, {"written_by": outputs.written_by("model-project"), "units": "standard deviations",
+                            "coefficients": np.round(p.z, 6).tolist(), "residual_mm": p.residual_mm,
+                            "rotation": p.rotation.tolist(), "translation": p.translation.tolist()})
     print(f"{args.mesh}: {model.n_modes} coefficients written to {args.out}; first three "
           f"{', '.join(f'{x:+.2f}' for x in p.z[:3])} SD, residual {p.residual_mm:.2f} mm")
+
+
+def _check_modes(modes, model):
+    if modes is not None and modes > model.n_modes:
+        raise AnatomicHandError(f"--modes {modes}: the model has {model.n_modes} modes")
 
 
 def cmd_muscles(args):
@@ -320,16 +512,24 @@ def cmd_muscles(args):
         print(f"{m.id}{geo}: l0 {m.rest_length_mm:g} mm, {m.relative_tension:g}% ({m.tension_source}); {acts}")
 
 
+def _reference_files(path) -> list:
+    """The files of a reference folder (inputs a command must never replace)."""
+    return [p for p in Path(path).rglob("*") if p.is_file()] if path and Path(path).is_dir() else []
+
+
 def _reference_for(path, side):
     """``(reference, muscle grids or None)``: the built-in reference, or a folder in the reference layout
     (``reference --out``, ``warp --out``)."""
     from .anatomy.reference import reference
 
     if path is None:
-        return reference(side), None
+        return reference(side or "right"), None
     from .reference_files import read_reference
 
     ref, grids = read_reference(path)
+    if side is not None and side != ref.side:
+        raise AnatomicHandError(f"{path} holds a {ref.side} hand, but --side {side} was given: leave --side out or "
+                                f"pass --side {ref.side}")
     return ref, (grids or None)
 
 
@@ -358,22 +558,29 @@ def write_animation(ref, anim, out: Path):
     io.write_json(out / "report.json", anim.report)
 
 
+ANIMATION_FPS_ESTIMATE = 60     # frames simulated per second on one core (make bench), for the estimate
+
+
 def cmd_animate(args):
     from . import io
     from .muscles import animate, keys, table
 
+    outputs.check_folder(args.out, args.overwrite, "animate")
+    k = keys.parse_keys(io.read_json(args.keys, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES],
+                        Path(args.keys).name)
+    frames = args.frames if args.frames is not None else k.last_frame - k.first_frame + 1
+    if frames > MAX_ANIMATION_FRAMES:
+        raise AnatomicHandError(f"{frames} frames would take about {frames / ANIMATION_FPS_ESTIMATE / 60:.0f} minutes "
+                                f"and {frames * 0.17e-3:.1f} GB of point cache; animate at most "
+                                f"{MAX_ANIMATION_FRAMES} frames at a time (--frames, or keys closer together)")
     ref, grids = _reference_for(args.reference, args.side)
-    k = keys.parse_keys(io.read_json(args.keys, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES])
-    if args.frames is not None and args.frames < 1:
-        raise AnatomicHandError("--frames must be at least 1")
 
-    def progress(i, n):
-        bar = "#" * int(30 * i / n)
-        print(f"\r[{bar:<30}] frame {i}/{n}", end="\n" if i == n else "", file=sys.stderr, flush=True)
-
-    anim = animate.simulate(ref, k, frames=args.frames, progress=progress, grids=grids)
+    anim = animate.simulate(ref, k, frames=args.frames, progress=lambda i, n: Progress.show(i, n, "frames"),
+                            grids=grids)
     out = Path(args.out)
-    write_animation(ref, anim, out)
+    inputs = (args.keys, *_reference_files(args.reference))
+    with outputs.output_folder(out, "animate", args.overwrite, inputs=inputs) as tmp:
+        write_animation(ref, anim, tmp)
     r = anim.report
     print(f"{r['frames']} frames written to {out} (bones.json, skin.pc2, report.json): simulated at "
           f"{r['fps_simulated']:.0f} frames/s, range violation {r['max_range_violation_deg']:.3g} deg, "
@@ -384,29 +591,36 @@ def cmd_solve_contractions(args):
     from . import controls, io
     from .muscles import pseudo, solve
 
+    from . import schema
+
+    if args.preset and args.pose:
+        raise AnatomicHandError("give a POSE.json or --preset, not both")
+    if not args.preset and not args.pose:
+        raise AnatomicHandError("give a POSE.json or --preset rest|fist|point|pinch|spread")
+    outputs.check_file(args.out, ".json", "solve-contractions", args.overwrite, inputs=(args.pose,))
     ref, _ = _reference_for(args.reference, args.side)
     skel = ref.skeleton
     if args.preset:
         angles = controls.pose_angles(skel, args.preset)
     else:
-        if not args.pose:
-            raise AnatomicHandError("give a POSE.json or --preset rest|fist|point|pinch|spread")
         data = io.read_json(args.pose, "pose file")
-        given = data.get("angles_deg") if isinstance(data, dict) else None
-        if not isinstance(given, dict):
-            raise AnatomicHandError(f"{args.pose}: expected {{'angles_deg': {{'<bone>:<dof>': degrees}}}} "
-                                    f"(the pose.json of anatomic-hand fit works)")
+        where = schema.Where(Path(args.pose).name)
+        if not isinstance(data, dict) or not isinstance(data.get("angles_deg"), dict):
+            where.fail("expected {'angles_deg': {'<bone>:<dof>': degrees}} (the pose.json of anatomic-hand fit works)")
+        given = data["angles_deg"]
         unknown = [n for n in given if n not in skel.dof_names]
         if unknown:
-            raise AnatomicHandError(f"{args.pose}: unknown DOFs {unknown[:3]}; names look like {skel.dof_names[11]}")
-        angles = np.array([np.radians(given.get(n, 0.0)) for n in skel.dof_names])
+            where["angles_deg"].fail(f"unknown DOFs {unknown[:3]}; names look like {skel.dof_names[11]}")
+        angles = np.radians([schema.number(given.get(n, 0.0), where["angles_deg"][n], -360, 360)
+                             for n in skel.dof_names])
     system = pseudo.build_system(skel, ref.masses_kg)
     sol = solve.solve(system, angles)
     doc = {"muscles": {m: round(float(c), 6) for m, c in zip(system.ids, sol.contraction) if c > 1e-4},
            "settled_angles_deg": {n: round(float(np.degrees(a)), 4) for n, a in zip(skel.dof_names, sol.settled)},
            "max_error_deg": sol.settled_error_deg, "mean_error_deg": sol.mean_error_deg,
            "unreachable_dofs": list(sol.unreachable), "effort": float((sol.contraction ** 2).sum())}
-    io.write_json(args.out, doc)
+    with outputs.output_file(args.out, ".json", "solve-contractions", args.overwrite) as tmp:
+        io.write_json(tmp, {"written_by": outputs.written_by("solve-contractions"), **doc})
     print(f"contractions of {len(doc['muscles'])} muscles written to {args.out}: the hand settles within "
           f"{sol.mean_error_deg:.1f} deg of the target on average (largest {sol.settled_error_deg:.1f} deg)"
           + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))
@@ -416,10 +630,11 @@ def cmd_warp(args):
     from . import io, warp
     from .reference_files import write_reference
 
-    photo = warp.parse_points(io.read_json(args.points, "feature-point file"))
+    outputs.check_folder(args.out, args.overwrite, "warp")
+    photo = warp.parse_points(io.read_json(args.points, "feature-point file"), Path(args.points).name)
     res = warp.from_photo(photo, side=args.side, view=args.view, smoothing=args.smoothing, plane=args.plane)
     out = Path(args.out)
-    with io.atomic_folder(out) as tmp:
+    with outputs.output_folder(out, "warp", args.overwrite, inputs=(args.points,)) as tmp:
         write_reference(res.reference, tmp)
         io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
     r = res.report
@@ -427,10 +642,12 @@ def cmd_warp(args):
           f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
 
 
-def cmd_rig(args):
-    """Rig an artist's mesh: skeleton.json, weights.npz (and rigged.blend through the root CLI with bpy)."""
+def cmd_rig(args, also=None):
+    """Rig an artist's mesh: skeleton.json, weights.npz; ``also(folder, rigged, factor)`` adds to the output
+    before it is moved into place (the root CLI's rigged.blend, with bpy)."""
     from . import io, rigging
 
+    outputs.check_folder(args.out, args.overwrite, "rig")
     t0 = time.perf_counter()
     raw, f = io.read_mesh(args.mesh, "mm", check_size=False)
     factor = rigging.auto_scale(raw) if args.units == "auto" else io.unit_factor(args.units)
@@ -441,12 +658,14 @@ def cmd_rig(args):
         lms = {k: p * factor for k, p in lms.items()}
     rigged = rigging.rig_mesh(v, f, lms, side=args.side)
     out = Path(args.out)
-    with io.atomic_folder(out) as tmp:
+    with outputs.output_folder(out, "rig", args.overwrite, inputs=(args.mesh, args.landmarks)) as tmp:
         units = args.units if args.units != "auto" else ("mm" if factor == 1 else f"{factor:g} mm")
         io.write_json(tmp / "skeleton.json", rigging.skeleton_document(rigged.skeleton, factor, units))
         io.write_weights(tmp / "weights.npz", rigged.weights, rigged.skeleton.names)
         io.write_json(tmp / "rig_report.json", {**rigged.report, "mm_per_unit": factor,
                                                 "landmarks": io.landmark_file(rigged.landmarks)["landmarks"]})
+        if also is not None:
+            also(tmp, rigged, factor)
     print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
           f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
           f"{time.perf_counter() - t0:.0f} s")
@@ -477,166 +696,180 @@ def demo_photo_points(ref, seed=DEMO_SEED) -> dict:
     return warp.synthetic_photo(fp, *warp.photo_axes(ref, fp))
 
 
+def run_command(argv: list, parser=None):
+    """Run one command from its argument list as the command line would (the demo's steps), raising its
+    errors instead of printing them."""
+    args = (parser or build_parser()).parse_args([str(a) for a in argv])
+    return args.func(args)
+
+
 def cmd_demo(args):
     """The built-in demo (``make demo``): every part of the product on built-in data. The root CLI adds the
     Blender part (hand.blend and the renders)."""
-    from argparse import Namespace
-
     from . import io, model_report, shape_model, synth
     from .anatomy.reference import reference
     from .weights import heat_weights
 
     out = Path(args.out)
     t_all = time.perf_counter()
+    again = ["--overwrite"] if args.overwrite else []
 
     def step(text, t0):
         print(f"demo: {text} ({time.perf_counter() - t0:.0f} s)", flush=True)
 
-    t0 = time.perf_counter()
-    for side in ("right", "left"):
-        write_reference(reference(side), out / f"reference_{side}")
-    step(f"reference hands in {out}/reference_right and {out}/reference_left", t0)
-
-    t0 = time.perf_counter()
-    ref = reference("right")
-    rng = np.random.default_rng(DEMO_SEED)
-    scans = out / "scans"
-    for k in range(DEMO_SCANS):
-        subject = synth.make_subject(ref, rng, pose="random")
-        scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
-        write_synthetic_scan(scans / f"scan_{k:03d}", ref, subject, scan)
-    step(f"{DEMO_SCANS} synthetic scans (random poses, 0.2 mm noise, holes) with ground truth in {scans}", t0)
-
-    t0 = time.perf_counter()
-    cmd_fit_batch(Namespace(scans_dir=str(scans), out=str(out / "fits"), workers=args.workers, scheduler=None,
-                            units="mm", side="right", elastic_only=False, reference=None))
-    rows = [evaluate(out / "fits" / t.name.replace(".truth.json", ""), t) for t in sorted(scans.glob("*.truth.json"))
-            if (out / "fits" / t.name.replace(".truth.json", "") / "report.json").is_file()]
-    lm = np.mean([r["landmark_error_mm"]["mean"] for r in rows]) if rows else float("nan")
-    step(f"fits in {out}/fits (mean landmark error {lm:.2f} mm over {len(rows)} scans)", t0)
-
-    t0 = time.perf_counter()
-    cmd_model(Namespace(fit_dirs=[str(out / "fits")], out=str(out / "model_fits.npz"), modes=None, variance=None,
-                        synthetic=0, seed=DEMO_SEED, side="right"))
-    model = shape_model.builtin("right")
-    io.write_model(out / "model.npz", model)
-    model_report.write_report(model, out / "model_report")
-    step(f"shape models: {out}/model_fits.npz (of the fits) and {out}/model.npz (the built-in one, first mode "
-         f"{100 * model.compactness()[0]:.1f}%), report in {out}/model_report", t0)
-
-    t0 = time.perf_counter()
-    io.write_json(out / "fist_keys.json", demo_fist_keys(ref.skeleton, ref.masses_kg))
-    cmd_animate(Namespace(keys=str(out / "fist_keys.json"), out=str(out / "fist"), reference=None, frames=None,
-                          side="right"))
-    step(f"a fist from muscle contractions: {out}/fist_keys.json -> {out}/fist (bones.json, skin.pc2)", t0)
-
-    t0 = time.perf_counter()
-    io.write_json(out / "photo_points.json", demo_photo_points(ref))
-    cmd_warp(Namespace(points=str(out / "photo_points.json"), out=str(out / "personal_hand"), side="auto",
-                       view="dorsal", smoothing=0.0, plane="fit"))
-    step(f"a personal hand from {out}/photo_points.json in {out}/personal_hand", t0)
-
-    shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"
-    if shared.is_dir():
+    with outputs.marked_folder(out, "demo", args.overwrite):
         t0 = time.perf_counter()
-        v, f = io.read_mesh(shared / "right_hand_mm.ply")
-        names, _p, heads, tails = io.read_skeleton_segments(shared / "right_arm_skeleton.json")
-        io.write_weights(out / "makehuman_weights.npz", heat_weights(v, f, heads, tails), names)
-        step(f"heat-diffusion weights of the MakeHuman hand in {out}/makehuman_weights.npz", t0)
+        for side in ("right", "left"):
+            run_command(["reference", "--side", side, "--out", out / f"reference_{side}", *again])
+        step(f"reference hands in {out}/reference_right and {out}/reference_left", t0)
+
+        t0 = time.perf_counter()
+        ref = reference("right")
+        rng = np.random.default_rng(DEMO_SEED)
+        scans = out / "scans"
+        with outputs.output_folder(scans, "synth", args.overwrite) as tmp:
+            for k in range(DEMO_SCANS):
+                subject = synth.make_subject(ref, rng, pose="random")
+                scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
+                write_synthetic_scan(tmp / f"scan_{k:03d}", ref, subject, scan)
+        step(f"{DEMO_SCANS} synthetic scans (random poses, 0.2 mm noise, holes) with ground truth in {scans}", t0)
+
+        t0 = time.perf_counter()
+        try:
+            run_command(["fit-batch", scans, "--out", out / "fits", *again]
+                        + (["--workers", args.workers] if args.workers else []))
+        except AnatomicHandError as e:        # the demo goes on with the scans that fitted
+            print(f"demo: {e}", flush=True)
+        rows = [evaluate(out / "fits" / t.name.replace(".truth.json", ""), t)
+                for t in sorted(scans.glob("*.truth.json"))
+                if (out / "fits" / t.name.replace(".truth.json", "") / "report.json").is_file()]
+        lm = np.mean([r["landmark_error_mm"]["mean"] for r in rows]) if rows else float("nan")
+        step(f"fits in {out}/fits (mean landmark error {lm:.2f} mm over {len(rows)} scans)", t0)
+
+        t0 = time.perf_counter()
+        run_command(["model", out / "fits", "--out", out / "model_fits.npz", "--seed", DEMO_SEED, *again])
+        model = shape_model.builtin("right")
+        with outputs.output_file(out / "model.npz", ".npz", "model", args.overwrite) as tmp:
+            io.write_model(tmp, model)
+        with outputs.output_folder(out / "model_report", "model-report", args.overwrite) as tmp:
+            model_report.write_report(model, tmp)
+        step(f"shape models: {out}/model_fits.npz (of the fits) and {out}/model.npz (the built-in one, first mode "
+             f"{100 * model.compactness()[0]:.1f}%), report in {out}/model_report", t0)
+
+        t0 = time.perf_counter()
+        io.write_json(out / "fist_keys.json", demo_fist_keys(ref.skeleton, ref.masses_kg))
+        run_command(["animate", out / "fist_keys.json", "--out", out / "fist", *again])
+        step(f"a fist from muscle contractions: {out}/fist_keys.json -> {out}/fist (bones.json, skin.pc2)", t0)
+
+        t0 = time.perf_counter()
+        io.write_json(out / "photo_points.json", demo_photo_points(ref))
+        run_command(["warp", out / "photo_points.json", "--out", out / "personal_hand", *again])
+        step(f"a personal hand from {out}/photo_points.json in {out}/personal_hand", t0)
+
+        shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"
+        if shared.is_dir():
+            t0 = time.perf_counter()
+            v, f = io.read_mesh(shared / "right_hand_mm.ply")
+            names, parents, heads, tails = io.read_skeleton_segments(shared / "right_arm_skeleton.json")
+            with outputs.output_file(out / "makehuman_weights.npz", ".npz", "weights", args.overwrite) as tmp:
+                io.write_weights(tmp, heat_weights(v, f, heads, tails, parents=parents), names)
+            step(f"heat-diffusion weights of the MakeHuman hand in {out}/makehuman_weights.npz", t0)
     print(f"demo: backend part done in {time.perf_counter() - t_all:.0f} s")
 
 
 def build_parser():
     """The parser of the backend's commands; :mod:`anatomic_hand.cli` adds the Blender ones."""
-    p = argparse.ArgumentParser(prog="anatomic-hand", description=__doc__.splitlines()[0])
+    p = Parser(prog="anatomic-hand", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     p.subcommands = sub
 
     r = sub.add_parser("reference", help="write the procedural reference hand")
-    r.add_argument("--out", required=True, help="output folder")
-    r.add_argument("--side", choices=("right", "left"), default="right")
+    add_out(r, "folder", "output folder")
+    add_side(r)
     r.set_defaults(func=cmd_reference)
 
     w = sub.add_parser("weights", help="heat-diffusion skin weights for a mesh and a skeleton")
     w.add_argument("mesh", help="mesh file (ply, obj, stl, off)")
     w.add_argument("skeleton", help="skeleton JSON: {units, bones: {name: {parent, head, tail}}}")
-    w.add_argument("--out", required=True, help="weights.npz to write")
-    w.add_argument("--units", choices=("mm", "cm", "m"), default="mm", help="units of mesh and skeleton")
+    add_out(w, "file", "weights.npz to write")
+    w.add_argument("--units", choices=("mm", "cm", "m"), default="mm",
+                   help="units of the mesh (and of the skeleton, unless its file says otherwise)")
     w.set_defaults(func=cmd_weights)
 
     s = sub.add_parser("synth", help="synthetic scans with ground truth")
-    s.add_argument("--count", type=int, default=1)
-    s.add_argument("--out", required=True)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--noise-mm", type=float, default=0.2)
+    s.add_argument("--count", type=count(1, MAX_SYNTH_SCANS), default=1)
+    add_out(s, "folder", "output folder")
+    s.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=0)
+    s.add_argument("--noise-mm", type=real(0.0, 5.0), default=0.2)
     s.add_argument("--holes", action="store_true")
     s.add_argument("--pose", choices=("rest", "random"), default="rest")
-    s.add_argument("--side", choices=("right", "left"), default="right")
-    s.add_argument("--reference", default=None, metavar="DIR",
-                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
+    add_side(s, default=None, help="right or left (default: the reference's, right for the built-in one)")
+    add_reference(s)
     s.set_defaults(func=cmd_synth)
 
     f = sub.add_parser("fit", help="register the reference onto a scan")
     f.add_argument("scan")
     f.add_argument("--landmarks", required=True)
-    f.add_argument("--out", required=True)
+    add_out(f, "folder", "output folder")
     f.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
-    f.add_argument("--side", choices=("right", "left"), default="right")
+    add_side(f, default=None, help="right or left (default: the reference's, right for the built-in one)")
     stage = f.add_mutually_exclusive_group()
     stage.add_argument("--elastic-only", action="store_true", help="skip the articulated stage (the baseline)")
     stage.add_argument("--no-elastic", action="store_true", help="stop after the articulated stage")
-    f.add_argument("--reference", default=None, metavar="DIR",
-                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
+    add_reference(f)
     f.set_defaults(func=cmd_fit)
 
     b = sub.add_parser("fit-batch", help="fit every scan of a folder (processes, or a dask cluster)")
     b.add_argument("scans_dir")
-    b.add_argument("--out", required=True)
-    b.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    add_out(b, "folder", "output folder (one fit folder per scan, failures.json)")
+    b.add_argument("--workers", type=count(1, MAX_WORKERS), default=None, help="local processes (default: all cores)")
     b.add_argument("--scheduler", default=None, help="address of a running dask.distributed scheduler")
     b.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
-    b.add_argument("--side", choices=("right", "left"), default="right")
+    add_side(b, default=None, help="right or left (default: the reference's, right for the built-in one)")
     b.add_argument("--elastic-only", action="store_true")
-    b.add_argument("--reference", default=None, metavar="DIR",
-                   help="a reference folder (reference --out, warp --out) instead of the built-in reference")
+    add_reference(b)
     b.set_defaults(func=cmd_fit_batch)
 
     e = sub.add_parser("evaluate", help="landmark and joint-centre errors of a fit against ground truth")
     e.add_argument("fit_dir")
     e.add_argument("truth")
+    e.add_argument("--overwrite", action="store_true",
+                   help="replace an evaluation.json in the fit folder that anatomic-hand evaluate did not write")
     e.set_defaults(func=cmd_evaluate)
 
     m = sub.add_parser("model", help="PCA shape model of pose-normalised fits (or of the synthetic population)")
     m.add_argument("fit_dirs", nargs="*", help="fit folders, or folders of fits (fit-batch output); none: the "
                                                "synthetic population")
-    m.add_argument("--out", required=True, help="model.npz to write")
+    add_out(m, "file", "model.npz to write")
     keep = m.add_mutually_exclusive_group()
-    keep.add_argument("--modes", type=int, default=None, help="keep this many modes")
-    keep.add_argument("--variance", type=float, default=None, help="keep the modes explaining this fraction")
-    m.add_argument("--synthetic", type=int, default=50, help="population size when no fit folder is given")
-    m.add_argument("--seed", type=int, default=2026)
-    m.add_argument("--side", choices=("right", "left"), default="right")
+    keep.add_argument("--modes", type=count(1, 10000), default=None, help="keep this many modes")
+    keep.add_argument("--variance", type=real(0.0, 1.0, lo_open=True), default=None,
+                      help="keep the modes explaining this fraction")
+    m.add_argument("--synthetic", type=count(3, MAX_POPULATION), default=50,
+                   help="population size when no fit folder is given")
+    m.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=2026)
+    add_side(m)
     m.set_defaults(func=cmd_model)
 
     mr = sub.add_parser("model-report", help="figures and pictures of a shape model")
     mr.add_argument("model")
-    mr.add_argument("--out", required=True, help="folder for report.json, curves.svg, modes.png, modes.svg")
+    add_out(mr, "folder", "folder for report.json, curves.svg, modes.png, modes.svg")
     mr.set_defaults(func=cmd_model_report)
 
     ms = sub.add_parser("model-sample", help="random plausible hands from a shape model")
     ms.add_argument("model")
-    ms.add_argument("--count", type=int, default=10)
-    ms.add_argument("--out", required=True)
-    ms.add_argument("--seed", type=int, default=0)
-    ms.add_argument("--modes", type=int, default=None, help="use only the first modes")
+    ms.add_argument("--count", type=count(1, MAX_SAMPLES), default=10)
+    add_out(ms, "folder", "output folder (hand_NNN.ply, coefficients.json)")
+    ms.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=0)
+    ms.add_argument("--modes", type=count(1, 10000), default=None, help="use only the first modes")
     ms.set_defaults(func=cmd_model_sample)
 
     mp = sub.add_parser("model-project", help="coefficients of a registered mesh in a shape model")
     mp.add_argument("model")
     mp.add_argument("mesh", help="a mesh in the reference topology (registered.ply or normalised.ply)")
-    mp.add_argument("--out", required=True, help="coefficients JSON to write")
+    add_out(mp, "file", "coefficients JSON to write")
     mp.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
-    mp.add_argument("--modes", type=int, default=None)
+    mp.add_argument("--modes", type=count(1, 10000), default=None)
     mp.add_argument("--no-align", action="store_true", help="the mesh is already in the model's frame")
     mp.set_defaults(func=cmd_model_project)
 
@@ -645,57 +878,95 @@ def build_parser():
 
     an = sub.add_parser("animate", help="muscle-driven animation of keyframed contractions")
     an.add_argument("keys", help='keyframe JSON: {"fps": 24, "keys": [{"frame": 1, "muscles": {id: value}}]}')
-    an.add_argument("--out", required=True, help="folder for bones.json, skin.pc2, report.json")
-    an.add_argument("--reference", default=None, help="a reference folder (reference --out or warp --out)")
-    an.add_argument("--frames", type=int, default=None, help="number of frames (default: first to last key)")
-    an.add_argument("--side", choices=("right", "left"), default="right")
+    add_out(an, "folder", "folder for bones.json, skin.pc2, report.json")
+    add_reference(an)
+    an.add_argument("--frames", type=count(1, MAX_ANIMATION_FRAMES), default=None,
+                    help="number of frames (default: first to last key)")
+    add_side(an, default=None, help="right or left (default: the reference's, right for the built-in one)")
     an.set_defaults(func=cmd_animate)
 
     sc = sub.add_parser("solve-contractions", help="minimal-effort contractions that hold a target pose")
     sc.add_argument("pose", nargs="?", help="pose JSON {'angles_deg': {'<bone>:<dof>': degrees}}")
     sc.add_argument("--preset", choices=("rest", "fist", "point", "pinch", "spread"), default=None)
-    sc.add_argument("--out", required=True, help="contractions JSON to write")
-    sc.add_argument("--reference", default=None)
-    sc.add_argument("--side", choices=("right", "left"), default="right")
+    add_out(sc, "file", "contractions JSON to write")
+    add_reference(sc)
+    add_side(sc, default=None, help="right or left (default: the reference's, right for the built-in one)")
     sc.set_defaults(func=cmd_solve_contractions)
 
     wp = sub.add_parser("warp", help="a personal hand from a photograph's feature points (RBF warp)")
     wp.add_argument("points", help='{"image_size": [w, h], "ruler": {"p0", "p1", "distance_mm"}, "points": {...}}')
-    wp.add_argument("--out", required=True, help="folder to write, in the layout of anatomic-hand reference --out")
-    wp.add_argument("--side", choices=("auto", "right", "left"), default="auto")
+    add_out(wp, "folder", "folder to write, in the layout of anatomic-hand reference --out")
+    add_side(wp, ("auto", "right", "left"), "auto")
     wp.add_argument("--view", choices=("dorsal", "palmar"), default="dorsal", help="which side the photo shows")
     wp.add_argument("--plane", choices=("fit", "palm"), default="fit",
                     help="target plane: the sources' fitting plane (paper 2) or across the palm's normal")
-    wp.add_argument("--smoothing", type=float, default=0.0, help="RBF smoothing for noisy clicks (0: exact)")
+    wp.add_argument("--smoothing", type=real(0.0, 1e6), default=0.0,
+                    help="RBF smoothing for noisy clicks (0: exact)")
     wp.set_defaults(func=cmd_warp)
 
     rg = sub.add_parser("rig", help="rig your own hand mesh (skeleton, heat weights; rigged.blend with bpy)")
     rg.add_argument("mesh")
-    rg.add_argument("--out", required=True)
+    add_out(rg, "folder", "output folder (skeleton.json, weights.npz, rig_report.json, rigged.blend)")
     rg.add_argument("--landmarks", default=None, help="optional landmark file (else found from the geometry)")
     rg.add_argument("--units", choices=("auto", "mm", "cm", "m"), default="auto",
                     help="units of the mesh (auto: the power of ten that makes it hand-sized)")
-    rg.add_argument("--side", choices=("auto", "right", "left"), default="auto")
+    add_side(rg, ("auto", "right", "left"), "auto")
     rg.set_defaults(func=cmd_rig)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")
-    d.add_argument("--workers", type=int, default=None, help="processes for the fits (default: all cores)")
+    d.add_argument("--overwrite", action="store_true",
+                   help="write into an existing folder that anatomic-hand did not write")
+    d.add_argument("--workers", type=count(1, MAX_WORKERS), default=None,
+                   help="processes for the fits (default: all cores)")
     d.set_defaults(func=cmd_demo)
     return p
 
 
 def main(argv=None, parser=None):
+    """Run one command; its errors print one line on stderr. Exit status: 0 done, 2 refused (bad input, an
+    output that may not be written, failed scans of a batch), 3 an internal error (a bug: please report it;
+    ANATOMIC_HAND_DEBUG=1 shows its traceback), 130 interrupted (nothing partial is left)."""
+    import warnings
+
     args = (parser or build_parser()).parse_args(argv)
+    name = f"anatomic-hand {args.command}"
+    outputs.stop_on_signals()
     try:
-        args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")     # numerical warnings are not messages a user can act on
+            args.func(args)
     except AnatomicHandError as e:
-        print(f"anatomic-hand {args.command}: error: {e}", file=sys.stderr)
+        Progress.close()
+        print(f"{name}: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:
+        Progress.close()
+        where = f" {e.filename}" if e.filename else " the output"
+        print(f"{name}: error: cannot read or write{where}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"{name}: error: out of memory (a smaller input or count needs less)", file=sys.stderr)
+        return 2
+    except outputs.Stopped as e:
+        Progress.close()
+        print(f"{name}: stopped by signal {e.signum}; nothing partial was left", file=sys.stderr)
+        return 128 + e.signum
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        Progress.close()
+        print(f"{name}: interrupted; nothing partial was left", file=sys.stderr)
         return 130
+    except Exception as e:     # a bug, not the user's input: one line, the traceback on request
+        if os.environ.get("ANATOMIC_HAND_DEBUG"):
+            raise
+        print(f"{name}: internal error: {type(e).__name__}: {_one_line(e)} (please report it; set "
+              f"ANATOMIC_HAND_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 3
     return 0
+
+
+def _one_line(e) -> str:
+    return " ".join(str(e).split())
 
 
 if __name__ == "__main__":

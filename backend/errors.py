@@ -16,3 +16,11 @@ class SkeletonError(AnatomicHandError):
 
 class UnitsError(AnatomicHandError):
     """A size that is implausible for the stated unit."""
+
+
+class InputError(AnatomicHandError):
+    """An input file or option whose content is malformed; the message names the file and the place in it."""
+
+
+class OutputError(AnatomicHandError):
+    """An output that cannot or may not be written (it would replace what anatomic-hand did not write)."""

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import AnatomicHandError, MeshError, SkeletonError, UnitsError
+from . import schema
+from .errors import AnatomicHandError, MeshError, UnitsError
 
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 # largest extent of a hand (with or without forearm) that we accept, in mm
@@ -25,8 +26,28 @@ PLAUSIBLE_EXTENT_MM = (60.0, 1500.0)
 def unit_factor(units: str) -> float:
     try:
         return UNIT_TO_MM[units]
-    except KeyError:
+    except (KeyError, TypeError):
         raise UnitsError(f"unknown unit {units!r}; use one of {', '.join(UNIT_TO_MM)}") from None
+
+
+# the words a file's "units" may start with (the shared MakeHuman skeleton says "millimetre, same frame as ...")
+UNIT_WORDS = {"mm": "mm", "millimetre": "mm", "millimetres": "mm", "millimeter": "mm", "millimeters": "mm",
+              "cm": "cm", "centimetre": "cm", "centimetres": "cm", "centimeter": "cm", "centimeters": "cm",
+              "m": "m", "metre": "m", "metres": "m", "meter": "m", "meters": "m"}
+
+
+def file_units(data: dict, where, default: str) -> float:
+    """Millimetres per unit of a document whose own ``units`` (when present) wins over ``default``."""
+    import re
+
+    if data.get("units") is None:
+        return unit_factor(default)
+    units = data["units"]
+    word = re.match(r"\s*([A-Za-z]+)", units).group(1).lower() if isinstance(units, str) and \
+        re.match(r"\s*[A-Za-z]", units) else None
+    if word not in UNIT_WORDS:
+        where["units"].fail(f"unknown unit {units!r}; use one of {', '.join(UNIT_TO_MM)}")
+    return UNIT_TO_MM[UNIT_WORDS[word]]
 
 
 def check_hand_size(vertices_mm, what="mesh"):
@@ -55,38 +76,48 @@ def atomic_path(path):
             os.unlink(tmp)
 
 
-@contextmanager
-def atomic_folder(path):
-    """Yield a temporary folder beside ``path``; it replaces ``path`` only if the block succeeds (a failed
-    command leaves neither a half-written folder nor a stray temporary one)."""
-    import shutil
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        yield tmp
-        if path.exists():
-            shutil.rmtree(path)
-        tmp.rename(path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-
-
 def write_json(path, data):
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1))
 
 
-def read_json(path, what="file"):
+def _existing_file(path, what, error=AnatomicHandError) -> Path:
     path = Path(path)
+    if path.is_dir():
+        raise error(f"{what} {path} is a folder, not a file")
     if not path.is_file():
-        raise AnatomicHandError(f"{what} {path} does not exist")
+        raise error(f"{what} {path} does not exist")
+    return path
+
+
+MAX_JSON_BYTES = 200 * 2 ** 20     # no input document of ours comes near this
+
+
+def read_json(path, what="file"):
+    """A JSON document; NaN, Infinity and a key given twice in one object (which value was meant?) are
+    refused."""
+    path = _existing_file(path, what)
     try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        if path.stat().st_size > MAX_JSON_BYTES:
+            raise AnatomicHandError(f"{what} {path} is {path.stat().st_size / 2 ** 20:.0f} MB, too large for one")
+        return json.loads(path.read_text(), parse_constant=_no_constant, object_pairs_hook=_no_duplicates)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise AnatomicHandError(f"{what} {path} is not valid JSON: {e}") from None
+    except OSError as e:
+        raise AnatomicHandError(f"cannot read {what} {path}: {e.strerror}") from None
+
+
+def _no_constant(name):
+    raise json.JSONDecodeError(f"{name} is not a JSON number", name, 0)
+
+
+def _no_duplicates(pairs):
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise json.JSONDecodeError(f"the key {k!r} is given twice in one object", k, 0)
+        out[k] = v
+    return out
 
 
 def write_ply(path, vertices, faces):
@@ -105,9 +136,7 @@ def read_mesh(path, units="mm", check_size=True):
     """
     import trimesh
 
-    path = Path(path)
-    if not path.is_file():
-        raise MeshError(f"mesh file {path} does not exist")
+    path = _existing_file(path, "mesh file", MeshError)
     factor = unit_factor(units)
     try:
         loaded = trimesh.load(path, process=False, force="mesh")
@@ -125,59 +154,73 @@ def read_mesh(path, units="mm", check_size=True):
     return v, f
 
 
+MIN_BONE_MM = 0.1      # a bone shorter than this has no direction to weight along
+
+
 def read_skeleton_segments(path, units="mm"):
     """A user skeleton file ``{"units", "bones": {name: {"parent", "head", "tail"}}}`` (the schema of
-    shared/data/makehuman_hand) as ``(names, parents, heads_mm, tails_mm)``."""
+    shared/data/makehuman_hand) as ``(names, parent indices (-1: root), heads_mm, tails_mm)``. The file's own
+    ``units`` wins over ``units``; one root, no cycles, no bone its own parent, none of zero length."""
     data = read_json(path, "skeleton file")
-    bones = data.get("bones") if isinstance(data, dict) else None
-    if not isinstance(bones, dict) or not bones:
-        raise SkeletonError(f"{path}: expected an object with a non-empty 'bones' mapping")
-    factor = unit_factor(units)
+    where = schema.Where(Path(path).name)
+    schema.mapping(data, where, ["bones"])
+    bones = schema.mapping(data["bones"], where["bones"])
+    if not bones:
+        where["bones"].fail("holds no bone")
+    factor = file_units(data, where, units)
     names, parents, heads, tails = [], [], [], []
     for name, bone in bones.items():
-        try:
-            h, t = np.asarray(bone["head"], float), np.asarray(bone["tail"], float)
-        except (KeyError, TypeError, ValueError):
-            raise SkeletonError(f"{path}: bone {name!r} needs 'head' and 'tail' as [x, y, z]") from None
-        if h.shape != (3,) or t.shape != (3,) or not (np.isfinite(h).all() and np.isfinite(t).all()):
-            raise SkeletonError(f"{path}: bone {name!r} has a malformed head or tail")
+        w = where["bones"][name]
+        schema.mapping(bone, w, ["head", "tail"])
+        h, t = schema.vector(bone["head"], w["head"]) * factor, schema.vector(bone["tail"], w["tail"]) * factor
+        if np.linalg.norm(t - h) < MIN_BONE_MM:
+            w.fail(f"head and tail coincide (the bone is {np.linalg.norm(t - h):.3g} mm long)")
         names.append(name)
         parents.append(bone.get("parent"))
-        heads.append(h * factor)
-        tails.append(t * factor)
-    return names, parents, np.array(heads), np.array(tails)
+        heads.append(h)
+        tails.append(t)
+    parent_idx = schema.tree(names, parents, where["bones"])
+    return names, parent_idx, np.array(heads), np.array(tails)
 
 
 def write_weights(path, weights, bone_names):
     """``weights.npz``: CSR arrays ``data``, ``indices``, ``indptr``, ``shape`` and ``bones`` (column names);
     one row per mesh vertex in the mesh's order. :func:`read_weights` returns a CSR matrix."""
     W = sp.csr_matrix(weights)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, data=W.data, indices=W.indices, indptr=W.indptr, shape=np.array(W.shape),
-                                bones=np.array(list(bone_names)), format="csr")
+    write_npz(path, mark="weights", data=W.data, indices=W.indices, indptr=W.indptr, shape=np.array(W.shape),
+              bones=np.array(list(bone_names)), format="csr")
 
 
 def read_weights(path):
-    z = np.load(path)
-    W = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))
-    return W, [str(b) for b in z["bones"]]
+    """``(CSR weights (n, B), bone names)`` of a ``weights.npz``, checked: consistent CSR arrays, finite
+    weights in [0, 1], one name per column."""
+    z = read_npz(path, "weights file", ("data", "indices", "indptr", "shape", "bones"))
+    try:
+        shape = tuple(int(x) for x in z["shape"])
+        data, indices, indptr = (np.asarray(z[k]) for k in ("data", "indices", "indptr"))
+        bones = [str(b) for b in np.atleast_1d(z["bones"])]
+        ok = (len(shape) == 2 and data.ndim == indices.ndim == indptr.ndim == 1 and len(data) == len(indices)
+              and indptr.shape == (shape[0] + 1,) and len(bones) == shape[1] and np.issubdtype(data.dtype, np.number)
+              and np.issubdtype(indices.dtype, np.integer) and np.issubdtype(indptr.dtype, np.integer))
+        ok = ok and indptr[0] == 0 and indptr[-1] == len(data) and (np.diff(indptr) >= 0).all()
+        ok = ok and (len(indices) == 0 or (indices.min() >= 0 and indices.max() < shape[1]))
+        ok = ok and np.isfinite(data).all() and (data >= -1e-9).all() and (data <= 1 + 1e-9).all()
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise AnatomicHandError(f"weights file {path} is damaged (its sparse arrays do not fit together, or a "
+                                f"weight lies outside [0, 1]); write it again with anatomic-hand weights")
+    return sp.csr_matrix((data.astype(float), indices, indptr), shape=shape), bones
 
 
 def read_landmarks(path, units="mm") -> dict:
     """A landmark file (ANATOMY.md schema) as name -> (3,) in mm; its own ``units`` wins over ``units``."""
     data = read_json(path, "landmark file")
-    lms = data.get("landmarks") if isinstance(data, dict) else None
-    if not isinstance(lms, dict):
-        raise AnatomicHandError(f"{path}: expected {{'units': ..., 'landmarks': {{name: [x, y, z]}}}}")
-    factor = unit_factor(data.get("units", units) if data.get("units") in UNIT_TO_MM else units)
-    out = {}
-    for k, v in lms.items():
-        a = np.asarray(v, float)
-        if a.shape != (3,) or not np.isfinite(a).all():
-            raise AnatomicHandError(f"{path}: landmark {k!r} is not a finite [x, y, z]")
-        out[k] = a * factor
-    return out
+    where = schema.Where(Path(path).name)
+    schema.mapping(data, where, ["landmarks"])
+    lms = schema.mapping(data["landmarks"], where["landmarks"])
+    factor = file_units(data, where, units)
+    return {k: schema.vector(v, where["landmarks"][k]) * factor for k, v in lms.items()}
 
 
 def landmark_file(points: dict, units="mm") -> dict:
@@ -185,22 +228,31 @@ def landmark_file(points: dict, units="mm") -> dict:
     return {"units": units, "landmarks": {k: np.round(np.asarray(v, float), 6).tolist() for k, v in points.items()}}
 
 
-def write_npz(path, **arrays):
-    """A compressed ``.npz`` written atomically."""
+def write_npz(path, *, mark=None, **arrays):
+    """A compressed ``.npz`` written atomically, marked as ours: ``written_by`` holds "anatomic-hand" and the
+    command (``mark``) whose file it is, where it is one command's output (:func:`.outputs.file_is_ours`)."""
+    from .outputs import WRITTEN_BY, written_by
+
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+            np.savez_compressed(fh, written_by=np.array(written_by(mark) if mark else WRITTEN_BY), **arrays)
 
 
-def _read_npz(path, what, required):
-    path = Path(path)
-    if not path.is_file():
-        raise AnatomicHandError(f"{what} {path} does not exist")
+def read_npz(path, what, required):
+    """The arrays of an ``.npz`` file (never unpickled), with those in ``required`` present."""
+    import zipfile
+
+    path = _existing_file(path, what)
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != b"PK\x03\x04":
+        raise AnatomicHandError(f"{what} {path} is not an .npz file (numpy's zip archive of arrays)")
     try:
-        z = np.load(path, allow_pickle=False)
-        data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as e:
-        raise AnatomicHandError(f"{what} {path} is not a readable .npz file: {e}") from None
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, NotImplementedError) as e:
+        reason = "it holds Python objects, which are never loaded" if "pickle" in str(e) else str(e)
+        raise AnatomicHandError(f"{what} {path} is damaged or not of this kind: {reason}") from None
     missing = [k for k in required if k not in data]
     if missing:
         raise AnatomicHandError(f"{what} {path} lacks {', '.join(missing)}: is it the right kind of file?")
@@ -219,7 +271,7 @@ def read_fit_shape(fit_dir):
 
     fit_dir = Path(fit_dir)
     v, _ = read_mesh(fit_dir / "normalised.ply")
-    z = _read_npz(fit_dir / "normalised_skeleton.npz", "fit skeleton", ("bones", "heads", "tails", "affine"))
+    z = read_npz(fit_dir / "normalised_skeleton.npz", "fit skeleton", ("bones", "heads", "tails", "affine"))
     shape = RestShape(vertices=v, heads=z["heads"].astype(float), tails=z["tails"].astype(float),
                       affine=z["affine"].astype(float))
     return shape, [str(b) for b in z["bones"]]
@@ -233,20 +285,46 @@ def write_model(path, model):
     meta = {"format": "anatomic-hand shape model", "version": 1, "units": "mm", "side": model.side,
             "bone_names": list(model.bone_names), "total_variance": model.total_variance,
             "sources": list(model.sources), "quality": model.quality}
-    write_npz(path, meta=np.array(json.dumps(meta)),
+    write_npz(path, mark="model", meta=np.array(json.dumps(meta)),
               **{k: getattr(model, k) for k in MODEL_ARRAYS})
 
 
 def read_model(path):
     from .shape_model import ShapeModel
 
-    z = _read_npz(path, "shape model", MODEL_ARRAYS + ("meta",))
-    meta = json.loads(str(z["meta"]))
-    if meta.get("format") != "anatomic-hand shape model":
+    z = read_npz(path, "shape model", MODEL_ARRAYS + ("meta",))
+    try:
+        meta = json.loads(str(z["meta"]))
+        ok = isinstance(meta, dict) and meta.get("format") == "anatomic-hand shape model"
+    except ValueError:
+        ok = False
+    if not ok:
         raise AnatomicHandError(f"{path} is not an anatomic-hand shape model (make one with anatomic-hand model)")
+    arrays = {k: z[k] for k in MODEL_ARRAYS}
+    _check_model_arrays(path, meta, arrays)
     return ShapeModel(side=meta["side"], bone_names=tuple(meta["bone_names"]),
                       total_variance=float(meta["total_variance"]), sources=tuple(meta["sources"]),
-                      quality=meta["quality"], **{k: z[k] for k in MODEL_ARRAYS})
+                      quality=meta.get("quality") or {}, **arrays)
+
+
+def _check_model_arrays(path, meta, a):
+    """Shapes that fit together, finite numbers, positive variances: a damaged model is refused here rather
+    than turned into NaN hands later."""
+    try:
+        K, n = a["modes"].shape[:2]
+        B = len(meta["bone_names"])
+        ok = (meta.get("side") in ("right", "left") and a["mean"].shape == (n, 3) and a["modes"].shape == (K, n, 3)
+              and K >= 1 and a["variances"].shape == (K,) and a["faces"].ndim == 2 and a["faces"].shape[1] == 3
+              and a["scores"].ndim == 2 and a["scores"].shape[1] == K and a["skeleton_modes"].shape[0] == K
+              and a["skeleton_mean"].shape[0] == B and a["skeleton_modes"].shape[1:] == a["skeleton_mean"].shape
+              and len(meta["sources"]) >= 0 and float(meta["total_variance"]) > 0)
+        ok = ok and all(np.isfinite(a[k]).all() for k in MODEL_ARRAYS if k != "faces")
+        ok = ok and (a["variances"] > 0).all() and a["faces"].min() >= 0 and a["faces"].max() < n
+    except (KeyError, TypeError, ValueError, IndexError):
+        ok = False
+    if not ok:
+        raise AnatomicHandError(f"shape model {path} is damaged (arrays of the wrong shape, non-finite numbers or "
+                                f"no variance); build it again with anatomic-hand model")
 
 
 def write_pc2(path, frames, start_frame=1.0, sample_rate=1.0):
@@ -268,10 +346,12 @@ def read_pc2(path):
     """``(frames (F, n, 3) float32, start_frame, sample_rate)`` of a ``.pc2`` file."""
     import struct
 
-    raw = Path(path).read_bytes()
-    if raw[:12] != b"POINTCACHE2\0":
+    raw = _existing_file(path, "point cache").read_bytes()
+    if raw[:12] != b"POINTCACHE2\0" or len(raw) < 32:
         raise AnatomicHandError(f"{path} is not a PC2 point cache")
     _, n, start, rate, count = struct.unpack("<iiffi", raw[12:32])
+    if n < 0 or count < 0 or len(raw) != 32 + 12 * n * count:
+        raise AnatomicHandError(f"point cache {path} is truncated or damaged")
     return np.frombuffer(raw[32:], np.float32).reshape(count, n, 3), start, rate
 
 

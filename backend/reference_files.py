@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, naming
+from . import io, naming, schema
 from .anatomy.reference import Reference
 from .anatomy.skeleton import Skeleton
+from .anatomy.tables import FEATURE_POINTS, LANDMARKS
 from .errors import AnatomicHandError
 
 REQUIRED = ("skin.ply", "skin_low.ply", "embedding.npz", "skeleton.json", "landmarks.json", "feature_points.json",
@@ -47,21 +48,24 @@ def write_reference(ref: Reference, out, grids=None):
 def read_reference(folder) -> tuple[Reference, tuple]:
     """``(Reference, muscle grids)`` of a reference folder."""
     folder = Path(folder)
+    if not folder.is_dir():
+        raise AnatomicHandError(f"reference folder {folder} does not exist")
     missing = [f for f in REQUIRED if not (folder / f).is_file()]
     if missing:
         raise AnatomicHandError(f"{folder} is not a reference folder (missing {', '.join(missing)}); make one with "
                                 f"anatomic-hand reference --out or anatomic-hand warp --out")
     sk = io.read_json(folder / "skeleton.json", "skeleton file")
-    try:
-        skel = Skeleton.from_dict(sk)
-    except (KeyError, TypeError, ValueError) as e:
-        raise AnatomicHandError(f"{folder}/skeleton.json is not a full skeleton file: {e}") from None
+    skel = Skeleton.from_dict(sk, schema.Where(folder / "skeleton.json"))
     sv, sf = io.read_mesh(folder / "skin.ply")
     lv, lf = io.read_mesh(folder / "skin_low.ply")
-    emb = np.load(folder / "embedding.npz")
+    emb = io.read_npz(folder / "embedding.npz", "skin embedding", ("faces", "coords"))
     W, names = io.read_weights(folder / "weights.npz")
     if tuple(names) != skel.names or W.shape[0] != len(sv):
         raise AnatomicHandError(f"{folder}: weights.npz does not match skin.ply and skeleton.json")
+    ef, ec = emb["faces"], emb["coords"]
+    if not (ef.shape == (len(sv),) and ec.shape == (len(sv), 3) and np.issubdtype(ef.dtype, np.integer)
+            and np.isfinite(ec).all() and (len(ef) == 0 or (ef.min() >= 0 and ef.max() < len(lf)))):
+        raise AnatomicHandError(f"{folder}: embedding.npz does not match skin.ply and skin_low.ply")
     bones = {}
     for name in skel.names:
         p = folder / "bones" / f"{name}.ply"
@@ -69,12 +73,18 @@ def read_reference(folder) -> tuple[Reference, tuple]:
             bones[naming.split_name(name)[0]] = io.read_mesh(p, check_size=False)
     lms = io.read_landmarks(folder / "landmarks.json")
     fps = io.read_landmarks(folder / "feature_points.json")
+    for file, have, need in (("landmarks.json", lms, LANDMARKS), ("feature_points.json", fps, FEATURE_POINTS)):
+        lacking = [n for n in need if n not in have]
+        if lacking:
+            raise AnatomicHandError(f"{folder}/{file} lacks {', '.join(lacking[:4])}")
     from scipy.spatial import cKDTree
 
     _, lm_vid = cKDTree(sv).query(np.array(list(lms.values())))
-    masses = np.array([float(sk["bones"][n].get("mass_kg", 0.0)) for n in skel.names])
+    where = schema.Where(folder / "skeleton.json")["bones"]
+    masses = np.array([schema.number(sk["bones"][n].get("mass_kg", 0.0), where[n]["mass_kg"], 0.0, 100.0)
+                       for n in skel.names])
     ref = Reference(side=skel.side, skeleton=skel, skin_vertices=sv, skin_faces=sf, low_vertices=lv, low_faces=lf,
-                    embedding_faces=emb["faces"], embedding_coords=emb["coords"], bones=bones, weights=W.tocsr(),
+                    embedding_faces=ef, embedding_coords=ec, bones=bones, weights=W.tocsr(),
                     landmarks=lms, landmark_vertices={k: int(i) for k, i in zip(lms, lm_vid)}, feature_points=fps,
                     masses_kg=masses)
     grids = ()

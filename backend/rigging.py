@@ -103,8 +103,10 @@ def _hand_geometry(vertices, faces) -> dict:
 
     plus, minus = loops_near(+1), loops_near(-1)
     if max(plus, minus) < MIN_DIGIT_LOOPS:
-        raise MeshError(f"no fingers found: the mesh's cross-sections near either end split into at most "
-                        f"{max(plus, minus)} pieces (a hand's split into 3-5 digits); is it a hand?")
+        n = max(plus, minus)
+        raise MeshError("no fingers found: near either end the mesh's cross-sections show "
+                        + ("no separate pieces" if n <= 1 else f"only {n} separate pieces")
+                        + " (a hand's show its 3-5 digits); is it a hand?")
     if minus > plus:
         axis, proj = -axis, -proj
         lo, hi = -hi, -lo
@@ -241,7 +243,7 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
         ref = reference(s)
         try:
             res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=bool(landmarks),
-                      digit_starts=1 if quick else DIGIT_STARTS)
+                      digit_starts=1 if quick else DIGIT_STARTS, side=None)
         except MeshError as e:
             if log:
                 log(f"{s} hand: {e}")
@@ -257,14 +259,14 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
                         f"landmarks")
     score, found, ref, res, lms = best
     if landmarks and quick:
-        res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=True)
+        res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=True, side=None)
         score = hand_match_fraction(ref, index, res.articulated, to_surface=True)
     if not landmarks:
         # the landmarks the geometry gave are rough (the wrist's level, its radial-ulnar line): fit again from
         # the first fit's own landmarks, which sit on a whole fitted hand
         for _ in range(REFITS):
             again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False,
-                        check_hand=False, landmark_term=False)
+                        check_hand=False, landmark_term=False, side=None)
             score2 = hand_match_fraction(ref, index, again.articulated, to_surface=True)
             if log:
                 log(f"refit: {100 * score2:.0f}% of the hand within {HAND_MATCH_MM:g} mm (was {100 * score:.0f}%)")

@@ -280,6 +280,27 @@ def project_onto(mean, sd_modes, vertices, align=True, n_total=None) -> Projecti
                       residual_mm=float(np.linalg.norm(v - inst, axis=1).mean()))
 
 
+PROJECTION_MAX_RESIDUAL_MM = 8.0   # a mesh of the model's kind projects with a mean vertex residual of 1-3 mm
+
+
+def check_projection(model: ShapeModel, vertices, projection: Projection, align=True):
+    """Refuse a projection whose residual says the mesh is not of this model: a hand of the other side (its
+    mirror image projects far better) or a mesh the model cannot make."""
+    if projection.residual_mm <= PROJECTION_MAX_RESIDUAL_MM:
+        return
+    from .anatomy.skeleton import MIRROR
+
+    mirror = project(model, np.asarray(vertices, float) @ MIRROR, align=align)
+    if mirror.residual_mm < 0.5 * projection.residual_mm:
+        other = "left" if model.side == "right" else "right"
+        raise AnatomicHandError(f"the mesh is a {other} hand and the model is of {model.side} hands (residual "
+                                f"{projection.residual_mm:.1f} mm, mirrored {mirror.residual_mm:.1f} mm): use a "
+                                f"{other}-hand model")
+    raise AnatomicHandError(f"the mesh lies {projection.residual_mm:.1f} mm on average from the nearest hand the model "
+                            f"can make (a mesh of this model's kind: 1-3 mm); is it a fit in this model's topology"
+                            + ("" if align else ", in the model's frame (try without --no-align)") + "?")
+
+
 def rigid_alignment(source, target):
     """Rotation ``R`` and translation ``t`` minimising ``sum |R source_i + t - target_i|^2`` (Kabsch)."""
     cs, ct = source.mean(axis=0), target.mean(axis=0)

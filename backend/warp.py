@@ -28,12 +28,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import geometry
+from . import geometry, schema
 from .anatomy.reference import Reference
 from .anatomy.tables import FEATURE_POINTS
 from .errors import AnatomicHandError
 
 MIN_POINTS = 16
+MAX_RULER_MM = 2000.0      # no photo of a hand shows a longer stretch of ruler
+MIN_RULER_PIXELS = 50      # ruler clicks nearer than this give the scale to worse than a few percent
+# the photographed hand against the reference, by the diameters of the two point sets: 0.55 .. 1.5 of the
+# reference's 188 mm wrist-to-fingertip is about 100 .. 280 mm, a small child's hand to the largest adult's
+PLAUSIBLE_SIZE_RATIO = (0.55, 1.5)
 OUTLIER_MM = 15.0          # a point this far from where the others put it is reported
 VIEWS = ("dorsal", "palmar")
 # joint order from the wrist outward, per digit: each must lie farther from the wrist than the one before
@@ -49,37 +54,41 @@ class PhotoPoints:
     image_size: tuple
 
 
-def parse_points(data) -> PhotoPoints:
+def parse_points(data, file="feature-point file") -> PhotoPoints:
     """Validate a feature-point file (``{"image_size", "ruler": {"p0", "p1", "distance_mm"}, "points"}``)."""
+    where = schema.Where(file)
     if not isinstance(data, dict):
-        raise AnatomicHandError('a feature-point file is {"image_size": [w, h], "ruler": {...}, "points": {...}}')
-    try:
-        w, h = (float(x) for x in data["image_size"])
-        ruler = data["ruler"]
-        p0, p1 = np.asarray(ruler["p0"], float), np.asarray(ruler["p1"], float)
-        dist = float(ruler["distance_mm"])
-        raw = data["points"]
-    except (KeyError, TypeError, ValueError):
-        raise AnatomicHandError("the feature-point file needs image_size [w, h], ruler {p0, p1, distance_mm} "
-                                "and points {name: [x, y]}") from None
-    pix = float(np.linalg.norm(p1 - p0)) if p0.shape == p1.shape == (2,) else 0.0
-    if not (dist > 0 and pix > 0):
-        raise AnatomicHandError("the ruler needs two different clicks p0, p1 and a positive distance_mm")
+        where.fail('a feature-point file is {"image_size": [w, h], "ruler": {...}, "points": {...}}')
+    schema.mapping(data, where, ["image_size", "ruler", "points"])
+    w, h = schema.vector(data["image_size"], where["image_size"], 2)
+    if not (w >= 1 and h >= 1):
+        where["image_size"].fail("expected a width and height of at least 1 pixel")
+    ruler = schema.mapping(data["ruler"], where["ruler"], ["p0", "p1", "distance_mm"])
+    p0, p1 = schema.vector(ruler["p0"], where["ruler"]["p0"], 2), schema.vector(ruler["p1"], where["ruler"]["p1"], 2)
+    dist = schema.number(ruler["distance_mm"], where["ruler"]["distance_mm"])
+    if not (0 < dist <= MAX_RULER_MM):
+        where["ruler"]["distance_mm"].fail(f"expected a positive distance_mm of at most {MAX_RULER_MM:g} mm, got "
+                                           f"{dist:g}")
+    pix = float(np.linalg.norm(p1 - p0))
+    if not pix > 0:
+        where["ruler"].fail("needs two different clicks p0, p1")
+    if pix < MIN_RULER_PIXELS:
+        where["ruler"].fail(f"its clicks are {pix:.1f} px apart; click its two marks at least {MIN_RULER_PIXELS} px "
+                            f"apart (the farther, the more precise the scale)")
+    raw = schema.mapping(data["points"], where["points"])
     unknown = sorted(set(raw) - set(FEATURE_POINTS))
     if unknown:
-        raise AnatomicHandError(f"unknown feature points {unknown}; the names are {', '.join(FEATURE_POINTS)}")
+        where["points"].fail(f"unknown feature points {unknown}; the names are {', '.join(FEATURE_POINTS)}")
     points = {}
     for name in FEATURE_POINTS:
         if name not in raw:
             continue
-        p = np.asarray(raw[name], float)
-        if p.shape != (2,) or not np.isfinite(p).all():
-            raise AnatomicHandError(f"feature point {name} must be [x, y] pixels")
+        p = schema.vector(raw[name], where["points"][name], 2)
         if not (0 <= p[0] <= w and 0 <= p[1] <= h):
-            raise AnatomicHandError(f"feature point {name} {p.tolist()} lies outside the {w:.0f} x {h:.0f} image")
+            where["points"][name].fail(f"{p.tolist()} lies outside the {w:.0f} x {h:.0f} image")
         points[name] = p
     if len(points) < MIN_POINTS:
-        raise AnatomicHandError(f"{len(points)} feature points given; at least {MIN_POINTS} of the 26 are needed")
+        where["points"].fail(f"{len(points)} feature points given; at least {MIN_POINTS} of the 26 are needed")
     return PhotoPoints(points=points, mm_per_pixel=dist / pix, image_size=(w, h))
 
 
@@ -250,6 +259,7 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
         ref = reference("right" if side == "auto" else side)
     sources = np.array([ref.feature_points[k] for k in names])
     targets, fit = place_targets(sources, photo2d, view, volar_direction(ref), plane)
+    _check_size(ref, fit["diameter_ratio"], photo.mm_per_pixel)
     detected = ref.side
     if fit["mirrored_residual_mm"] < 0.5 * fit["residual_mm"]:
         other = "left" if ref.side == "right" else "right"
@@ -279,6 +289,17 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
               "hand_length_mm": float(np.linalg.norm(warped.feature_points["tip3"] - 0.5 * (
                   warped.feature_points["wrist_radial"] + warped.feature_points["wrist_ulnar"])))}
     return WarpResult(reference=warped, targets=dict(zip(names, targets)), report=report)
+
+
+def _check_size(ref: Reference, ratio: float, mm_per_pixel: float):
+    """Refuse a hand whose size on the photo, by the ruler's scale, no person has (a mis-clicked ruler)."""
+    fp = ref.feature_points
+    length = ratio * float(np.linalg.norm(fp["tip3"] - 0.5 * (fp["wrist_radial"] + fp["wrist_ulnar"])))
+    lo, hi = PLAUSIBLE_SIZE_RATIO
+    if not lo <= ratio <= hi:
+        raise AnatomicHandError(f"by the ruler ({mm_per_pixel:.4g} mm per pixel) the hand would be about "
+                                f"{length:.0f} mm from wrist to middle fingertip, which no hand is; check the "
+                                f"ruler's two clicks and its distance_mm")
 
 
 def inverted_faces(before, after, faces) -> int:

@@ -143,6 +143,9 @@ def _has_deform_ancestor(parents, deform, b):
     return False
 
 
+SIZE_RATIO = (0.05, 20.0)     # skeleton extent over mesh extent: outside, one of the two has the wrong units
+
+
 def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune_below: float = PRUNE_BELOW):
     """Skin weights ``(n, B)`` (scipy CSR) for a mesh and bone segments ``heads``/``tails (B, 3)``.
 
@@ -167,6 +170,10 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     size = float(np.linalg.norm(hi - lo))
     if size <= 0:
         raise MeshError("the mesh has zero size")
+    bones_size = float(np.linalg.norm(np.ptp(np.concatenate([heads, tails]), axis=0)))
+    if not SIZE_RATIO[0] <= bones_size / size <= SIZE_RATIO[1]:
+        raise SkeletonError(f"the skeleton is {bones_size / size:.3g} times the size of the mesh: check that both are "
+                            f"in the same units")
     grow = 0.1 * size
     samples = heads[:, None] + np.linspace(0, 1, 5)[None, :, None] * (tails - heads)[:, None]
     near = ((samples >= lo - grow) & (samples <= hi + grow)).all(axis=2).any(axis=1) & deform

@@ -24,7 +24,7 @@ def scans(tmp_path_factory):
 def test_fit_batch_with_processes(scans, tmp_path):
     out = tmp_path / "fits"
     r = cli("fit-batch", scans, "--out", out, "--workers", 2)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 2 and "1 of 2 scans failed" in r.stderr, r.stderr      # the good one is written
     assert (out / "scan_000" / "registered.ply").is_file() and (out / "scan_000" / "joints.json").is_file()
     failures = json.loads((out / "failures.json").read_text())
     assert [f["scan"].endswith("broken.ply") for f in failures] == [True]
@@ -32,7 +32,7 @@ def test_fit_batch_with_processes(scans, tmp_path):
     assert not (out / "broken").exists()
     # a rerun skips what is done and tries the failed scan again
     r = cli("fit-batch", scans, "--out", out, "--workers", 1)
-    assert r.returncode == 0 and "1 already done" in r.stdout
+    assert r.returncode == 2 and "1 already done" in r.stdout and "1 of 1 scans failed" in r.stderr
     ev = cli("evaluate", out / "scan_000", scans / "scan_000.truth.json")
     assert ev.returncode == 0 and "landmark error" in ev.stdout
 

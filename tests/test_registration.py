@@ -172,8 +172,19 @@ def test_left_hand_given_as_right_and_non_hands(makehuman, tmp_path):
     io.write_ply(tmp_path / "left.ply", v * [-1, 1, 1], f[:, ::-1])
     (tmp_path / "left.json").write_text(json.dumps(
         {"units": "mm", "landmarks": {k: (np.array(p) * [-1, 1, 1]).tolist() for k, p in given.items()}}))
-    r = _fit_cli(tmp_path / "left.ply", "--landmarks", tmp_path / "left.json", "--out", tmp_path / "o1")
-    assert r.returncode == 2 and "--side left" in r.stderr and not (tmp_path / "o1").exists()
+    r = _fit_cli(tmp_path / "left.ply", "--landmarks", tmp_path / "left.json", "--out", tmp_path / "o1", "--side",
+                 "right")
+    assert r.returncode == 2 and "pass --side left" in r.stderr and not (tmp_path / "o1").exists()
+    # without --side the side the scan shows is fitted, and said
+    r = _fit_cli(tmp_path / "left.ply", "--landmarks", tmp_path / "left.json", "--out", tmp_path / "o1",
+                 "--no-elastic")
+    assert r.returncode == 0 and "shows a left hand" in r.stdout, r.stderr
+    angles = json.loads((tmp_path / "o1" / "pose.json").read_text())["angles_deg"]
+    fitted = json.loads((tmp_path / "o1" / "landmarks.json").read_text())["landmarks"]
+    assert all(".L:" in k for k in angles)
+    tips = [np.linalg.norm(np.subtract(fitted[f"tip{d}"], np.multiply(given[f"tip{d}"], [-1, 1, 1])))
+            for d in range(1, 6)]
+    assert np.mean(tips) < 5.0, tips
     # a sphere with landmarks on it
     import trimesh
 

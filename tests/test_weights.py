@@ -121,7 +121,9 @@ def test_clear_errors():
     v = np.random.default_rng(0).normal(size=(50, 3)) * 50
     f = np.array([[0, 1, 2], [2, 3, 4]])
     with pytest.raises(SkeletonError, match="no bone lies in or near"):
-        heat_weights(v, f, np.array([[1e5, 0, 0]]), np.array([[1e5 + 10, 0, 0]]))
+        heat_weights(v, f, np.array([[1e5, 0, 0]]), np.array([[1e5 + 200, 0, 0]]))
+    with pytest.raises(SkeletonError, match="same units"):       # a skeleton in metres, a mesh in mm
+        heat_weights(v, f, np.array([[0.0, 0, 0]]), np.array([[0.2, 0, 0]]))
     with pytest.raises(MeshError):
         heat_weights(np.zeros((0, 3)), f, np.zeros((1, 3)), np.ones((1, 3)))
     with pytest.raises(MeshError):

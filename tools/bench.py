@@ -71,9 +71,7 @@ def bench_weights():
         print("weights: skipped (shared MakeHuman hand not found)")
         return None
     sv, sf, names, parents, heads, tails = makehuman_subdivided()
-    pos = {n: i for i, n in enumerate(names)}
-    par = np.array([pos.get(p, -1) for p in parents])
-    t = best_of(lambda: heat_weights(sv, sf, heads, tails, parents=par), repeat=3)
+    t = best_of(lambda: heat_weights(sv, sf, heads, tails, parents=parents), repeat=3)
     print(f"heat weights, MakeHuman x1 subdiv ({len(sv)} v, {len(names)} bones): {t:6.3f} s")
     return t
 
@@ -111,8 +109,8 @@ def bench_blender_weights():
         eb.head, eb.tail = (heads[i] * 0.001).tolist(), (tails[i] * 0.001).tolist()
         ebones[names[i]] = eb
     for i in keep:
-        if parents[i] in ebones:
-            ebones[names[i]].parent = ebones[parents[i]]
+        if parents[i] >= 0 and names[parents[i]] in ebones:
+            ebones[names[i]].parent = ebones[names[parents[i]]]
     bpy.ops.object.mode_set(mode="OBJECT")
     n_vertices = len(ob.data.vertices)
     bpy.ops.object.select_all(action="DESELECT")

@@ -16,7 +16,11 @@ import numpy as np
 
 
 def run(*args):
-    subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)], check=True)
+    """One command; a batch whose scans partly failed (exit 2) goes on with the fits it has (its
+    failures.json says which failed and why)."""
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)])
+    if r.returncode != 0 and not (args[0] == "fit-batch" and r.returncode == 2):
+        raise SystemExit(f"{args[0]} failed with exit status {r.returncode}")
 
 
 def main(argv=None):

@@ -164,29 +164,57 @@ class Skeleton:
                 "bones": bones}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Skeleton":
-        """Read a skeleton written by :meth:`to_dict` (the full schema, with frames and DOFs)."""
-        names = list(data["bones"])
-        side = naming.split_name(names[0])[1] or "right"
-        base = tuple(naming.split_name(n)[0] for n in names)
-        pos = {n: i for i, n in enumerate(names)}
-        rows = [data["bones"][n] for n in names]
+    def from_dict(cls, data: dict, where=None) -> "Skeleton":
+        """Read a skeleton written by :meth:`to_dict` (the full schema, with frames and DOFs), checked: the
+        reference's bones of one side, each parent before its children, finite points, rotation frames,
+        DOF ranges with min <= max. ``where``: a :class:`~..schema.Where` naming the file in messages."""
+        from .. import schema
+
+        where = where or schema.Where("skeleton")
+        schema.mapping(data, where, ["bones"])
+        bones = schema.mapping(data["bones"], where["bones"])
+        names = list(bones)
+        split = [naming.split_name(n) for n in names]
+        base = tuple(b for b, _ in split)
+        sides = {sd for _, sd in split}
+        if sorted(base) != sorted(BASE_NAMES) or len(sides) != 1:
+            missing = sorted(set(BASE_NAMES) - set(base))
+            where["bones"].fail("expected the reference's bones of one side (" + (
+                f"missing {', '.join(missing[:4])}" if missing else "extra or mixed-side names") + ")")
+        side = sides.pop() or "right"
+        rows = [schema.mapping(bones[n], where["bones"][n], ["parent", "head", "tail", "frame"]) for n in names]
+        parents = schema.tree(names, [r["parent"] for r in rows], where["bones"])
+        if any(parents[b] >= b for b in range(len(names)) if parents[b] >= 0):
+            where["bones"].fail("bones must come after their parents")
+        frames = []
+        for n, r in zip(names, rows):
+            w = where["bones"][n]["frame"]
+            if len(schema.listing(r["frame"], w)) != 3:
+                w.fail("expected 3 rows of 3 numbers")
+            F = np.array([schema.vector(x, w[i]) for i, x in enumerate(r["frame"])])
+            if np.abs(F @ F.T - np.eye(3)).max() > 1e-4 or np.linalg.det(F) < 0:
+                w.fail("is not a rotation (rows must be orthonormal, right-handed)")
+            frames.append(F)
         dof_bone, axis, lo, hi, labels, sources = [], [], [], [], [], []
         inverse_sources = {v: k for k, v in tables.SOURCES.items()}
-        for b, row in enumerate(rows):
-            for dof in row.get("dofs", []):
+        for b, (n, row) in enumerate(zip(names, rows)):
+            for k, dof in enumerate(schema.listing(row.get("dofs", []), where["bones"][n]["dofs"])):
+                w = where["bones"][n]["dofs"][k]
+                schema.mapping(dof, w, ["name", "axis", "min_deg", "max_deg"])
+                a = schema.vector(dof["axis"], w["axis"])
+                if abs(np.linalg.norm(a) - 1) > 1e-4:
+                    w["axis"].fail("must be a unit vector")
                 dof_bone.append(b)
-                axis.append(dof["axis"])
-                lo.append(np.radians(dof["min_deg"]))
-                hi.append(np.radians(dof["max_deg"]))
-                labels.append(dof["name"])
+                axis.append(a)
+                lo.append(np.radians(schema.number(dof["min_deg"], w["min_deg"], -360, 360)))
+                hi.append(np.radians(schema.number(dof["max_deg"], w["max_deg"], np.degrees(lo[-1]), 360)))
+                labels.append(schema.string(dof["name"], w["name"]))
                 sources.append(inverse_sources.get(dof.get("source"), "estimate"))
         return cls(
-            side=side, base_names=base,
-            parents=np.array([pos[r["parent"]] if r["parent"] is not None else -1 for r in rows], dtype=np.int64),
-            heads=np.array([r["head"] for r in rows], dtype=float),
-            tails=np.array([r["tail"] for r in rows], dtype=float),
-            frames=np.array([r["frame"] for r in rows], dtype=float),
+            side=side, base_names=base, parents=parents,
+            heads=np.array([schema.vector(r["head"], where["bones"][n]["head"]) for n, r in zip(names, rows)]),
+            tails=np.array([schema.vector(r["tail"], where["bones"][n]["tail"]) for n, r in zip(names, rows)]),
+            frames=np.array(frames),
             deform=np.array([bool(r.get("deform", True)) for r in rows]),
             dof_bone=np.array(dof_bone, dtype=np.int64), dof_axis=np.array(axis, dtype=float).reshape(-1, 3),
             dof_min=np.array(lo, dtype=float), dof_max=np.array(hi, dtype=float),

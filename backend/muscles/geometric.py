@@ -82,8 +82,10 @@ def grid_from_dict(mid, d, n_vertices, bone_names) -> MuscleGrid:
         raise AnatomicHandError(f"muscle {mid}: the grid must be at least 2 rows of equal length")
     if grid.min() < 0 or grid.max() >= n_vertices:
         raise AnatomicHandError(f"muscle {mid}: vertex ids must lie in 0..{n_vertices - 1} (mechanical skin)")
-    if len(t) != 2 or not 0 < t[0] <= t[1]:
-        raise AnatomicHandError(f"muscle {mid}: thickness_mm must be [min, max] with 0 < min <= max")
+    if len(t) != 2 or not 0 < t[0] <= t[1] < 100:
+        raise AnatomicHandError(f"muscle {mid}: thickness_mm must be [min, max] with 0 < min <= max < 100")
+    if not 0 <= dist < 100:
+        raise AnatomicHandError(f"muscle {mid}: skin_distance_mm must be a number in [0, 100), got {dist!r}")
     unknown = [b for b in bones if b not in bone_names]
     if not bones or unknown:
         raise AnatomicHandError(f"muscle {mid}: unknown bones {unknown or '(none given)'}")

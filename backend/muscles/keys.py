@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import AnatomicHandError
+from .. import schema
+
+MAX_FRAME = 1e6         # keys beyond this frame are refused (a typo, not an animation)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,35 +50,36 @@ class ContractionKeys:
         return np.clip(out, 0.0, 1.0)
 
 
-def parse_keys(data, known_ids) -> ContractionKeys:
-    """Validate a keyframe document (see the module docstring) against the known muscle ids."""
+def parse_keys(data, known_ids, file="keyframe file") -> ContractionKeys:
+    """Validate a keyframe document (see the module docstring) against the known muscle ids; a muscle keyed
+    twice at one frame is refused (which value was meant?)."""
+    where = schema.Where(file)
     if not isinstance(data, dict) or not isinstance(data.get("keys"), list):
-        raise AnatomicHandError('a keyframe file is {"fps": 24, "keys": [{"frame": 1, "muscles": {id: value}}]}')
-    fps = data.get("fps", 24)
-    if not isinstance(fps, (int, float)) or not 1 <= fps <= 1000:
-        raise AnatomicHandError(f"fps must be a number between 1 and 1000, got {fps!r}")
+        where.fail('a keyframe file is {"fps": 24, "keys": [{"frame": 1, "muscles": {id: value}}]}')
+    fps = schema.number(data.get("fps", 24), where["fps"], 1, 1000)
     known = set(known_ids)
-    per: dict[str, dict[float, float]] = {}
+    per: dict[str, dict[float, tuple]] = {}
     for k, key in enumerate(data["keys"]):
-        if not isinstance(key, dict) or "frame" not in key or not isinstance(key.get("muscles"), dict):
-            raise AnatomicHandError(f"key {k}: needs a 'frame' and a 'muscles' mapping")
-        frame = key["frame"]
-        if not isinstance(frame, (int, float)) or not np.isfinite(frame):
-            raise AnatomicHandError(f"key {k}: frame must be a number, got {frame!r}")
-        for mid, value in key["muscles"].items():
+        w = where["keys"][k]
+        schema.mapping(key, w, ["frame", "muscles"])
+        frame = schema.number(key["frame"], w["frame"], -MAX_FRAME, MAX_FRAME)
+        for mid, value in schema.mapping(key["muscles"], w["muscles"]).items():
             if mid not in known:
                 close = [m for m in known if mid.split("_")[0] in m][:3]
-                raise AnatomicHandError(f"key {k}: unknown muscle {mid!r}" + (f" (did you mean {', '.join(close)}?)"
-                                                                              if close else ""))
-            if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-                raise AnatomicHandError(f"key {k}: contraction of {mid} must be in [0, 1], got {value!r}")
-            per.setdefault(mid, {})[float(frame)] = float(value)
+                w["muscles"].fail(f"unknown muscle {mid!r}" + (f" (did you mean {', '.join(close)}?)" if close else ""))
+            value = schema.number(value, w["muscles"][mid], 0.0, 1.0)
+            keyed = per.setdefault(mid, {})
+            if frame in keyed:
+                first, was = keyed[frame]
+                w["muscles"][mid].fail(f"frame {frame:g} is keyed twice ({was:g} in keys[{first}], {value:g} here); "
+                                       f"keep one key per muscle and frame")
+            keyed[frame] = (k, value)
     if not per:
-        raise AnatomicHandError("the keyframe file keys no muscle")
+        where.fail("no key names a muscle")
     muscles = {}
     for mid, fv in per.items():
         f = np.array(sorted(fv))
-        muscles[mid] = (f, np.array([fv[x] for x in f]))
+        muscles[mid] = (f, np.array([fv[x][1] for x in f]))
     return ContractionKeys(fps=float(fps), muscles=muscles)
 
 

@@ -422,10 +422,11 @@ def without_elbow(groups):
 
 
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
-                    log=None, has_elbow=True, landmarks=None, digit_starts=DIGIT_STARTS) -> tuple[State, list]:
-    """Run the whole hierarchy; returns the final state and a per-level report. ``landmarks`` (name -> scan
-    point) add a soft point-to-point term for each named reference landmark (see :data:`LANDMARK_WEIGHT`;
-    the elbow pit only sets the arm's length in its searches)."""
+                    log=None, has_elbow=True, landmarks=None, digit_starts=DIGIT_STARTS,
+                    groups_run=None) -> tuple[State, list]:
+    """Run the whole hierarchy (or its first ``groups_run`` groups); returns the final state and a per-level
+    report. ``landmarks`` (name -> scan point) add a soft point-to-point term for each named reference
+    landmark (see :data:`LANDMARK_WEIGHT`; the elbow pit only sets the arm's length in its searches)."""
     skel = ref.skeleton
     names = [n for n in (landmarks or {}) if n in ref.landmark_vertices]
     terms = [n for n in names if n not in NOT_IN_ENERGY]
@@ -437,7 +438,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
     groups = hierarchy(digit_starts)
     if not has_elbow:
         groups = without_elbow(groups)
-    for group in groups:
+    for group in groups[:groups_run]:
         starts = [state]
         score = None
         if group.search:

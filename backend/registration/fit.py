@@ -19,6 +19,7 @@ from .init import check_required, initial_pose
 
 @dataclass(frozen=True, eq=False)
 class FitResult:
+    reference: Reference          # the reference that was fitted (the mirrored one when the scan showed the other side)
     pose: kinematics.Pose
     groups: dict
     articulated: np.ndarray       # (n, 3) reference topology, scan frame, after the LM stage
@@ -96,12 +97,64 @@ def _check_is_a_hand(ref, index, articulated, landmarks):
                     f"hand lies within {HAND_MATCH_MM:.0f} mm of it (check the landmarks and --side)")
 
 
+SIDE_PROBE_MARGIN = 0.1       # the other side's palm must match this much more of its palm ...
+SIDE_PROBE_RATIO = 0.8        # ... and lie this much nearer (median) to be taken for the scan's side
+# not a hand: the better side's palm probe matches less than this share and lies farther than this (median).
+# Hands of both sides and families gave 0.53-0.92 and 0.7-2.9 mm (the MakeHuman hand 0.57, 2.6 mm); a sphere
+# 0.39, 4.8 mm; a cylinder 0.27, 5.5 mm
+NOT_A_HAND_PALM = (0.45, 4.0)
+
+
+def _palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> tuple[float, float]:
+    """(share of the palm within HAND_MATCH_MM of the scan, median palm distance) after the hierarchy's first
+    group (the wrist's search and the palm) from the landmark start: 0.5-0.9 s. A mirror-image hand's palm
+    ends 2-4 times farther than the right side's (on synthetic scans of both sides and the MakeHuman hand)."""
+    pose0, groups0 = initial_pose(ref, landmarks, index.vertices, index.normals, faces)
+    st = State(pose0.angles.copy(), dict(groups0), rotvec_to_matrix(pose0.root_rotation), pose0.root_translation,
+               pose0.global_scale)
+    st, _ = fit_articulated(ref, index, st, outer_iterations=1, max_nfev=10, groups_run=1)
+    v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding, ref.skin_vertices)
+    names = ref.skeleton.base_names
+    palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
+    _, d, _, _ = index.query.closest(v[palm])
+    return float((d <= HAND_MATCH_MM).mean()), float(np.median(d))
+
+
+def other_side(ref: Reference) -> Reference:
+    """The reference of the other side: the built-in one (cached) for the built-in reference, else the mirror."""
+    from ..anatomy.reference import reference
+
+    other = "left" if ref.side == "right" else "right"
+    return reference(other) if ref is reference(ref.side) else ref.mirrored()
+
+
+def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> Reference:
+    """The reference of the scan's side: ``ref``, or with ``follow`` its other side when the scan is clearly
+    of that side (without ``follow`` that is an error naming the side). A scan that neither side's palm
+    fits is refused here, before the long fit."""
+    mine = _palm_probe(ref, index, landmarks, faces)
+    mirror = other_side(ref)
+    theirs = _palm_probe(mirror, index, landmarks, faces)
+    best = max(mine, theirs)
+    if best[0] < NOT_A_HAND_PALM[0] and best[1] > NOT_A_HAND_PALM[1]:
+        raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most {100 * best[0]:.0f}% "
+                        f"of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it (check the landmarks and "
+                        f"--units)")
+    if theirs[0] > mine[0] + SIDE_PROBE_MARGIN and theirs[1] < SIDE_PROBE_RATIO * mine[1]:
+        if not follow:
+            raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
+        return mirror
+    return ref
+
+
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
-        log=None, check_hand=True, landmark_term=True, digit_starts=DIGIT_STARTS) -> FitResult:
+        log=None, check_hand=True, landmark_term=True, digit_starts=DIGIT_STARTS, side="check") -> FitResult:
     """Register the reference onto a scan. ``landmarks`` holds at least wrist_radial, wrist_ulnar and tip3
     (elbow_pit when the elbow was scanned), in the scan's frame and units (mm). They initialise the fit and,
     with ``landmark_term``, stay in its energy as soft terms (not for guessed landmarks, which only start it).
-    ``digit_starts``: candidates fitted in each digit's first search (1 for a quicker, less sure fit)."""
+    ``digit_starts``: candidates fitted in each digit's first search (1 for a quicker, less sure fit).
+    ``side``: ``"check"`` refuses a scan of the other side (:func:`check_side`), ``"follow"`` fits the
+    other side's reference then (``FitResult.reference``), ``None`` trusts ``ref``."""
     v = np.asarray(scan_vertices, float)
     f = np.asarray(scan_faces, np.int64)
     if len(v) < 100 or len(f) < 100:
@@ -111,6 +164,10 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     check_required(landmarks)
     index = ScanIndex.build(v, f)
     _check_landmarks_on_scan(index, landmarks)
+    given = ref
+    if side is not None and articulated_stage:
+        ref = check_side(ref, index, landmarks, f, follow=side == "follow")
+        skel = ref.skeleton
     pose0, groups0 = initial_pose(ref, landmarks, v, index.normals, f)
     state = State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
                   translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
@@ -143,7 +200,9 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     lms = dict(zip(names, points_on(registered, ref.skin_faces, fid, bary)))
     joints = {k: st.heads[b] for k, b in reference_joint_names(ref).items()}
     report["distances"] = _distances(ref, registered, index)
+    report["side"] = ref.side
+    report["side_from_scan"] = ref is not given        # the other side's reference was fitted
     report["seconds"] = round(time.perf_counter() - t_start, 3)
-    return FitResult(pose=pose, groups=state.groups, articulated=articulated, registered=registered,
+    return FitResult(reference=ref, pose=pose, groups=state.groups, articulated=articulated, registered=registered,
                      normalised=shape.vertices, rest_shape=shape, observed=observed, joints=joints, landmarks=lms,
                      report=report)

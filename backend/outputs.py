@@ -1,0 +1,365 @@
+"""Where the commands put their results: the one writer of output folders and output files.
+
+The rules, which the README's "What the tool refuses" repeats for users:
+
+- An output is checked at the door (:func:`check_folder`, :func:`check_file`), before any work: a file where
+  a folder is wanted (or the reverse), a device such as ``/dev/null``, a parent that cannot be created or
+  written, and an existing output that anatomic-hand did not write are refused.
+- Everything is written under a temporary name (a hidden ``.NAME.*.partial`` folder, a hidden file beside
+  the target) and moved into place only when complete, so a failure or Ctrl-C leaves nothing behind: no
+  partial folder, no stray temporary, no parent folder made for nothing.
+- An existing folder is written into only when the same command wrote it (its :data:`MARKER` names the
+  command and the files) or with ``overwrite``. With the same command's marker, its files are replaced and
+  the ones the previous run listed and this one no longer writes are removed; with ``overwrite`` only the
+  files this run writes are replaced. Nothing else is touched, a folder the tool did not create is never
+  deleted, a file is never written through a symbolic link, and a command never replaces its own input.
+- An existing file is replaced only when the same command wrote it (:func:`file_is_ours`) or with
+  ``overwrite``.
+- SIGTERM and SIGHUP end a command like Ctrl-C (:func:`stop_on_signals`); the temporary folder of a run that
+  was killed outright is removed by the next run into the same place.
+- New folders and files get the mode the user's umask gives.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from contextlib import contextmanager
+from pathlib import Path, PurePosixPath
+
+from .errors import OutputError
+
+MARKER = ".anatomic-hand.json"     # in every output folder: who wrote it and which files
+WRITTEN_BY = "anatomic-hand"       # the same word in our JSON files and .npz archives
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _shown(path) -> str:
+    return str(path)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _check_parent(path: Path):
+    """The folder that will hold ``path`` exists or can be made, and can be written."""
+    anc = _existing_ancestor(path.parent)
+    if not anc.is_dir():
+        raise OutputError(f"cannot create {path}: {anc} is not a folder")
+    _check_writable(anc, f"cannot create {path}")
+
+
+def _check_writable(folder: Path, what: str):
+    """Make and remove a temporary folder in ``folder``: permissions alone do not tell (root, read-only mounts)."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".anatomic-hand-probe.", dir=folder))
+    except OSError as e:
+        raise OutputError(f"{what}: {folder} is not writable ({e.strerror})") from None
+
+
+def _make_parents(folder: Path) -> list:
+    """Create ``folder`` and its missing parents; the ones made, deepest first (to remove after a failure)."""
+    made = []
+    p = folder
+    while not p.exists():
+        made.append(p)
+        p = p.parent
+    for p in reversed(made):
+        p.mkdir()
+    return made
+
+
+def _remove_if_empty(folders):
+    for p in folders:
+        try:
+            p.rmdir()
+        except OSError:
+            break
+
+
+def _listed_files(folder: Path, command: str | None = None) -> list | None:
+    """The files the marker of ``folder`` says anatomic-hand (``command``, when given) wrote, or None when it
+    has no valid marker (of that command). Names that would leave the folder are never returned."""
+    try:
+        doc = json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("written_by") != WRITTEN_BY or not isinstance(doc.get("files"), list):
+        return None
+    if command is not None and doc.get("command") != command:
+        return None
+    safe = []
+    for name in doc["files"]:
+        if not isinstance(name, str):
+            continue
+        rel = PurePosixPath(name)
+        if rel.is_absolute() or ".." in rel.parts or not rel.parts or rel.parts[0] == MARKER:
+            continue
+        safe.append(str(rel))
+    return safe
+
+
+def folder_is_ours(folder, command: str | None = None) -> bool:
+    return _listed_files(Path(folder), command) is not None
+
+
+def written_by(command: str) -> str:
+    """The mark a command's files carry: ``"anatomic-hand weights"``."""
+    return f"{WRITTEN_BY} {command}"
+
+
+def file_is_ours(path, command: str) -> bool:
+    """Whether ``path`` is a file ``command`` wrote: a JSON object or an .npz archive carrying
+    :func:`written_by`. Other files (.blend, pictures, anything else) count as the user's."""
+    import numpy as np
+
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npz":
+            with zipfile.ZipFile(path) as z:
+                if "written_by.npy" not in z.namelist():
+                    return False
+            with np.load(path, allow_pickle=False) as data:
+                return str(data["written_by"]) == written_by(command)
+        if path.suffix.lower() == ".json":
+            doc = json.loads(path.read_text())
+            return isinstance(doc, dict) and doc.get("written_by") == written_by(command)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return False
+    return False
+
+
+def check_folder(path, overwrite=False, command: str | None = None) -> Path:
+    """Refuse, before any work, an output folder ``command`` may not write (see the module docstring)."""
+    path = Path(os.path.abspath(path))
+    if path.exists() or path.is_symlink():
+        if not path.is_dir():
+            raise OutputError(f"{_shown(path)} exists and is not a folder; name a new folder for the output")
+        _check_writable(path, "cannot write into it")
+        if not overwrite and not folder_is_ours(path, command):
+            held = sorted(p.name for p in path.iterdir() if not _is_partial(p))
+            if held:
+                more = f" and {len(held) - 3} more" if len(held) > 3 else ""
+                whose = "another anatomic-hand command wrote" if folder_is_ours(path) else \
+                    "files anatomic-hand did not write"
+                raise OutputError(f"{_shown(path)} already holds {whose} ({', '.join(held[:3])}{more}); "
+                                  f"choose a new or empty folder, or pass --overwrite to replace only the files "
+                                  f"this command writes")
+    else:
+        _check_parent(path)
+    return path
+
+
+def check_file(path, suffix, command: str, overwrite=False, inputs=()) -> Path:
+    """Refuse, before any work, an output file ``command`` may not write: another suffix than ``suffix``, a
+    folder or device of that name, one of the command's ``inputs``, or a file that command did not write
+    (unless ``overwrite``)."""
+    path = Path(os.path.abspath(path))
+    if path.suffix.lower() != suffix:
+        raise OutputError(f"{_shown(path)}: the file to write must end in {suffix}")
+    if path.exists() or path.is_symlink():
+        if path.is_dir():
+            raise OutputError(f"{_shown(path)} is a folder; name the {suffix} file to write")
+        if not path.is_file():
+            raise OutputError(f"{_shown(path)} is not a regular file; name the {suffix} file to write")
+        for src in inputs:
+            if src is not None and Path(src).exists() and os.path.samefile(src, path):
+                raise OutputError(f"{_shown(path)} is also an input of this command; write the result elsewhere")
+        _check_writable(path.parent, f"cannot replace {_shown(path)}")
+        if not overwrite and not file_is_ours(path, command):
+            raise OutputError(f"{_shown(path)} exists and was not written by anatomic-hand {command}; choose another "
+                              f"name, or pass --overwrite to replace it")
+    else:
+        _check_parent(path)
+    return path
+
+
+def _write_marker(folder: Path, command: str, files):
+    doc = {"written_by": WRITTEN_BY, "command": command, "files": sorted(files)}
+    fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(doc, fh, indent=1)
+    os.chmod(tmp, 0o666 & ~_umask())
+    os.replace(tmp, folder / MARKER)
+
+
+def _inside_links(target: Path, rel: str) -> bool:
+    """Whether ``target/rel`` or a folder on the way to it below ``target`` is a symbolic link."""
+    p = target
+    for part in PurePosixPath(rel).parts:
+        p = p / part
+        if p.is_symlink():
+            return True
+    return False
+
+
+def _install(tmp: Path, target: Path, command: str, existing: bool, inputs=()):
+    files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
+    if not files:
+        raise OutputError(f"{command} wrote nothing into {_shown(target)}")
+    if not existing:
+        _write_marker(tmp, command, files)
+        try:
+            os.rename(tmp, target)
+        except OSError:
+            raise OutputError(f"{_shown(target)} appeared while {command} ran (another run into the same place?); "
+                              f"this run's result was not kept") from None
+        return
+    sources = [Path(i) for i in inputs if i is not None and Path(i).exists()]
+    for rel in files:                 # every check before the first file is replaced
+        dst = target / rel
+        if _inside_links(target, rel):
+            raise OutputError(f"{dst} is or lies behind a symbolic link; {command} does not write through links")
+        if dst.is_dir():
+            raise OutputError(f"cannot replace the folder {dst} with a file")
+        if dst.exists() and any(os.path.samefile(dst, src) for src in sources):
+            raise OutputError(f"{dst} is an input of {command}; write the output to another folder")
+    old = _listed_files(target, command) or []
+    for rel in files:
+        dst = target / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp / rel, dst)
+    for rel in sorted(set(old) - set(files)):
+        stale = target / rel
+        if _inside_links(target, rel) or any(stale.exists() and os.path.samefile(stale, s) for s in sources):
+            continue
+        if stale.is_file():
+            stale.unlink()
+        parent = stale.parent
+        while parent != target and parent.is_dir() and not any(parent.iterdir()):
+            parent.rmdir()
+            parent = parent.parent
+    _write_marker(target, command, files)
+
+
+PARTIAL = ".partial"
+
+
+def _is_partial(p: Path) -> bool:
+    return p.name.startswith(".") and p.name.endswith(PARTIAL) and p.is_dir()
+
+
+def _temp_name(target: Path) -> str:
+    """``.NAME.PID.`` (the name cut short, so that a long name still leaves room)."""
+    return f".{target.name[:80]}.{os.getpid()}."
+
+
+def _remove_dead_partials(folder: Path, target: Path):
+    """Temporary folders of earlier runs into ``target`` whose process is gone (killed outright)."""
+    prefix = f".{target.name[:80]}."
+    for p in folder.glob(f"{glob.escape(prefix)}*{PARTIAL}"):
+        pid = p.name[len(prefix):].split(".")[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+@contextmanager
+def output_folder(path, command: str, overwrite=False, inputs=()):
+    """Yield a temporary folder to write a command's whole output into; it becomes ``path`` (or is merged
+    into the existing ``path``, see the module docstring) only when the block succeeds. ``inputs``: the
+    command's input files, which it never replaces."""
+    target = check_folder(path, overwrite, command)
+    existing = target.is_dir()
+    made = [] if existing else _make_parents(target.parent)
+    beside = target if existing else target.parent
+    _remove_dead_partials(beside, target)
+    tmp = Path(tempfile.mkdtemp(prefix=_temp_name(target), suffix=PARTIAL, dir=beside))
+    os.chmod(tmp, 0o777 & ~_umask())
+    done = False
+    try:
+        yield tmp
+        _install(tmp, target, command, existing, inputs)
+        done = True
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        if not done:
+            _remove_if_empty(made)
+
+
+@contextmanager
+def output_file(path, suffix, command: str, overwrite=False, inputs=()):
+    """Yield a temporary path to write one output file to; it replaces ``path`` only when the block succeeds
+    (the temporary name does not exist yet, so a writer that keeps backups of what it overwrites, such as
+    Blender's, leaves none)."""
+    target = check_file(path, suffix, command, overwrite, inputs)
+    made = _make_parents(target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:80]}.", suffix=".tmp" + suffix, dir=target.parent)
+    os.close(fd)
+    os.unlink(tmp)
+    tmp = Path(tmp)
+    done = False
+    try:
+        yield tmp
+        if not tmp.is_file():
+            raise OutputError(f"nothing was written to {_shown(target)}")
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+        done = True
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+        if not done:
+            _remove_if_empty(made)
+
+
+@contextmanager
+def marked_folder(path, command: str, overwrite=False):
+    """A folder that collects the outputs of several steps (``fit-batch``, ``demo``): checked like an output
+    folder, created (with its marker) at once, so a run that is stopped can be resumed; each step writes its
+    own part through :func:`output_folder` or the atomic writers of :mod:`.io`. The marker lists the files
+    directly in the folder when the block ends."""
+    target = check_folder(path, overwrite, command)
+    made = _make_parents(target)
+    if not folder_is_ours(target, command):
+        _write_marker(target, command, [])
+    try:
+        yield target
+    finally:
+        listed = set(_listed_files(target, command) or [])
+        direct = {p.name for p in target.iterdir() if p.is_file() and p.name != MARKER and not p.name.startswith(".")}
+        _write_marker(target, command, listed | direct)
+        if made and not any(p for p in target.iterdir() if p.name != MARKER):
+            (target / MARKER).unlink()
+            _remove_if_empty(made)
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is so that every output's cleanup runs."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def stop_on_signals():
+    """Turn SIGTERM and SIGHUP into :class:`Stopped` (what Ctrl-C does with KeyboardInterrupt)."""
+    import signal
+
+    def stop(signum, _frame):
+        raise Stopped(signum)
+
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, stop)
