@@ -37,14 +37,16 @@ def _rig_with_blender(args):
 
     from .addon import headless
 
+    missing = []
+
     def blend(folder, rigged, factor):
         try:
             headless.rig_blend(args.mesh, rigged, factor, Path(folder))
-            print(f"rigged mesh written to {args.out}/rigged.blend")
         except headless.NoBlender as e:      # no bpy module: skeleton.json and weights.npz stand
-            print(f"no rigged.blend ({e})")
+            missing.append(str(e))
 
     backend_cli.cmd_rig(args, also=blend)
+    print(f"no rigged.blend ({missing[0]})" if missing else f"rigged mesh written to {args.out}/rigged.blend")
 
 
 def main(argv=None):

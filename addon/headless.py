@@ -275,6 +275,7 @@ def cmd_render(args):
         raise AnatomicHandError(f"render {args.what} needs its source: "
                                 + {"animation": "KEYS.json", "blend": "FILE.blend", "scan": "FIT_DIR"}[args.what])
     settings = render_settings(args)
+    _check_render_time(_picture_count(args), settings)
     bpy = _bpy()
     from . import render as R
 
@@ -287,11 +288,6 @@ def cmd_render(args):
     jobs = make(bpy, args, settings)
     if not jobs:
         raise AnatomicHandError("nothing to render")
-    w, h = settings.resolution
-    hours = len(jobs) * w * h * settings.samples / RENDER_RATE / 3600
-    if hours > MAX_RENDER_HOURS:
-        raise AnatomicHandError(f"{len(jobs)} pictures of {w}x{h} at {settings.samples} samples would take about "
-                                f"{hours:.0f} hours on the CPU; render fewer, smaller or with fewer samples")
     out = Path(args.out)
     with outputs.output_folder(out, "render", args.overwrite) as tmp:
         rep = R.run_batch(jobs, tmp, bpy.context.scene, args.columns)
@@ -300,6 +296,32 @@ def cmd_render(args):
     print(f"{len(rep['pictures'])} pictures rendered into {out} in {rep['seconds']:.0f} s"  # noqa: T201
           + (f", contact sheet {out}/contact_sheet.png" if rep.get("contact_sheet") else "")
           + (f"; {len(rep['failures'])} failed (see {out}/render_report.json)" if rep["failures"] else ""))
+
+
+def _picture_count(args) -> int:
+    """How many pictures a render command makes (at most), known before Blender starts."""
+    if args.what == "model":
+        return args.modes * len(args.sd)
+    if args.what == "random":
+        return args.count
+    if args.what == "animation":
+        from ..backend import io
+        from ..backend.muscles import keys, table
+
+        k = keys.parse_keys(io.read_json(args.source, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES],
+                            Path(args.source).name)
+        return -(-(k.last_frame - k.first_frame + 1) // args.step)
+    if args.what == "blend":
+        return len(_frames(args.frames)) if args.frames else 1
+    return 2
+
+
+def _check_render_time(pictures, settings):
+    w, h = settings.resolution
+    hours = pictures * w * h * settings.samples / RENDER_RATE / 3600
+    if hours > MAX_RENDER_HOURS:
+        raise AnatomicHandError(f"{pictures} pictures of {w}x{h} at {settings.samples} samples would take about "
+                                f"{hours:.0f} hours on the CPU; render fewer, smaller or with fewer samples")
 
 
 def render_settings(args):
@@ -344,13 +366,17 @@ def demo_blend(out: Path):
     other = build_hand(context, plan)
     other.location = (0.25, 0.0, 0.0)
     other[REFERENCE_PROP] = str((out / "personal_hand").resolve())
-    blend = out / "hand.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend))          # so the skin cache goes beside it
-    context.view_layer.objects.active = arm
-    bake_muscles(context, arm)
-    with io.atomic_path(blend) as tmp:
-        tmp.unlink()
-        save_copy(bpy, tmp)
+    # saved under a hidden name first so that the bake's skin cache goes beside it (the Mesh Cache modifier's
+    # path is relative to the .blend); hand.blend is replaced only by the finished file
+    partial = out / ".hand.partial.blend"
+    try:
+        bpy.ops.wm.save_as_mainfile(filepath=str(partial))
+        context.view_layer.objects.active = arm
+        bake_muscles(context, arm)
+        with outputs.output_file(out / "hand.blend", ".blend", "demo", overwrite=True) as tmp:
+            save_copy(bpy, tmp)
+    finally:
+        partial.unlink(missing_ok=True)
 
 
 def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from . import outputs
-from .anatomy.tables import INIT_LANDMARKS
 from .errors import AnatomicHandError
 
 MAX_SYNTH_SCANS = 1000
@@ -129,18 +128,8 @@ def cmd_weights(args):
           f"in {time.perf_counter() - t0:.2f} s")
 
 
-def write_synthetic_scan(stem: Path, ref, subject, scan):
-    """``stem.ply``, ``stem.landmarks.json``, ``stem.truth.json`` and ``stem.truth.ply`` (noise-free)."""
-    from . import io, synth
-
-    io.write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
-    io.write_json(Path(f"{stem}.landmarks.json"), io.landmark_file(scan.landmarks))
-    io.write_json(Path(f"{stem}.truth.json"), synth.truth_dict(ref, subject, scan))
-    io.write_ply(Path(f"{stem}.truth.ply"), subject.posed_vertices, subject.faces)
-
-
 def cmd_synth(args):
-    from . import synth
+    from . import io, synth
 
     outputs.check_folder(args.out, args.overwrite, "synth")
     check_disk(args.out, args.count * 3 * 2 ** 20, f"{args.count} scans")
@@ -151,7 +140,7 @@ def cmd_synth(args):
         for k in range(args.count):
             subject = synth.make_subject(ref, rng, pose=args.pose)
             scan = synth.simulate_scan(ref, subject, rng, noise_mm=args.noise_mm, holes=args.holes)
-            write_synthetic_scan(tmp / f"scan_{k:03d}", ref, subject, scan)
+            io.write_synthetic_scan(tmp / f"scan_{k:03d}", scan, synth.truth_dict(ref, subject, scan), subject)
             print(f"{out / f'scan_{k:03d}'}.ply: {len(scan.vertices)} vertices, elbow "
                   f"{'in' if scan.has_elbow else 'not in'} the scan")
 
@@ -165,11 +154,10 @@ def fit_file(scan, landmarks, out, units="mm", side=None, elastic_only=False, no
     from .registration import fit
 
     outputs.check_folder(out, overwrite, "fit")
+    from .registration.init import check_required
+
     lms = io.read_landmarks(landmarks, units)
-    missing = [n for n in INIT_LANDMARKS if n not in lms]
-    if missing:
-        raise AnatomicHandError(f"{landmarks} lacks {', '.join(missing)}; the fit needs {', '.join(INIT_LANDMARKS)} "
-                                f"(and elbow_pit when the elbow was scanned)")
+    check_required(lms, landmarks)
     ref = _reference_for(reference_dir, side)[0]
     v, f = io.read_mesh(scan, units)
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only,
@@ -263,6 +251,18 @@ def _progress(k, n, item):
     Progress.show(k, n, f"{Path(item['scan']).name}: {'ok' if item['ok'] else 'FAILED'}")
 
 
+def _stop_pool(pool):
+    """Cancel a process pool's waiting jobs and end the running ones: SIGTERM makes each worker clean up its
+    temporary output (the workers inherit :func:`.outputs.stop_on_signals`)."""
+    workers = list(getattr(pool, "_processes", {}).values())   # the standard library offers no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in workers:
+        proc.join(timeout=30)
+
+
 def _scheduler_client(address):
     """A dask client of a running scheduler, reached before any work (a wrong address fails in seconds)."""
     try:
@@ -299,15 +299,24 @@ def cmd_fit_batch(args):
             with client:
                 futures = [client.submit(_batch_item, str(s), str(lm), str(t), *params, pure=False)
                            for s, lm, t in jobs]
-                for k, fut in enumerate(dask_completed(futures), 1):
-                    results.append(fut.result())
-                    _progress(k, len(jobs), results[-1])
+                try:
+                    for k, fut in enumerate(dask_completed(futures), 1):
+                        results.append(fut.result())
+                        _progress(k, len(jobs), results[-1])
+                except BaseException:
+                    client.cancel(futures)        # a stopped batch stops its jobs too
+                    raise
         else:
-            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            pool = ProcessPoolExecutor(max_workers=args.workers)
+            try:
                 futures = [pool.submit(_batch_item, s, lm, t, *params) for s, lm, t in jobs]
                 for k, fut in enumerate(as_completed(futures), 1):
                     results.append(fut.result())
                     _progress(k, len(jobs), results[-1])
+            except BaseException:
+                _stop_pool(pool)
+                raise
+            pool.shutdown()
         failures = [r for r in results if not r["ok"]]
         previous = io.read_json(out / "failures.json", "failures") if (out / "failures.json").is_file() else []
         previous = previous if isinstance(previous, list) else []
@@ -322,73 +331,12 @@ def cmd_fit_batch(args):
                                 f"{Path(failures[0]['scan']).name}: {failures[0]['reason']}); see {out}/failures.json")
 
 
-def evaluate(fit_dir, truth_path):
-    """Landmark, joint-centre and surface errors of a fit against a synthetic truth.
-
-    Landmarks and joints the scan cannot show (the elbow pit and elbow when the elbow was cut off) are
-    reported apart; the surface error is the distance of the registered vertices the scan saw to the
-    noise-free true surface (``*.truth.ply`` beside the truth file), when that file is there.
-    """
-    from . import geometry, io
-
-    from . import schema
-
-    fit_dir = Path(fit_dir)
-    if not (fit_dir / "landmarks.json").is_file() or not (fit_dir / "joints.json").is_file():
-        raise AnatomicHandError(f"{fit_dir} is not a fit folder (anatomic-hand fit --out); it lacks landmarks.json "
-                                f"or joints.json")
-    truth = io.read_json(truth_path, "truth file")
-    tw = schema.Where(Path(truth_path).name)
-    schema.mapping(truth, tw, ["landmarks", "joints"])
-    lms = _points_of(io.read_json(fit_dir / "landmarks.json", "fit landmarks"), "landmarks",
-                     schema.Where(fit_dir / "landmarks.json"))
-    joints = _points_of(io.read_json(fit_dir / "joints.json", "fit joints"), "joints",
-                        schema.Where(fit_dir / "joints.json"))
-    t_lms, t_joints = _points_of(truth, "landmarks", tw), _points_of(truth, "joints", tw)
-    scan_info = truth.get("scan", {})
-    seen_elbow = scan_info.get("has_elbow", True) if isinstance(scan_info, dict) else True
-    lm_err = {k: float(np.linalg.norm(lms[k] - v)) for k, v in t_lms.items() if k in lms}
-    jt_err = {k: float(np.linalg.norm(joints[k] - v)) for k, v in t_joints.items() if k in joints}
-    if not lm_err or not jt_err:
-        raise AnatomicHandError(f"{truth_path} shares no landmark or no joint with the fit in {fit_dir}: is it the "
-                                f"truth of this scan?")
-    hidden = set() if seen_elbow else {"elbow_pit", "elbow"}
-
-    def summary(err):
-        seen = [v for k, v in err.items() if k not in hidden] or list(err.values())
-        return {"mean": float(np.mean(seen)), "mean_all": float(np.mean(list(err.values()))), "per_item": err,
-                "not_in_scan": sorted(hidden & set(err))}
-
-    out = {"landmark_error_mm": summary(lm_err), "joint_error_mm": summary(jt_err)}
-    name = Path(truth_path).name
-    truth_mesh = Path(truth_path).with_name(name[:-len(".truth.json")] + ".truth.ply") \
-        if name.endswith(".truth.json") else None
-    if truth_mesh is not None and truth_mesh.is_file() and (fit_dir / "observed.npz").is_file():
-        tv, tf = io.read_mesh(truth_mesh)
-        rv, _ = io.read_mesh(fit_dir / "registered.ply")
-        observed = io.read_npz(fit_dir / "observed.npz", "fit's observed vertices", ("observed",))["observed"]
-        if observed.shape != (len(rv),) or observed.dtype != bool or not observed.any():
-            raise AnatomicHandError(f"{fit_dir}/observed.npz does not match registered.ply")
-        _, d, _, _ = geometry.MeshQuery(tv, tf).closest(rv[observed])
-        out["surface_error_mm"] = {"mean": float(d.mean()), "median": float(np.median(d)),
-                                   "p95": float(np.percentile(d, 95)), "observed_vertices": int(observed.sum())}
-    return out
-
-
-def _points_of(doc, key, where) -> dict:
-    """The ``{name: [x, y, z]}`` mapping under ``key`` of a landmark, joint or truth document, checked."""
-    from . import schema
-
-    schema.mapping(doc, where, [key])
-    return {k: schema.vector(v, where[key][k]) for k, v in schema.mapping(doc[key], where[key]).items()}
-
-
 def cmd_evaluate(args):
-    from . import io
+    from . import evaluation, io
 
     target = Path(args.fit_dir) / "evaluation.json"
     outputs.check_file(target, ".json", "evaluate", args.overwrite, inputs=(args.truth,))
-    ev = evaluate(args.fit_dir, args.truth)
+    ev = evaluation.evaluate(args.fit_dir, args.truth)
     with outputs.output_file(target, ".json", "evaluate", args.overwrite) as tmp:
         io.write_json(tmp, {"written_by": outputs.written_by("evaluate"), **ev})
     surf = ev.get("surface_error_mm")
@@ -418,11 +366,12 @@ def cmd_model(args):
     from . import io, shape_model
     from .anatomy.reference import reference
 
-    outputs.check_file(args.out, ".npz", "model", args.overwrite)
+    dirs = fit_dirs(args.fit_dirs) if args.fit_dirs else []
+    inputs = [f for d in dirs for f in (d / "normalised.ply", d / "normalised_skeleton.npz")]
+    outputs.check_file(args.out, ".npz", "model", args.overwrite, inputs=inputs)
     t0 = time.perf_counter()
     if args.fit_dirs:
         shapes, sources = [], []
-        dirs = fit_dirs(args.fit_dirs)
         ref = reference(args.side)
         for d in dirs:
             shape, names = io.read_fit_shape(d)
@@ -440,7 +389,7 @@ def cmd_model(args):
         model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
                                   variance=args.variance, seed=args.seed,
                                   sources=[f"synthetic subject {k} (seed {args.seed})" for k in range(len(shapes))])
-    with outputs.output_file(args.out, ".npz", "model", args.overwrite) as tmp:
+    with outputs.output_file(args.out, ".npz", "model", args.overwrite, inputs=inputs) as tmp:
         io.write_model(tmp, model)
     comp = model.compactness()
     print(f"shape model of {len(model.scores)} hands written to {args.out} in {time.perf_counter() - t0:.1f} s: "
@@ -489,7 +438,7 @@ def cmd_model_project(args):
     _check_modes(args.modes, model)
     v, _ = io.read_mesh(args.mesh, args.units)
     p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)
-    shape_model.check_projection(model, v, p, align=not args.no_align)
+    shape_model.check_projection(model, v, p, n_modes=args.modes, align=not args.no_align)
     with outputs.output_file(args.out, ".json", "model-project", args.overwrite) as tmp:
         io.write_json(tmp, {"written_by": outputs.written_by("model-project"), "units": "standard deviations",
                             "coefficients": np.round(p.z, 6).tolist(), "residual_mm": p.residual_mm,
@@ -574,7 +523,7 @@ def cmd_animate(args):
                                 f"and {frames * 0.17e-3:.1f} GB of point cache; animate at most "
                                 f"{MAX_ANIMATION_FRAMES} frames at a time (--frames, or keys closer together)")
     ref, grids = _reference_for(args.reference, args.side)
-
+    check_disk(args.out, frames * len(ref.skin_vertices) * 12, f"a point cache of {frames} frames")
     anim = animate.simulate(ref, k, frames=args.frames, progress=lambda i, n: Progress.show(i, n, "frames"),
                             grids=grids)
     out = Path(args.out)
@@ -692,7 +641,7 @@ def demo_photo_points(ref, seed=DEMO_SEED) -> dict:
     """An example feature-point file: an orthographic "photograph" of a synthetic person's hand."""
     from . import synth, warp
 
-    fp = warp.feature_points_on(ref, synth.population(ref, 1, seed)[0].vertices)
+    fp = ref.feature_points_on(synth.population(ref, 1, seed)[0].vertices)
     return warp.synthetic_photo(fp, *warp.photo_axes(ref, fp))
 
 
@@ -706,7 +655,7 @@ def run_command(argv: list, parser=None):
 def cmd_demo(args):
     """The built-in demo (``make demo``): every part of the product on built-in data. The root CLI adds the
     Blender part (hand.blend and the renders)."""
-    from . import io, model_report, shape_model, synth
+    from . import evaluation, io, model_report, shape_model, synth
     from .anatomy.reference import reference
     from .weights import heat_weights
 
@@ -731,7 +680,7 @@ def cmd_demo(args):
             for k in range(DEMO_SCANS):
                 subject = synth.make_subject(ref, rng, pose="random")
                 scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True)
-                write_synthetic_scan(tmp / f"scan_{k:03d}", ref, subject, scan)
+                io.write_synthetic_scan(tmp / f"scan_{k:03d}", scan, synth.truth_dict(ref, subject, scan), subject)
         step(f"{DEMO_SCANS} synthetic scans (random poses, 0.2 mm noise, holes) with ground truth in {scans}", t0)
 
         t0 = time.perf_counter()
@@ -740,7 +689,7 @@ def cmd_demo(args):
                         + (["--workers", args.workers] if args.workers else []))
         except AnatomicHandError as e:        # the demo goes on with the scans that fitted
             print(f"demo: {e}", flush=True)
-        rows = [evaluate(out / "fits" / t.name.replace(".truth.json", ""), t)
+        rows = [evaluation.evaluate(out / "fits" / t.name.replace(".truth.json", ""), t)
                 for t in sorted(scans.glob("*.truth.json"))
                 if (out / "fits" / t.name.replace(".truth.json", "") / "report.json").is_file()]
         lm = np.mean([r["landmark_error_mm"]["mean"] for r in rows]) if rows else float("nan")

@@ -483,3 +483,8 @@ def polygonise(sdf, lo, hi, spacing, offset=(0.0, 0.0, 0.0), relax_iterations=4)
     if relax_iterations:
         verts = relax_on_surface(sdf, verts, faces, h, iterations=relax_iterations)
     return verts, faces
+
+
+def points_on(vertices, faces, fid, bary) -> np.ndarray:
+    """``(k, 3)`` points at barycentric coordinates ``bary (k, 3)`` of triangles ``fid (k,)`` of a mesh."""
+    return np.einsum("ni,nij->nj", bary, vertices[faces[fid]])

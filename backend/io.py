@@ -43,11 +43,14 @@ def file_units(data: dict, where, default: str) -> float:
     if data.get("units") is None:
         return unit_factor(default)
     units = data["units"]
-    word = re.match(r"\s*([A-Za-z]+)", units).group(1).lower() if isinstance(units, str) and \
-        re.match(r"\s*[A-Za-z]", units) else None
-    if word not in UNIT_WORDS:
+    # a unit word, optionally after a positive number ("1000 mm": what anatomic-hand rig writes for a mesh
+    # in metres it scaled by 1000)
+    m = re.match(r"\s*(\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)?\s*([A-Za-z]+)", units) if isinstance(units, str) else None
+    word = m.group(2).lower() if m else None
+    times = float(m.group(1)) if m and m.group(1) else 1.0
+    if word not in UNIT_WORDS or not 0 < times < 1e9:
         where["units"].fail(f"unknown unit {units!r}; use one of {', '.join(UNIT_TO_MM)}")
-    return UNIT_TO_MM[UNIT_WORDS[word]]
+    return times * UNIT_TO_MM[UNIT_WORDS[word]]
 
 
 def check_hand_size(vertices_mm, what="mesh"):
@@ -59,17 +62,23 @@ def check_hand_size(vertices_mm, what="mesh"):
 
 
 @contextmanager
-def atomic_path(path):
-    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds."""
+def atomic_path(path, fresh=False):
+    """Yield a temporary path next to ``path``; rename it onto ``path`` only if the block succeeds. With
+    ``fresh`` the temporary name does not exist yet (a writer that keeps a backup of what it overwrites, as
+    Blender does, then keeps none); the block must create it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:80]}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes private files; the result gets the usual mode
+    if fresh:
+        os.unlink(tmp)
     try:
         yield Path(tmp)
+        if not os.path.isfile(tmp):
+            raise AnatomicHandError(f"nothing was written to {path}")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes private files; the result gets the usual mode
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -221,6 +230,16 @@ def read_landmarks(path, units="mm") -> dict:
     lms = schema.mapping(data["landmarks"], where["landmarks"])
     factor = file_units(data, where, units)
     return {k: schema.vector(v, where["landmarks"][k]) * factor for k, v in lms.items()}
+
+
+def write_synthetic_scan(stem: Path, scan, truth: dict, subject):
+    """``stem.ply``, ``stem.landmarks.json``, ``stem.truth.json`` (``truth``, from :func:`.synth.truth_dict`)
+    and ``stem.truth.ply`` (the noise-free surface) of a simulated scan."""
+    stem = Path(stem)
+    write_ply(stem.with_suffix(".ply"), scan.vertices, scan.faces)
+    write_json(Path(f"{stem}.landmarks.json"), landmark_file(scan.landmarks))
+    write_json(Path(f"{stem}.truth.json"), truth)
+    write_ply(Path(f"{stem}.truth.ply"), subject.posed_vertices, subject.faces)
 
 
 def landmark_file(points: dict, units="mm") -> dict:

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import naming
 from .anatomy.skeleton import Skeleton
 from .rotations import axis_angle, rotvec_to_matrix
 
@@ -70,16 +69,9 @@ class PoseState:
 
 
 def neutral_rotations(skel: Skeleton) -> np.ndarray:
-    """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame)."""
-    cached = skel.index.get("__neutral__")
-    if cached is not None:
-        return cached
-    Q = np.transpose(skel.frames, (0, 2, 1))
-    N = np.empty_like(Q)
-    for b, p in enumerate(skel.parents):
-        N[b] = Q[b] if p < 0 else Q[p].T @ Q[b]
-    skel.index["__neutral__"] = N  # the skeleton is immutable, so its neutral rotations never change
-    return N
+    """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame);
+    computed once per skeleton (:attr:`Skeleton.neutral_rotations`)."""
+    return skel.neutral_rotations
 
 
 def joint_rotations(skel: Skeleton, angles) -> np.ndarray:
@@ -222,32 +214,9 @@ def clamp_angles(skel: Skeleton, angles) -> np.ndarray:
 # Anthropometric scaling groups (paper 1 sec. 2.1, plus per-phalanx factors)
 # ---------------------------------------------------------------------------------------------------------
 def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
-    """Scaling parameters: name -> (bone indices, component) with component 0 = s_perp, 1 = s_par.
-
-    Groups of paper 1: lower arm, palm, each digit (phalanges together), metacarpals apart from the
-    phalanges. Because the golden-ratio rule is not supported by data (ANATOMY.md), every phalanx also has a
-    longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups' values.
-    """
-    cached = skel.index.get("__scale_groups__")
-    if cached is not None:
-        return cached
-    ix = skel.bone
-    groups: dict[str, tuple[np.ndarray, int]] = {}
-    arm = np.array([ix("radius"), ix("ulna")])
-    groups["forearm:perp"] = (arm, 0)
-    groups["forearm:par"] = (arm, 1)
-    groups["upper_arm:perp"] = (np.array([ix("humerus")]), 0)
-    palm = np.array([ix("metacarpal3")] + [ix(c) for c in naming.CARPALS])
-    groups["palm:perp"] = (palm, 0)
-    for d in naming.DIGITS:
-        groups[f"metacarpal{d}:par"] = (np.array([ix(naming.metacarpal(d))]), 1)
-        phal = np.array([ix(p) for p in naming.phalanges(d)])
-        groups[f"digit{d}:par"] = (phal, 1)
-        groups[f"digit{d}:perp"] = (np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal, 0)
-        for p in naming.phalanges(d):
-            groups[f"{p}:par"] = (np.array([ix(p)]), 1)
-    skel.index["__scale_groups__"] = groups      # immutable skeleton (as its neutral rotations)
-    return groups
+    """Scaling parameters: name -> (bone indices, component) with component 0 = s_perp, 1 = s_par; computed
+    once per skeleton (:attr:`Skeleton.scale_groups`)."""
+    return skel.scale_groups
 
 
 def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:

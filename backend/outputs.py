@@ -88,26 +88,38 @@ def _remove_if_empty(folders):
             break
 
 
-def _listed_files(folder: Path, command: str | None = None) -> list | None:
-    """The files the marker of ``folder`` says anatomic-hand (``command``, when given) wrote, or None when it
-    has no valid marker (of that command). Names that would leave the folder are never returned."""
+def _listed_files(folder: Path, command: str | None = None) -> dict | None:
+    """``{relative name: (size, mtime_ns)}`` of the files the marker of ``folder`` says anatomic-hand
+    (``command``, when given) wrote, or None when it has no valid marker (of that command). Names that would
+    leave the folder are never returned."""
     try:
         doc = json.loads((folder / MARKER).read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(doc, dict) or doc.get("written_by") != WRITTEN_BY or not isinstance(doc.get("files"), list):
+    if not isinstance(doc, dict) or doc.get("written_by") != WRITTEN_BY or not isinstance(doc.get("files"), dict):
         return None
     if command is not None and doc.get("command") != command:
         return None
-    safe = []
-    for name in doc["files"]:
-        if not isinstance(name, str):
-            continue
+    safe = {}
+    for name, stamp in doc["files"].items():
         rel = PurePosixPath(name)
         if rel.is_absolute() or ".." in rel.parts or not rel.parts or rel.parts[0] == MARKER:
             continue
-        safe.append(str(rel))
+        safe[str(rel)] = tuple(stamp) if isinstance(stamp, list) and len(stamp) == 2 else None
     return safe
+
+
+def _stamp(path: Path):
+    st = path.stat()
+    return (st.st_size, st.st_mtime_ns)
+
+
+def _unchanged(folder: Path, rel: str, listed: dict) -> bool:
+    """Whether ``folder/rel`` is still the file the marker listed (same size and time): a file the user
+    edited since counts as the user's."""
+    p = folder / rel
+    return rel in listed and listed[rel] is not None and p.is_file() and not p.is_symlink() and \
+        _stamp(p) == listed[rel]
 
 
 def folder_is_ours(folder, command: str | None = None) -> bool:
@@ -186,7 +198,9 @@ def check_file(path, suffix, command: str, overwrite=False, inputs=()) -> Path:
 
 
 def _write_marker(folder: Path, command: str, files):
-    doc = {"written_by": WRITTEN_BY, "command": command, "files": sorted(files)}
+    """The marker listing ``files`` (relative names, present in ``folder``) with their size and time."""
+    stamps = {rel: list(_stamp(folder / rel)) for rel in sorted(files) if (folder / rel).is_file()}
+    doc = {"written_by": WRITTEN_BY, "command": command, "files": stamps}
     fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
     with os.fdopen(fd, "w") as fh:
         json.dump(doc, fh, indent=1)
@@ -204,7 +218,7 @@ def _inside_links(target: Path, rel: str) -> bool:
     return False
 
 
-def _install(tmp: Path, target: Path, command: str, existing: bool, inputs=()):
+def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=False, inputs=()):
     files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
     if not files:
         raise OutputError(f"{command} wrote nothing into {_shown(target)}")
@@ -216,7 +230,9 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, inputs=()):
             raise OutputError(f"{_shown(target)} appeared while {command} ran (another run into the same place?); "
                               f"this run's result was not kept") from None
         return
+    old = _listed_files(target, command) or {}
     sources = [Path(i) for i in inputs if i is not None and Path(i).exists()]
+    theirs = []
     for rel in files:                 # every check before the first file is replaced
         dst = target / rel
         if _inside_links(target, rel):
@@ -225,22 +241,42 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, inputs=()):
             raise OutputError(f"cannot replace the folder {dst} with a file")
         if dst.exists() and any(os.path.samefile(dst, src) for src in sources):
             raise OutputError(f"{dst} is an input of {command}; write the output to another folder")
-    old = _listed_files(target, command) or []
-    for rel in files:
-        dst = target / rel
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(tmp / rel, dst)
-    for rel in sorted(set(old) - set(files)):
-        stale = target / rel
-        if _inside_links(target, rel) or any(stale.exists() and os.path.samefile(stale, s) for s in sources):
-            continue
-        if stale.is_file():
+        if dst.exists() and not _unchanged(target, rel, old):
+            theirs.append(rel)
+    if theirs and not overwrite:
+        raise OutputError(f"{_shown(target)} holds {', '.join(theirs[:3])}, which {command} did not write or which "
+                          f"changed since; nothing was replaced (pass --overwrite to replace them)")
+    with _signals_held():             # a signal cannot leave the folder half old, half new
+        for rel in files:
+            dst = target / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(tmp / rel, dst)
+        for rel in sorted(set(old) - set(files)):
+            stale = target / rel
+            if not _unchanged(target, rel, old) or any(os.path.samefile(stale, s) for s in sources):
+                continue              # edited since, or an input: the user's now
             stale.unlink()
-        parent = stale.parent
-        while parent != target and parent.is_dir() and not any(parent.iterdir()):
-            parent.rmdir()
-            parent = parent.parent
-    _write_marker(target, command, files)
+            parent = stale.parent
+            while parent != target and parent.is_dir() and not any(parent.iterdir()):
+                parent.rmdir()
+                parent = parent.parent
+        _write_marker(target, command, files)
+
+
+@contextmanager
+def _signals_held():
+    """Hold SIGINT, SIGTERM and SIGHUP back for the block (delivered when it ends), where the platform can."""
+    import signal
+
+    held = {sig for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None}
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 PARTIAL = ".partial"
@@ -250,17 +286,27 @@ def _is_partial(p: Path) -> bool:
     return p.name.startswith(".") and p.name.endswith(PARTIAL) and p.is_dir()
 
 
+def _host() -> str:
+    import socket
+
+    return "".join(c if c.isalnum() else "-" for c in socket.gethostname())[:40] or "host"
+
+
 def _temp_name(target: Path) -> str:
-    """``.NAME.PID.`` (the name cut short, so that a long name still leaves room)."""
-    return f".{target.name[:80]}.{os.getpid()}."
+    """``.NAME.HOST.PID.`` (the name cut short, so that a long name still leaves room); mkdtemp adds a random
+    part without dots and :data:`PARTIAL`."""
+    return f".{target.name[:80]}.{_host()}.{os.getpid()}."
 
 
 def _remove_dead_partials(folder: Path, target: Path):
-    """Temporary folders of earlier runs into ``target`` whose process is gone (killed outright)."""
-    prefix = f".{target.name[:80]}."
-    for p in folder.glob(f"{glob.escape(prefix)}*{PARTIAL}"):
-        pid = p.name[len(prefix):].split(".")[0]
-        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+    """Temporary folders of earlier runs into ``target`` on this machine whose process is gone (killed
+    outright)."""
+    stem, host = f".{target.name[:80]}", _host()
+    for p in folder.glob(f"{glob.escape(stem)}.*{PARTIAL}"):
+        parts = p.name[:-len(PARTIAL)].rsplit(".", 3)
+        if len(parts) != 4 or parts[0] != stem or parts[1] != host or not parts[2].isdigit():
+            continue
+        if int(parts[2]) != os.getpid() and not _alive(int(parts[2])):
             shutil.rmtree(p, ignore_errors=True)
 
 
@@ -289,7 +335,7 @@ def output_folder(path, command: str, overwrite=False, inputs=()):
     done = False
     try:
         yield tmp
-        _install(tmp, target, command, existing, inputs)
+        _install(tmp, target, command, existing, overwrite, inputs)
         done = True
     finally:
         if tmp.exists():
@@ -303,23 +349,16 @@ def output_file(path, suffix, command: str, overwrite=False, inputs=()):
     """Yield a temporary path to write one output file to; it replaces ``path`` only when the block succeeds
     (the temporary name does not exist yet, so a writer that keeps backups of what it overwrites, such as
     Blender's, leaves none)."""
+    from .io import atomic_path
+
     target = check_file(path, suffix, command, overwrite, inputs)
     made = _make_parents(target.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:80]}.", suffix=".tmp" + suffix, dir=target.parent)
-    os.close(fd)
-    os.unlink(tmp)
-    tmp = Path(tmp)
     done = False
     try:
-        yield tmp
-        if not tmp.is_file():
-            raise OutputError(f"nothing was written to {_shown(target)}")
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, target)
+        with atomic_path(target, fresh=True) as tmp:
+            yield tmp
         done = True
     finally:
-        if tmp.exists():
-            tmp.unlink()
         if not done:
             _remove_if_empty(made)
 
@@ -328,18 +367,23 @@ def output_file(path, suffix, command: str, overwrite=False, inputs=()):
 def marked_folder(path, command: str, overwrite=False):
     """A folder that collects the outputs of several steps (``fit-batch``, ``demo``): checked like an output
     folder, created (with its marker) at once, so a run that is stopped can be resumed; each step writes its
-    own part through :func:`output_folder` or the atomic writers of :mod:`.io`. The marker lists the files
-    directly in the folder when the block ends."""
+    own part through :func:`output_folder` or :func:`output_file`. The marker lists the files directly in
+    the folder that this command wrote (never what was there before)."""
     target = check_folder(path, overwrite, command)
     made = _make_parents(target)
-    if not folder_is_ours(target, command):
-        _write_marker(target, command, [])
+    listed = _listed_files(target, command)
+    before = {p.name for p in target.iterdir()}
+    if listed is None:
+        listed = {}
+        if MARKER not in before:
+            _write_marker(target, command, [])
     try:
         yield target
     finally:
-        listed = set(_listed_files(target, command) or [])
-        direct = {p.name for p in target.iterdir() if p.is_file() and p.name != MARKER and not p.name.startswith(".")}
-        _write_marker(target, command, listed | direct)
+        new = {p.name for p in target.iterdir() if p.is_file() and p.name not in before and not p.name.startswith(".")}
+        mine = {rel for rel in listed if "/" not in rel and (target / rel).is_file()}
+        if MARKER not in before or folder_is_ours(target, command):
+            _write_marker(target, command, mine | new)
         if made and not any(p for p in target.iterdir() if p.name != MARKER):
             (target / MARKER).unlink()
             _remove_if_empty(made)

@@ -321,7 +321,7 @@ def shaped_skeleton(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> Skeleto
     z = np.asarray(z, float).ravel()
     modes = np.asarray(skeleton_modes, float).reshape(-1, skel.n_bones, 18)
     y = np.asarray(skeleton_mean, float).reshape(skel.n_bones, 18) + np.tensordot(z, modes[:len(z)], axes=1)
-    return replace(skel, heads=y[:, 0:3].copy(), tails=y[:, 3:6].copy(), index={})
+    return replace(skel, heads=y[:, 0:3].copy(), tails=y[:, 3:6].copy())
 
 
 def shaped_bone_plans(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> list:

@@ -181,7 +181,7 @@ def rest_skeleton(skel: Skeleton, pose: kinematics.Pose) -> Skeleton:
     frames = np.transpose(st.frames, (0, 2, 1))          # world-to-bone C_b of the posed bones
     angles = np.asarray(pose.angles, float)
     return replace(skel, heads=st.heads.copy(), tails=kinematics.tails(skel, st), frames=frames,
-                   dof_min=skel.dof_min - angles, dof_max=skel.dof_max - angles, index={})
+                   dof_min=skel.dof_min - angles, dof_max=skel.dof_max - angles)
 
 
 PLAUSIBLE_ARM_MM = 450.0     # about the size of a hand with forearm: what "auto" units scale a mesh toward
@@ -197,7 +197,7 @@ def auto_scale(vertices) -> float:
 
 def skeleton_document(skel: Skeleton, factor=1.0, units="mm") -> dict:
     """``skeleton.json`` (the reference's schema) with positions divided by ``factor`` (mm per mesh unit)."""
-    d = replace(skel, heads=skel.heads / factor, tails=skel.tails / factor, index={}).to_dict()
+    d = replace(skel, heads=skel.heads / factor, tails=skel.tails / factor).to_dict()
     d["units"] = units
     d["mm_per_unit"] = factor
     return d

@@ -283,14 +283,14 @@ def project_onto(mean, sd_modes, vertices, align=True, n_total=None) -> Projecti
 PROJECTION_MAX_RESIDUAL_MM = 8.0   # a mesh of the model's kind projects with a mean vertex residual of 1-3 mm
 
 
-def check_projection(model: ShapeModel, vertices, projection: Projection, align=True):
+def check_projection(model: ShapeModel, vertices, projection: Projection, n_modes=None, align=True):
     """Refuse a projection whose residual says the mesh is not of this model: a hand of the other side (its
     mirror image projects far better) or a mesh the model cannot make."""
     if projection.residual_mm <= PROJECTION_MAX_RESIDUAL_MM:
         return
     from .anatomy.skeleton import MIRROR
 
-    mirror = project(model, np.asarray(vertices, float) @ MIRROR, align=align)
+    mirror = project(model, np.asarray(vertices, float) @ MIRROR, n_modes=n_modes, align=align)
     if mirror.residual_mm < 0.5 * projection.residual_mm:
         other = "left" if model.side == "right" else "right"
         raise AnatomicHandError(f"the mesh is a {other} hand and the model is of {model.side} hands (residual "
@@ -332,7 +332,6 @@ def pose_leakage(model: ShapeModel, shapes, vertices=None) -> float:
 
 BUILTIN_POPULATION = 50     # subjects of the synthetic population behind the built-in model
 BUILTIN_SEED = 2026
-_BUILTIN_SOURCES = ("shape_model.py", "synth.py", "skinning.py", "kinematics.py")
 
 
 def mirrored(model: ShapeModel) -> ShapeModel:
@@ -357,37 +356,20 @@ def mirrored(model: ShapeModel) -> ShapeModel:
 
 def builtin(side="right") -> ShapeModel:
     """The built-in model: PCA of the synthetic population's pose-normalised shapes (:func:`.synth.population`),
-    cached on disk beside the reference (set ``ANATOMIC_HAND_CACHE=off`` to rebuild every time); the left
-    model is the right one mirrored."""
-    import hashlib
-    import os
-    from pathlib import Path
-
-    from . import io, synth
-    from .anatomy import reference as reference_module
+    kept in the disk cache (:mod:`.cache`); the left model is the right one mirrored."""
+    from . import cache, io, synth
+    from .anatomy.reference import reference
 
     if side != "right":
         return mirrored(builtin("right"))
-    ref = reference_module.reference(side)
-    h = hashlib.sha256(reference_module.cache_key().encode())
-    for rel in _BUILTIN_SOURCES:
-        h.update((Path(__file__).parent / rel).read_bytes())
-    path = reference_module.cache_dir() / f"model-{side}-{h.hexdigest()[:16]}.npz"
-    use_disk = os.environ.get("ANATOMIC_HAND_CACHE", "") != "off"
-    if use_disk and path.is_file():
-        try:
-            return io.read_model(path)
-        except (AnatomicHandError, KeyError, ValueError):
-            pass  # a damaged cache file is rebuilt
-    shapes = synth.population(ref, BUILTIN_POPULATION, BUILTIN_SEED)
-    model = build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
-                  sources=[f"synthetic subject {k}" for k in range(len(shapes))])
-    if use_disk:
-        try:
-            io.write_model(path, model)
-        except OSError:
-            pass  # a read-only cache folder only costs a rebuild next time
-    return model
+
+    def build_it():
+        ref = reference(side)
+        shapes = synth.population(ref, BUILTIN_POPULATION, BUILTIN_SEED)
+        return build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
+                     sources=[f"synthetic subject {k}" for k in range(len(shapes))])
+
+    return cache.cached(f"model-{side}", build_it, io.read_model, io.write_model)
 
 
 def project_from_keys(basis, keys, local_vertices, matrix_world=None) -> Projection:

@@ -45,36 +45,6 @@ class Subject:
     joints: dict                     # joint centres
 
 
-def reference_joint_names(ref: Reference) -> dict[str, int]:
-    """``joints.json`` names -> bone whose head is that joint centre."""
-    ix = ref.skeleton.bone
-    out = {"wrist": ix("wrist")}
-    for d in naming.DIGITS:
-        out[f"mcp{d}"] = ix(naming.proximal(d))
-    out["ip1"] = ix("distal1")
-    for d in (2, 3, 4, 5):
-        out[f"pip{d}"] = ix(naming.middle(d))
-        out[f"dip{d}"] = ix(naming.distal(d))
-    out["elbow"] = ix("humerus")
-    return out
-
-
-def skin_barycentrics(ref: Reference, points):
-    """Face id and barycentric coordinates of points (their closest points) on the reference skin."""
-    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(np.asarray(points, float))
-    return fid, bary
-
-
-def landmark_barycentrics(ref: Reference):
-    """Face id and barycentric coordinates of each reference landmark on the reference skin."""
-    fid, bary = skin_barycentrics(ref, list(ref.landmarks.values()))
-    return list(ref.landmarks), fid, bary
-
-
-def points_on(vertices, faces, fid, bary):
-    return np.einsum("ni,nij->nj", bary, vertices[faces[fid]])
-
-
 def sample_scales(ref: Reference, sex: str, rng) -> tuple[dict, float]:
     """Scaling-group values and global scale of one subject."""
     skel = ref.skeleton
@@ -215,9 +185,8 @@ def make_subject(ref: Reference, rng, pose="random", sex=None) -> Subject:
     state = kinematics.forward(skel, p)
     binding = ref.binding
     posed = skinning.pose_vertices(state, binding, rest)
-    names, fid, bary = landmark_barycentrics(ref)
-    lms = dict(zip(names, points_on(posed, ref.skin_faces, fid, bary)))
-    joints = {k: state.heads[b] for k, b in reference_joint_names(ref).items()}
+    lms = ref.landmarks_on(posed)
+    joints = ref.joints_at(state.heads)
     return Subject(sex=sex, pose=p, group_scales=groups, rest_vertices=rest, posed_vertices=posed,
                    faces=ref.skin_faces, landmarks=lms, joints=joints)
 
@@ -228,11 +197,9 @@ def repose(ref: Reference, subject: Subject, angles, root_rotation=None) -> Subj
                            **({} if root_rotation is None else {"root_rotation": np.asarray(root_rotation, float)}))
     state = kinematics.forward(ref.skeleton, p)
     posed = skinning.pose_vertices(state, ref.binding, subject.rest_vertices)
-    names, fid, bary = landmark_barycentrics(ref)
     return Subject(sex=subject.sex, pose=p, group_scales=subject.group_scales, rest_vertices=subject.rest_vertices,
                    posed_vertices=posed, faces=subject.faces,
-                   landmarks=dict(zip(names, points_on(posed, ref.skin_faces, fid, bary))),
-                   joints={k: state.heads[b] for k, b in reference_joint_names(ref).items()})
+                   landmarks=ref.landmarks_on(posed), joints=ref.joints_at(state.heads))
 
 
 # Generating factors of a controlled population (:func:`population` with ``factors``): each moves a set of
@@ -311,7 +278,7 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
     df = df.astype(np.int64)
     # where each scan vertex sits on the subject, in reference (rest) coordinates
     _, _, fid, bary = geometry.MeshQuery(sv, sf).closest(dv)
-    rest_pos = points_on(rv, sf, fid, bary)
+    rest_pos = geometry.points_on(rv, sf, fid, bary)
     keep_face = np.ones(len(df), bool)
     # forearm cut: keep the arm up to a random level (the elbow is at y ~ 255 mm in the rest frame)
     cut = rng.uniform(150.0, 340.0) if cut_mm is None else float(cut_mm)

@@ -221,7 +221,7 @@ def apply_warp(ref: Reference, f) -> Reference:
     skel = ref.skeleton
     heads, tails = f(skel.heads), f(skel.tails)
     frames = _turn_frames(skel.frames, skel.tails - skel.heads, tails - heads)
-    new_skel = replace(skel, heads=heads, tails=tails, frames=frames, index={})
+    new_skel = replace(skel, heads=heads, tails=tails, frames=frames)
     skin = f(ref.skin_vertices)
     low = f(ref.low_vertices)
     fid, coords = geometry.embed(skin, low, ref.low_faces)
@@ -307,14 +307,6 @@ def inverted_faces(before, after, faces) -> int:
     n0 = geometry.face_normals(before, faces)
     n1 = geometry.face_normals(after, faces)
     return int((np.einsum("ij,ij->i", n0, n1) <= 0).sum())
-
-
-def feature_points_on(ref: Reference, vertices) -> dict:
-    """The reference's feature points carried onto a skin in its topology (a synthetic person)."""
-    from .synth import points_on, skin_barycentrics
-
-    fid, bary = skin_barycentrics(ref, list(ref.feature_points.values()))
-    return dict(zip(ref.feature_points, points_on(np.asarray(vertices, float), ref.skin_faces, fid, bary)))
 
 
 def photo_axes(ref: Reference, feature_points=None):

@@ -6,6 +6,9 @@ import pytest
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 MAKEHUMAN = SHARED / "data" / "makehuman_hand"
+# the tests never read or write the user's cache: the project's own, inside its virtual environment
+# (the commands the tests start as processes inherit it)
+os.environ["ANATOMIC_HAND_CACHE"] = str(Path(__file__).resolve().parents[1] / ".venv" / "cache")
 
 
 @pytest.fixture(scope="session")

@@ -723,7 +723,9 @@ def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
 
 
 def test_a_killed_runs_temporary_folder_goes_with_the_next_run(ws, tmp_path):
-    dead = tmp_path / ".r.999999999.abcd.partial"       # no process has that id
+    from anatomic_hand.backend import outputs
+
+    dead = tmp_path / f".r.{outputs._host()}.999999999.abcd.partial"       # no process has that id
     dead.mkdir()
     (dead / "skin.ply").write_text("half")
     r = cli("reference", "--out", tmp_path / "r")
@@ -760,3 +762,48 @@ def test_blender_leaves_no_backup_or_temporary_files(tmp_path):
     r = cli("blend", "--out", out, "--no-bones", "--overwrite")                    # ... unless asked
     assert r.returncode == 0, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["hand.blend"]
+
+
+def test_a_rerun_keeps_what_the_user_added_or_edited(tmp_path):
+    from anatomic_hand.backend import outputs
+
+    out = tmp_path / "o"
+    with outputs.output_folder(out, "synth") as tmp:
+        (tmp / "a.txt").write_text("run 1")
+        (tmp / "old.txt").write_text("run 1")
+    (out / "b.txt").write_text("user data")          # a name the next run writes too
+    with pytest.raises(outputs.OutputError, match="b.txt"):
+        with outputs.output_folder(out, "synth") as tmp:
+            (tmp / "a.txt").write_text("run 2")
+            (tmp / "b.txt").write_text("run 2")
+    assert (out / "b.txt").read_text() == "user data" and (out / "a.txt").read_text() == "run 1"
+    (out / "b.txt").unlink()
+    time.sleep(0.01)
+    (out / "old.txt").write_text("edited by the user")   # the tool's file, changed since: the user's now
+    with outputs.output_folder(out, "synth") as tmp:
+        (tmp / "a.txt").write_text("run 2")
+    assert (out / "a.txt").read_text() == "run 2" and (out / "old.txt").read_text() == "edited by the user"
+    assert not [p for p in os.listdir(tmp_path / "o") if p.endswith(".partial")]
+
+
+def test_rigs_own_skeleton_units_are_read_back(ws, tmp_path):
+    """rig writes units like "1000 mm" for a mesh in metres; weights reads its skeleton.json back."""
+    from anatomic_hand.backend import io
+
+    v, f = io.read_mesh(ws / "skin.ply")
+    doc = json.loads((ws / "skeleton.json").read_text())
+    for bone in doc["bones"].values():
+        bone["head"] = (np.array(bone["head"]) / 1000).tolist()
+        bone["tail"] = (np.array(bone["tail"]) / 1000).tolist()
+    doc["units"] = "1000 mm"
+    write_json(tmp_path / "sk.json", doc)
+    names, parents, heads, _ = io.read_skeleton_segments(tmp_path / "sk.json")
+    assert np.allclose(heads, np.array([b["head"] for b in doc["bones"].values()]) * 1000)
+
+
+def test_elastic_only_fits_check_the_side_too(ws, capsys):
+    _left_scan(ws)
+    rc, _, err, seconds = run_in_process(["fit", ws / "left" / "scan_000.ply", "--landmarks",
+                                          ws / "left" / "scan_000.landmarks.json", "--side", "right",
+                                          "--elastic-only", "--out", ws / "o"], capsys)
+    assert rc == 2 and "pass --side left" in err and not (ws / "o").exists()

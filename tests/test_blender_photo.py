@@ -16,7 +16,7 @@ pytestmark = pytest.mark.usefixtures("blender_addon")
 @pytest.fixture(scope="module")
 def photo_doc(ref):
     shape = synth.population(ref, 1, 12)[0]
-    fp = warp.feature_points_on(ref, shape.vertices)
+    fp = ref.feature_points_on(shape.vertices)
     n, up = warp.photo_axes(ref, fp)
     return warp.synthetic_photo(fp, n, up, mm_per_pixel=0.5, image_size=(800, 1000))
 

@@ -45,7 +45,7 @@ def test_bent_fingers_are_rigged_where_the_joints_are(ref):
     bent = synth.repose(ref, person, controls.finger_angles(skel, {d: 0.5 for d in naming.DIGITS}, 0.2))
     rigged = rigging.rig_mesh(bent.posed_vertices, bent.faces)
     err = [np.linalg.norm(rigged.skeleton.heads[b] - bent.joints[k])
-           for k, b in synth.reference_joint_names(ref).items() if k != "elbow"]
+           for k, b in ref.joint_bones().items() if k != "elbow"]
     assert rigged.side == "right" and np.mean(err) < 2.0
 
 

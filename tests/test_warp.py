@@ -48,7 +48,7 @@ def _similarity(a, b):
 @pytest.fixture(scope="module")
 def subject_warp(ref):
     shape = synth.population(ref, 1, 10)[0]
-    fp = warp.feature_points_on(ref, shape.vertices)
+    fp = ref.feature_points_on(shape.vertices)
     n, up = warp.photo_axes(ref, fp)
     doc = warp.synthetic_photo(fp, n, up)
     return shape, n, warp.from_photo(warp.parse_points(doc)), doc
@@ -161,7 +161,7 @@ def test_smoothing_relaxes_noisy_clicks(subject_warp):
 def test_a_photo_of_a_flat_hand_with_the_palm_plane(ref):
     """A photograph taken along the palm's normal (a hand lying flat), warped with ``plane="palm"``."""
     shape = synth.population(ref, 1, 11)[0]
-    fp = warp.feature_points_on(ref, shape.vertices)
+    fp = ref.feature_points_on(shape.vertices)
     n = -warp.volar_direction(ref)
     _, up = warp.photo_axes(ref, fp)
     res = warp.from_photo(warp.parse_points(warp.synthetic_photo(fp, n, up)), plane="palm")

@@ -43,9 +43,12 @@ def test_smooth_across_the_surface(ref):
 
 
 def mh_parents(names):
-    data = json.loads((MAKEHUMAN / "right_arm_skeleton.json").read_text())["bones"]
-    pos = {n: i for i, n in enumerate(names)}
-    return np.array([pos.get(data[n]["parent"], -1) for n in names])
+    """The MakeHuman skeleton's parent indices, as the skeleton reader gives them."""
+    from anatomic_hand.backend import io
+
+    got, parents, _, _ = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
+    assert list(got) == list(names)
+    return parents
 
 
 def test_makehuman_weights(makehuman):

@@ -12,22 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+from commands import run
 
 
 ARM_CUT_MM = 320.0
-
-
-def run(*args):
-    """One command; a batch whose scans partly failed (exit 2) goes on with the fits it has (its
-    failures.json says which failed and why)."""
-    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)])
-    if r.returncode != 0 and not (args[0] == "fit-batch" and r.returncode == 2):
-        raise SystemExit(f"{args[0]} failed with exit status {r.returncode}")
 
 
 def main(argv=None):
@@ -40,7 +32,6 @@ def main(argv=None):
     args = ap.parse_args(argv)
     from anatomic_hand.backend import io, shape_model, synth
     from anatomic_hand.backend.anatomy.reference import reference
-    from anatomic_hand.backend.cli import write_synthetic_scan
 
     out = Path(args.out)
     ref = reference("right")
@@ -62,7 +53,7 @@ def main(argv=None):
             # the same scanner set-up for every pose (the arm scanned past the elbow), so that only the
             # pose changes between the scans; noise and holes are drawn anew
             scan = synth.simulate_scan(ref, subject, rng, noise_mm=0.2, holes=True, cut_mm=ARM_CUT_MM)
-            write_synthetic_scan(scans / f"pose_{k:02d}", ref, subject, scan)
+            io.write_synthetic_scan(scans / f"pose_{k:02d}", scan, synth.truth_dict(ref, subject, scan), subject)
     run("fit-batch", scans, "--out", out / "fits", "--workers", args.workers)
     fitted_dirs = sorted(d for d in (out / "fits").iterdir() if (d / "normalised.ply").is_file())
     shapes = [io.read_fit_shape(d)[0].vertices for d in fitted_dirs]

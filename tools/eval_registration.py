@@ -8,19 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
-
-
-def run(*args):
-    """One command; a batch whose scans partly failed (exit 2) goes on with the fits it has (its
-    failures.json says which failed and why)."""
-    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)])
-    if r.returncode != 0 and not (args[0] == "fit-batch" and r.returncode == 2):
-        raise SystemExit(f"{args[0]} failed with exit status {r.returncode}")
+from commands import run
 
 
 def main(argv=None):
@@ -35,7 +27,7 @@ def main(argv=None):
     if not scans.is_dir():
         run("synth", "--count", args.count, "--out", scans, "--seed", args.seed, "--noise-mm", 0.2, "--holes",
             "--pose", "random")
-    from anatomic_hand.backend.cli import evaluate
+    from anatomic_hand.backend.evaluation import evaluate
 
     summary = {}
     for name, extra in (("articulated+elastic", []), ("elastic only", ["--elastic-only"])):

@@ -9,8 +9,6 @@ small on-disk cache keyed by the source code that defines it).
 from __future__ import annotations
 
 import functools
-import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +56,45 @@ class Reference:
     def dominant_bones(self) -> np.ndarray:
         """``(n,)`` the bone with the largest skinning weight at each skin vertex."""
         return np.asarray(self.weights.argmax(axis=1)).ravel()
+
+    def skin_coordinates(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(face ids (k,), barycentric coordinates (k, 3))`` of points (their closest points) on the skin,
+        which carry them onto any skin in this topology (:func:`~..geometry.points_on`)."""
+        _, _, fid, bary = geometry.MeshQuery(self.skin_vertices, self.skin_faces).closest(np.asarray(points, float))
+        return fid, bary
+
+    @functools.cached_property
+    def _landmark_coordinates(self):
+        return self.skin_coordinates(list(self.landmarks.values()))
+
+    def landmarks_on(self, skin_vertices) -> dict:
+        """The landmarks carried onto a skin in this topology (a fit's registered skin, a synthetic person)."""
+        fid, bary = self._landmark_coordinates
+        return dict(zip(self.landmarks, geometry.points_on(np.asarray(skin_vertices, float), self.skin_faces, fid,
+                                                           bary)))
+
+    def feature_points_on(self, skin_vertices) -> dict:
+        """The photo feature points carried onto a skin in this topology."""
+        fid, bary = self.skin_coordinates(list(self.feature_points.values()))
+        return dict(zip(self.feature_points, geometry.points_on(np.asarray(skin_vertices, float), self.skin_faces,
+                                                                fid, bary)))
+
+    def joint_bones(self) -> dict[str, int]:
+        """``joints.json`` names -> the bone whose head is that joint centre."""
+        ix = self.skeleton.bone
+        out = {"wrist": ix("wrist")}
+        for d in naming.DIGITS:
+            out[f"mcp{d}"] = ix(naming.proximal(d))
+        out["ip1"] = ix("distal1")
+        for d in (2, 3, 4, 5):
+            out[f"pip{d}"] = ix(naming.middle(d))
+            out[f"dip{d}"] = ix(naming.distal(d))
+        out["elbow"] = ix("humerus")
+        return out
+
+    def joints_at(self, heads) -> dict:
+        """The named joint centres of a posed skeleton's ``heads (B, 3)``."""
+        return {k: heads[b] for k, b in self.joint_bones().items()}
 
     def high_from_low(self, low_vertices) -> np.ndarray:
         """High-res skin positions carried by a deformed mechanical mesh (the embedding)."""
@@ -211,23 +248,9 @@ def build_reference(side: str = "right") -> Reference:
 # ---------------------------------------------------------------------------------------------------------
 # Memoisation
 # ---------------------------------------------------------------------------------------------------------
-_SOURCES = ("anatomy/layout.py", "anatomy/tables.py", "anatomy/skeleton.py", "anatomy/skin_shape.py",
-            "anatomy/bones.py", "anatomy/reference.py", "geometry.py", "weights.py")
 
 
-def cache_key() -> str:
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for rel in _SOURCES:
-        h.update((root / rel).read_bytes())
-    return h.hexdigest()[:16]
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("ANATOMIC_HAND_CACHE", Path.home() / ".cache" / "anatomic_hand"))
-
-
-def _save(ref: Reference, path: Path):
+def _save(path: Path, ref: Reference):
     arrays = {
         "skin_vertices": ref.skin_vertices, "skin_faces": ref.skin_faces, "low_vertices": ref.low_vertices,
         "low_faces": ref.low_faces, "embedding_faces": ref.embedding_faces,
@@ -241,14 +264,13 @@ def _save(ref: Reference, path: Path):
     }
     for k, (v, f) in ref.bones.items():
         arrays[f"bv_{k}"], arrays[f"bf_{k}"] = v, f
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    from .. import io
+
+    io.write_npz(path, **arrays)
 
 
 def _load(path: Path) -> Reference:
-    z = np.load(path)
+    z = np.load(path, allow_pickle=False)
     skel = build_reference_skeleton("right")
     return Reference(
         side="right", skeleton=skel, skin_vertices=z["skin_vertices"], skin_faces=z["skin_faces"],
@@ -265,21 +287,10 @@ def _load(path: Path) -> Reference:
 
 @functools.lru_cache(maxsize=2)
 def reference(side: str = "right") -> Reference:
-    """The reference hand, memoised; set ``ANATOMIC_HAND_CACHE=off`` to skip the disk cache."""
+    """The reference hand, memoised and kept in the disk cache (:mod:`..cache`; ``ANATOMIC_HAND_CACHE=off``
+    skips it)."""
+    from .. import cache
+
     naming.check_side(side)
-    use_disk = os.environ.get("ANATOMIC_HAND_CACHE", "") != "off"
-    path = cache_dir() / f"reference-{cache_key()}.npz"
-    right = None
-    if use_disk and path.exists():
-        try:
-            right = _load(path)
-        except Exception:  # a damaged cache file is rebuilt, never trusted
-            right = None
-    if right is None:
-        right = build_reference("right")
-        if use_disk:
-            try:
-                _save(right, path)
-            except OSError:
-                pass  # a read-only home is fine: the reference is rebuilt next time
+    right = cache.cached("reference", lambda: build_reference("right"), _load, _save)
     return right if side == "right" else right.mirrored()

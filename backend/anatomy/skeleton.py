@@ -11,7 +11,8 @@ toward the elbow for arm bones), x is volar (ab/adduction axis), z = x cross y i
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -74,10 +75,46 @@ class Skeleton:
     dof_max: np.ndarray
     dof_labels: tuple[str, ...]
     dof_sources: tuple[str, ...]
-    index: dict = field(default_factory=dict, repr=False)
 
-    def __post_init__(self):
-        self.index.update({n: i for i, n in enumerate(self.base_names)})
+    # Derived tables, computed once per skeleton (a frozen dataclass: ``dataclasses.replace`` makes a new
+    # skeleton, whose tables are computed afresh)
+    @cached_property
+    def bone_index(self) -> dict:
+        """Base name -> bone index."""
+        return {n: i for i, n in enumerate(self.base_names)}
+
+    @cached_property
+    def neutral_rotations(self) -> np.ndarray:
+        """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame)."""
+        Q = np.transpose(self.frames, (0, 2, 1))
+        N = np.empty_like(Q)
+        for b, p in enumerate(self.parents):
+            N[b] = Q[b] if p < 0 else Q[p].T @ Q[b]
+        return N
+
+    @cached_property
+    def scale_groups(self) -> dict[str, tuple[np.ndarray, int]]:
+        """Scaling parameters (paper 1 sec. 2.1): name -> (bone indices, component 0 = s_perp, 1 = s_par).
+
+        Groups of paper 1: lower arm, palm, each digit (phalanges together), metacarpals apart from the
+        phalanges. Because the golden-ratio rule is not supported by data (ANATOMY.md), every phalanx also has
+        a longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups'."""
+        ix = self.bone
+        groups: dict[str, tuple[np.ndarray, int]] = {}
+        arm = np.array([ix("radius"), ix("ulna")])
+        groups["forearm:perp"] = (arm, 0)
+        groups["forearm:par"] = (arm, 1)
+        groups["upper_arm:perp"] = (np.array([ix("humerus")]), 0)
+        palm = np.array([ix("metacarpal3")] + [ix(c) for c in naming.CARPALS])
+        groups["palm:perp"] = (palm, 0)
+        for d in naming.DIGITS:
+            groups[f"metacarpal{d}:par"] = (np.array([ix(naming.metacarpal(d))]), 1)
+            phal = np.array([ix(p) for p in naming.phalanges(d)])
+            groups[f"digit{d}:par"] = (phal, 1)
+            groups[f"digit{d}:perp"] = (np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal, 0)
+            for p in naming.phalanges(d):
+                groups[f"{p}:par"] = (np.array([ix(p)]), 1)
+        return groups
 
     @property
     def n_bones(self) -> int:
@@ -100,7 +137,7 @@ class Skeleton:
         """Index of a bone by base name (``"proximal2"``) or full name (``"proximal2.R"``)."""
         base = naming.split_name(base)[0]
         try:
-            return self.index[base]
+            return self.bone_index[base]
         except KeyError:
             raise KeyError(f"no bone {base!r} in the skeleton") from None
 

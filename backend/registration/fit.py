@@ -10,7 +10,6 @@ from .. import geometry, kinematics, naming, skinning
 from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
-from ..synth import landmark_barycentrics, points_on, reference_joint_names
 from .articulated import DIGIT_STARTS, State, fit_articulated, hand_vertices
 from .correspond import ScanIndex
 from .elastic import elastic
@@ -134,7 +133,10 @@ def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False)
     fits is refused here, before the long fit."""
     mine = _palm_probe(ref, index, landmarks, faces)
     mirror = other_side(ref)
-    theirs = _palm_probe(mirror, index, landmarks, faces)
+    try:
+        theirs = _palm_probe(mirror, index, landmarks, faces)
+    except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
+        theirs = (0.0, np.inf)
     best = max(mine, theirs)
     if best[0] < NOT_A_HAND_PALM[0] and best[1] > NOT_A_HAND_PALM[1]:
         raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most {100 * best[0]:.0f}% "
@@ -165,7 +167,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     index = ScanIndex.build(v, f)
     _check_landmarks_on_scan(index, landmarks)
     given = ref
-    if side is not None and articulated_stage:
+    if side is not None:
         ref = check_side(ref, index, landmarks, f, follow=side == "follow")
         skel = ref.skeleton
     pose0, groups0 = initial_pose(ref, landmarks, v, index.normals, f)
@@ -196,9 +198,8 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     # pose normalisation (sec. 2.4): undo articulation and placement, keep the subject's proportions
     unposed = skinning.unpose_vertices(st, binding, registered)
     shape = skinning.rest_shape(skel, binding, unposed, pose.scales, pose.global_scale)
-    names, fid, bary = landmark_barycentrics(ref)
-    lms = dict(zip(names, points_on(registered, ref.skin_faces, fid, bary)))
-    joints = {k: st.heads[b] for k, b in reference_joint_names(ref).items()}
+    lms = ref.landmarks_on(registered)
+    joints = ref.joints_at(st.heads)
     report["distances"] = _distances(ref, registered, index)
     report["side"] = ref.side
     report["side_from_scan"] = ref is not given        # the other side's reference was fitted

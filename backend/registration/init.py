@@ -70,10 +70,10 @@ def _scale_cues(ref: Reference, landmarks: dict, src, dst) -> dict:
     return cues
 
 
-def check_required(landmarks: dict):
+def check_required(landmarks: dict, file="the landmark file"):
     missing = [n for n in REQUIRED if n not in landmarks]
     if missing:
-        raise AnatomicHandError(f"the landmark file lacks {', '.join(missing)}; the fit needs "
+        raise AnatomicHandError(f"{file} lacks {', '.join(missing)}; the fit needs "
                                 f"{', '.join(REQUIRED)} (and elbow_pit when the elbow was scanned)")
 
 
