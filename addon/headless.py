@@ -30,6 +30,10 @@ def _bpy():
 def cmd_blend(args):
     """A .blend with the rigged hand, made by the same code as "Add > Anatomic Hand"."""
     outputs.check_file(args.out, ".blend", "blend", args.overwrite)
+    if args.reference:
+        from ..backend.reference_files import read_reference
+
+        read_reference(args.reference)          # a bad folder is refused before Blender starts
     bpy = _bpy()
     from .operators import make_hand
 

@@ -53,6 +53,18 @@ def ws(tmp_path_factory):
     return w
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _no_addon_left_registered():
+    """The Blender commands run in-process register the add-on in the bpy module; the other test modules
+    register it themselves, so it goes again at the end."""
+    yield
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and hasattr(bpy.types.Object, "anatomic_hand_muscles"):
+        from anatomic_hand import addon
+
+        addon.unregister()
+
+
 def snapshot(root: Path) -> dict:
     """Every file and folder under ``root`` (hidden ones too) with a hash of each file's bytes."""
     out = {}
