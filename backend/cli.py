@@ -22,7 +22,6 @@ MAX_SAMPLES = 10000            # model-sample: hands (each ~0.5 MB of PLY)
 MAX_ANIMATION_FRAMES = 20000   # animate: about 5 minutes of simulation and 3 GB of point cache
 MAX_POPULATION = 2000          # model: synthetic subjects
 MAX_WORKERS = 256
-MIN_FREE_MARGIN = 1.2          # an output must fit the free disk with this margin
 
 
 class Parser(argparse.ArgumentParser):
@@ -76,22 +75,6 @@ def add_reference(parser):
                         help="a reference folder (reference --out, warp --out) instead of the built-in reference")
 
 
-def check_disk(folder, need_bytes, what):
-    """Refuse an output that would not fit the free disk where it goes."""
-    import shutil
-
-    anc = Path(os.path.abspath(folder))
-    while not anc.exists():
-        anc = anc.parent
-    free = shutil.disk_usage(anc).free
-    if need_bytes * MIN_FREE_MARGIN > free:
-        raise AnatomicHandError(f"{what} would take about {_size(need_bytes)}, but {anc} has {_size(free)} free")
-
-
-def _size(n_bytes) -> str:
-    return f"{n_bytes / 2 ** 30:.1f} GB" if n_bytes >= 2 ** 30 else f"{n_bytes / 2 ** 20:.0f} MB"
-
-
 def cmd_reference(args):
     from .anatomy.reference import reference
 
@@ -132,7 +115,7 @@ def cmd_synth(args):
     from . import io, synth
 
     outputs.check_folder(args.out, args.overwrite, "synth")
-    check_disk(args.out, args.count * 3 * 2 ** 20, f"{args.count} scans")
+    outputs.check_space(args.out, args.count * 3 * 2 ** 20, f"{args.count} scans")
     ref = _reference_for(args.reference, args.side)[0]
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
@@ -419,7 +402,7 @@ def cmd_model_sample(args):
     model = io.read_model(args.model)
     _check_modes(args.modes, model)
     per_hand = 12 * len(model.mean) + 13 * len(model.faces) + 200
-    check_disk(args.out, args.count * per_hand, f"{args.count} hands")
+    outputs.check_space(args.out, args.count * per_hand, f"{args.count} hands")
     z = shape_model.sample(model, args.count, args.seed, n_modes=args.modes)
     out = Path(args.out)
     with outputs.output_folder(out, "model-sample", args.overwrite) as tmp:
@@ -523,7 +506,7 @@ def cmd_animate(args):
                                 f"and {frames * 0.17e-3:.1f} GB of point cache; animate at most "
                                 f"{MAX_ANIMATION_FRAMES} frames at a time (--frames, or keys closer together)")
     ref, grids = _reference_for(args.reference, args.side)
-    check_disk(args.out, frames * len(ref.skin_vertices) * 12, f"a point cache of {frames} frames")
+    outputs.check_space(args.out, frames * len(ref.skin_vertices) * 12, f"a point cache of {frames} frames")
     anim = animate.simulate(ref, k, frames=args.frames, progress=lambda i, n: Progress.show(i, n, "frames"),
                             grids=grids)
     out = Path(args.out)

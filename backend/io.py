@@ -76,9 +76,9 @@ def atomic_path(path, fresh=False):
         yield Path(tmp)
         if not os.path.isfile(tmp):
             raise AnatomicHandError(f"nothing was written to {path}")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes private files; the result gets the usual mode
+        from .outputs import umask
+
+        os.chmod(tmp, 0o666 & ~umask())      # mkstemp makes private files; the result gets the usual mode
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

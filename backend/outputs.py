@@ -36,14 +36,11 @@ MARKER = ".anatomic-hand.json"     # in every output folder: who wrote it and wh
 WRITTEN_BY = "anatomic-hand"       # the same word in our JSON files and .npz archives
 
 
-def _umask() -> int:
+def umask() -> int:
+    """The process's umask (reading it means setting it, so it is set back at once)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
-
-
-def _shown(path) -> str:
-    return str(path)
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -66,6 +63,21 @@ def _check_writable(folder: Path, what: str):
         os.rmdir(tempfile.mkdtemp(prefix=".anatomic-hand-probe.", dir=folder))
     except OSError as e:
         raise OutputError(f"{what}: {folder} is not writable ({e.strerror})") from None
+
+
+MIN_FREE_MARGIN = 1.2          # an output must fit the free disk with this margin
+
+
+def check_space(path, need_bytes: int, what: str):
+    """Refuse, at the door, an output of about ``need_bytes`` that would not fit the free disk where it goes."""
+    anc = _existing_ancestor(Path(os.path.abspath(path)))
+    free = shutil.disk_usage(anc).free
+    if need_bytes * MIN_FREE_MARGIN > free:
+        raise OutputError(f"{what} would take about {_size(need_bytes)}, but {anc} has {_size(free)} free")
+
+
+def _size(n_bytes) -> str:
+    return f"{n_bytes / 2 ** 30:.1f} GB" if n_bytes >= 2 ** 30 else f"{n_bytes / 2 ** 20:.0f} MB"
 
 
 def _make_parents(folder: Path) -> list:
@@ -157,7 +169,7 @@ def check_folder(path, overwrite=False, command: str | None = None) -> Path:
     path = Path(os.path.abspath(path))
     if path.exists() or path.is_symlink():
         if not path.is_dir():
-            raise OutputError(f"{_shown(path)} exists and is not a folder; name a new folder for the output")
+            raise OutputError(f"{path} exists and is not a folder; name a new folder for the output")
         _check_writable(path, "cannot write into it")
         if not overwrite and not folder_is_ours(path, command):
             held = sorted(p.name for p in path.iterdir() if not _is_partial(p))
@@ -165,7 +177,7 @@ def check_folder(path, overwrite=False, command: str | None = None) -> Path:
                 more = f" and {len(held) - 3} more" if len(held) > 3 else ""
                 whose = "another anatomic-hand command wrote" if folder_is_ours(path) else \
                     "files anatomic-hand did not write"
-                raise OutputError(f"{_shown(path)} already holds {whose} ({', '.join(held[:3])}{more}); "
+                raise OutputError(f"{path} already holds {whose} ({', '.join(held[:3])}{more}); "
                                   f"choose a new or empty folder, or pass --overwrite to replace only the files "
                                   f"this command writes")
     else:
@@ -179,18 +191,18 @@ def check_file(path, suffix, command: str, overwrite=False, inputs=()) -> Path:
     (unless ``overwrite``)."""
     path = Path(os.path.abspath(path))
     if path.suffix.lower() != suffix:
-        raise OutputError(f"{_shown(path)}: the file to write must end in {suffix}")
+        raise OutputError(f"{path}: the file to write must end in {suffix}")
     if path.exists() or path.is_symlink():
         if path.is_dir():
-            raise OutputError(f"{_shown(path)} is a folder; name the {suffix} file to write")
+            raise OutputError(f"{path} is a folder; name the {suffix} file to write")
         if not path.is_file():
-            raise OutputError(f"{_shown(path)} is not a regular file; name the {suffix} file to write")
+            raise OutputError(f"{path} is not a regular file; name the {suffix} file to write")
         for src in inputs:
             if src is not None and Path(src).exists() and os.path.samefile(src, path):
-                raise OutputError(f"{_shown(path)} is also an input of this command; write the result elsewhere")
-        _check_writable(path.parent, f"cannot replace {_shown(path)}")
+                raise OutputError(f"{path} is also an input of this command; write the result elsewhere")
+        _check_writable(path.parent, f"cannot replace {path}")
         if not overwrite and not file_is_ours(path, command):
-            raise OutputError(f"{_shown(path)} exists and was not written by anatomic-hand {command}; choose another "
+            raise OutputError(f"{path} exists and was not written by anatomic-hand {command}; choose another "
                               f"name, or pass --overwrite to replace it")
     else:
         _check_parent(path)
@@ -204,7 +216,7 @@ def _write_marker(folder: Path, command: str, files):
     fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
     with os.fdopen(fd, "w") as fh:
         json.dump(doc, fh, indent=1)
-    os.chmod(tmp, 0o666 & ~_umask())
+    os.chmod(tmp, 0o666 & ~umask())
     os.replace(tmp, folder / MARKER)
 
 
@@ -221,13 +233,13 @@ def _inside_links(target: Path, rel: str) -> bool:
 def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=False, inputs=()):
     files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
     if not files:
-        raise OutputError(f"{command} wrote nothing into {_shown(target)}")
+        raise OutputError(f"{command} wrote nothing into {target}")
     if not existing:
         _write_marker(tmp, command, files)
         try:
             os.rename(tmp, target)
         except OSError:
-            raise OutputError(f"{_shown(target)} appeared while {command} ran (another run into the same place?); "
+            raise OutputError(f"{target} appeared while {command} ran (another run into the same place?); "
                               f"this run's result was not kept") from None
         return
     old = _listed_files(target, command) or {}
@@ -244,7 +256,7 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=Fa
         if dst.exists() and not _unchanged(target, rel, old):
             theirs.append(rel)
     if theirs and not overwrite:
-        raise OutputError(f"{_shown(target)} holds {', '.join(theirs[:3])}, which {command} did not write or which "
+        raise OutputError(f"{target} holds {', '.join(theirs[:3])}, which {command} did not write or which "
                           f"changed since; nothing was replaced (pass --overwrite to replace them)")
     with _signals_held():             # a signal cannot leave the folder half old, half new
         for rel in files:
@@ -331,7 +343,7 @@ def output_folder(path, command: str, overwrite=False, inputs=()):
     beside = target if existing else target.parent
     _remove_dead_partials(beside, target)
     tmp = Path(tempfile.mkdtemp(prefix=_temp_name(target), suffix=PARTIAL, dir=beside))
-    os.chmod(tmp, 0o777 & ~_umask())
+    os.chmod(tmp, 0o777 & ~umask())
     done = False
     try:
         yield tmp
