@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 READY := $(VENV)/.ready-$(shell cat pyproject.toml requirements-dev.txt 2>/dev/null | sha1sum | cut -c1-8)
 
-.PHONY: demo test bench lint clean extension eval eval-model
+.PHONY: demo test test-fast bench lint clean extension eval eval-model
 
 $(READY): pyproject.toml requirements-dev.txt
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (bpy 5.0 needs Python 3.11)"; exit 1; }
@@ -18,6 +18,11 @@ $(READY): pyproject.toml requirements-dev.txt
 test: $(READY)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q tests
+
+# the quick tier while working (under 2 minutes): no fits, no Blender, no extension build
+test-fast: $(READY)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q -m "not slow and not blender" tests
 
 demo: $(READY)
 	$(PY) -m anatomic_hand.cli demo --out demo

@@ -718,6 +718,7 @@ def test_output_files_the_tool_did_not_write_are_kept(ws, tmp_path):
     assert cli("solve-contractions", "--preset", "rest", "--out", ours).returncode == 0   # its own: replaced
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["INT", "TERM", "HUP"])
 def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
     out = tmp_path / "many"
@@ -753,6 +754,7 @@ def test_a_long_folder_name_is_fine(tmp_path):
     assert (out / "skin.ply").is_file()
 
 
+@pytest.mark.slow
 def test_a_batch_with_failed_scans_exits_non_zero(ws, tmp_path):
     import shutil
 
@@ -765,6 +767,7 @@ def test_a_batch_with_failed_scans_exits_non_zero(ws, tmp_path):
     assert json.loads((tmp_path / "fits" / "failures.json").read_text())[0]["scan"].endswith("broken.ply")
 
 
+@pytest.mark.blender
 def test_blender_leaves_no_backup_or_temporary_files(tmp_path):
     pytest.importorskip("bpy")
     out = tmp_path / "hand.blend"

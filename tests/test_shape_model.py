@@ -126,6 +126,7 @@ def cli(*args):
     return subprocess.run([sys.executable, "-m", "anatomic_hand.cli", *map(str, args)], capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_model_commands_on_fit_folders(ref, population, tmp_path):
     fits = tmp_path / "fits"
     for k, s in enumerate(population[:5]):       # fit folders as anatomic-hand fit writes them
@@ -158,6 +159,7 @@ def test_model_commands_on_fit_folders(ref, population, tmp_path):
     assert r.returncode == 2 and "reference topology" in r.stderr and not (tmp_path / "c2.json").exists()
 
 
+@pytest.mark.slow
 def test_builtin_model_is_the_synthetic_population(ref):
     m = shape_model.builtin("right")
     assert len(m.scores) == shape_model.BUILTIN_POPULATION and m.n_modes == shape_model.BUILTIN_POPULATION - 1
