@@ -4,10 +4,9 @@ from pathlib import Path
 
 import bpy
 
-from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from .build import PROP_OWNER, build_hand, set_pose_euler
-from .properties import DIGIT_PROPS
+from .properties import hand_skeleton
 
 SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
 POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
@@ -30,26 +29,6 @@ def hand_armature(context):
     if ob is not None and ob.type == "ARMATURE" and PROP_OWNER in ob:
         return ob
     return None
-
-
-def _skeleton(arm):
-    from ..backend.anatomy.reference import reference
-
-    return reference(arm[PROP_OWNER]).skeleton
-
-
-def apply_finger_controls(arm):
-    """Write the coupled finger rotations of the armature's curl and spread values."""
-    from ..backend import controls, rig
-
-    skel = _skeleton(arm)
-    c = arm.anatomic_hand
-    curls = {d: getattr(c, prop) for d, prop in DIGIT_PROPS.items()}
-    angles = controls.finger_angles(skel, curls, c.spread)
-    digit_bones = {naming.full_name(b, arm[PROP_OWNER]) for d in naming.DIGITS
-                   for b in (naming.metacarpal(d),) + naming.phalanges(d)}
-    eulers = {k: v for k, v in rig.euler_from_angles(skel, angles).items() if k in digit_bones}
-    set_pose_euler(arm, eulers)
 
 
 def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None):
@@ -116,7 +95,7 @@ class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
 
         arm = hand_armature(context)
         try:
-            skel = _skeleton(arm)
+            skel = hand_skeleton(arm)
             angles = controls.pose_angles(skel, self.pose.lower())
         except AnatomicHandError as e:
             self.report({"ERROR"}, str(e))

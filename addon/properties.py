@@ -2,13 +2,33 @@
 import bpy
 
 from ..backend import naming
+from .build import PROP_OWNER, set_pose_euler
 
 DIGIT_PROPS = {d: f"curl_{naming.DIGIT_NAMES[d]}" for d in naming.DIGITS}
 
 
-def _update(self, context):
-    from .operators import apply_finger_controls
+def hand_skeleton(arm):
+    """The skeleton the finger controls of a hand armature pose."""
+    from ..backend.anatomy.reference import reference
 
+    return reference(arm[PROP_OWNER]).skeleton
+
+
+def apply_finger_controls(arm):
+    """Write the coupled finger rotations of the armature's curl and spread values."""
+    from ..backend import controls, rig
+
+    skel = hand_skeleton(arm)
+    c = arm.anatomic_hand
+    curls = {d: getattr(c, prop) for d, prop in DIGIT_PROPS.items()}
+    angles = controls.finger_angles(skel, curls, c.spread)
+    digit_bones = {naming.full_name(b, arm[PROP_OWNER]) for d in naming.DIGITS
+                   for b in (naming.metacarpal(d),) + naming.phalanges(d)}
+    eulers = {k: v for k, v in rig.euler_from_angles(skel, angles).items() if k in digit_bones}
+    set_pose_euler(arm, eulers)
+
+
+def _update(self, context):
     apply_finger_controls(self.id_data)
 
 

@@ -71,12 +71,12 @@ def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None):
 def add_shape_model(context, arm, model_path=None, model=None):
     """Load a shape model (a ``model.npz``, or the built-in one) onto a rigged hand, or put an already loaded
     ``model`` there (``model_path`` then only names its source). Object mode."""
-    from ..backend import io, rig, shape_model
+    from ..backend import builtin, io, rig
     from ..backend.anatomy.reference import reference
 
     side = arm[PROP_OWNER]
     if model is None:
-        model = io.read_model(model_path) if model_path else shape_model.builtin(side)
+        model = io.read_model(model_path) if model_path else builtin.model(side)
     plan = rig.shape_key_plan(model, reference(side))
     skin, bone_obs, lm_obs = hand_parts(arm)
     _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range)

@@ -638,7 +638,7 @@ def run_command(argv: list, parser=None):
 def cmd_demo(args):
     """The built-in demo (``make demo``): every part of the product on built-in data. The root CLI adds the
     Blender part (hand.blend and the renders)."""
-    from . import evaluation, io, model_report, shape_model, synth
+    from . import builtin, evaluation, io, model_report, synth
     from .anatomy.reference import reference
     from .weights import heat_weights
 
@@ -680,7 +680,7 @@ def cmd_demo(args):
 
         t0 = time.perf_counter()
         run_command(["model", out / "fits", "--out", out / "model_fits.npz", "--seed", DEMO_SEED, *again])
-        model = shape_model.builtin("right")
+        model = builtin.model("right")
         with outputs.output_file(out / "model.npz", ".npz", "model", args.overwrite) as tmp:
             io.write_model(tmp, model)
         with outputs.output_folder(out / "model_report", "model-report", args.overwrite) as tmp:

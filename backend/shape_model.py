@@ -330,8 +330,6 @@ def pose_leakage(model: ShapeModel, shapes, vertices=None) -> float:
     return float(X.reshape(len(X), -1).var(axis=0, ddof=1).sum() / (model.variances * (P ** 2).sum(axis=(1, 2))).sum())
 
 
-BUILTIN_POPULATION = 50     # subjects of the synthetic population behind the built-in model
-BUILTIN_SEED = 2026
 
 
 def mirrored(model: ShapeModel) -> ShapeModel:
@@ -352,24 +350,6 @@ def mirrored(model: ShapeModel) -> ShapeModel:
                    faces=model.faces[:, ::-1].copy(), skeleton_mean=skeleton_vectors(model.skeleton_mean),
                    skeleton_modes=skeleton_vectors(model.skeleton_modes),
                    bone_names=tuple(naming.mirror_name(n) for n in model.bone_names))
-
-
-def builtin(side="right") -> ShapeModel:
-    """The built-in model: PCA of the synthetic population's pose-normalised shapes (:func:`.synth.population`),
-    kept in the disk cache (:mod:`.cache`); the left model is the right one mirrored."""
-    from . import cache, io, synth
-    from .anatomy.reference import reference
-
-    if side != "right":
-        return mirrored(builtin("right"))
-
-    def build_it():
-        ref = reference(side)
-        shapes = synth.population(ref, BUILTIN_POPULATION, BUILTIN_SEED)
-        return build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
-                     sources=[f"synthetic subject {k}" for k in range(len(shapes))])
-
-    return cache.cached(f"model-{side}", build_it, io.read_model, io.write_model)
 
 
 def project_from_keys(basis, keys, local_vertices, matrix_world=None) -> Projection:

@@ -5,7 +5,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand.backend import controls, geometry, io, naming, rig, shape_model, synth  # noqa: E402
+from anatomic_hand.backend import builtin, controls, geometry, io, naming, rig, shape_model, synth  # noqa: E402
 from anatomic_hand.addon.shape import SHAPE_PROP, shape_values, sync_rig  # noqa: E402
 
 from test_blender import deformed, fresh_hand  # noqa: E402
@@ -161,7 +161,7 @@ def test_builtin_model_and_the_deferred_rebuild():
     arm, skin = fresh_hand(with_bones=False)
     bpy.context.view_layer.objects.active = arm
     assert bpy.ops.anatomic_hand.add_shape_model(builtin=True) == {"FINISHED"}
-    assert len(skin.data.shape_keys.key_blocks) == shape_model.BUILTIN_POPULATION
+    assert len(skin.data.shape_keys.key_blocks) == builtin.POPULATION
     name = naming.full_name("proximal3", "right")
     before = np.array(arm.data.bones[name].head_local)
     skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 2.0

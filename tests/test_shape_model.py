@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import io, kinematics, shape_model, skinning, synth
+from anatomic_hand.backend import builtin, io, kinematics, shape_model, skinning, synth
 from anatomic_hand.backend.errors import AnatomicHandError
 from anatomic_hand.backend.rotations import rotvec_to_matrix
 
@@ -161,13 +161,13 @@ def test_model_commands_on_fit_folders(ref, population, tmp_path):
 
 @pytest.mark.slow
 def test_builtin_model_is_the_synthetic_population(ref):
-    m = shape_model.builtin("right")
-    assert len(m.scores) == shape_model.BUILTIN_POPULATION and m.n_modes == shape_model.BUILTIN_POPULATION - 1
+    m = builtin.model("right")
+    assert len(m.scores) == builtin.POPULATION and m.n_modes == builtin.POPULATION - 1
     assert m.compactness()[0] > 0.8 and m.compactness()[3] > 0.95       # paper 1: > 90% and > 97%
     assert {"generalisation_mm", "specificity_mm", "compactness"} <= set(m.quality)
-    again = shape_model.builtin("right")                                 # from the disk cache
+    again = builtin.model("right")                                 # from the disk cache
     assert np.array_equal(again.modes, m.modes)
-    left = shape_model.builtin("left")
+    left = builtin.model("left")
     assert left.side == "left" and np.allclose(left.variances, m.variances, rtol=1e-6)
 
 

@@ -30,12 +30,12 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=77)
     ap.add_argument("--fits", default="eval/articulated_elastic", help="fit folders of `make eval`, if there")
     args = ap.parse_args(argv)
-    from anatomic_hand.backend import io, shape_model, synth
+    from anatomic_hand.backend import builtin, io, shape_model, synth
     from anatomic_hand.backend.anatomy.reference import reference
 
     out = Path(args.out)
     ref = reference("right")
-    population = shape_model.builtin("right")
+    population = builtin.model("right")
     q = population.quality
     summary = {"builtin": {"n_training": len(population.scores),
                            "compactness_1_4": population.compactness()[:4].tolist(),
