@@ -321,7 +321,7 @@ def cmd_evaluate(args):
     outputs.check_file(target, ".json", "evaluate", args.overwrite, inputs=(args.truth,))
     ev = evaluation.evaluate(args.fit_dir, args.truth)
     with outputs.output_file(target, ".json", "evaluate", args.overwrite) as tmp:
-        io.write_json(tmp, {"written_by": outputs.written_by("evaluate"), **ev})
+        io.write_json(tmp, {"written_by": io.written_by("evaluate"), **ev})
     surf = ev.get("surface_error_mm")
     print(f"landmark error {ev['landmark_error_mm']['mean']:.2f} mm, joint-centre error "
           f"{ev['joint_error_mm']['mean']:.2f} mm" + (f", surface error {surf['mean']:.3f} mm" if surf else "")
@@ -423,7 +423,7 @@ def cmd_model_project(args):
     p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)
     shape_model.check_projection(model, v, p, n_modes=args.modes, align=not args.no_align)
     with outputs.output_file(args.out, ".json", "model-project", args.overwrite) as tmp:
-        io.write_json(tmp, {"written_by": outputs.written_by("model-project"), "units": "standard deviations",
+        io.write_json(tmp, {"written_by": io.written_by("model-project"), "units": "standard deviations",
                             "coefficients": np.round(p.z, 6).tolist(), "residual_mm": p.residual_mm,
                             "rotation": p.rotation.tolist(), "translation": p.translation.tolist()})
     print(f"{args.mesh}: {model.n_modes} coefficients written to {args.out}; first three "
@@ -552,7 +552,7 @@ def cmd_solve_contractions(args):
            "max_error_deg": sol.settled_error_deg, "mean_error_deg": sol.mean_error_deg,
            "unreachable_dofs": list(sol.unreachable), "effort": float((sol.contraction ** 2).sum())}
     with outputs.output_file(args.out, ".json", "solve-contractions", args.overwrite) as tmp:
-        io.write_json(tmp, {"written_by": outputs.written_by("solve-contractions"), **doc})
+        io.write_json(tmp, {"written_by": io.written_by("solve-contractions"), **doc})
     print(f"contractions of {len(doc['muscles'])} muscles written to {args.out}: the hand settles within "
           f"{sol.mean_error_deg:.1f} deg of the target on average (largest {sol.settled_error_deg:.1f} deg)"
           + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))

@@ -19,6 +19,19 @@ from . import schema
 from .errors import AnatomicHandError, MeshError, UnitsError
 
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+WRITTEN_BY = "anatomic-hand"       # the mark of our JSON outputs and .npz archives (:mod:`.outputs`)
+
+
+def written_by(command: str) -> str:
+    """The mark a command's files carry: ``"anatomic-hand weights"``."""
+    return f"{WRITTEN_BY} {command}"
+
+
+def umask() -> int:
+    """The process's umask (reading it means setting it, so it is set back at once)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 # largest extent of a hand (with or without forearm) that we accept, in mm
 PLAUSIBLE_EXTENT_MM = (60.0, 1500.0)
 
@@ -76,8 +89,6 @@ def atomic_path(path, fresh=False):
         yield Path(tmp)
         if not os.path.isfile(tmp):
             raise AnatomicHandError(f"nothing was written to {path}")
-        from .outputs import umask
-
         os.chmod(tmp, 0o666 & ~umask())      # mkstemp makes private files; the result gets the usual mode
         os.replace(tmp, path)
     finally:
@@ -250,8 +261,6 @@ def landmark_file(points: dict, units="mm") -> dict:
 def write_npz(path, *, mark=None, **arrays):
     """A compressed ``.npz`` written atomically, marked as ours: ``written_by`` holds "anatomic-hand" and the
     command (``mark``) whose file it is, where it is one command's output (:func:`.outputs.file_is_ours`)."""
-    from .outputs import WRITTEN_BY, written_by
-
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, written_by=np.array(written_by(mark) if mark else WRITTEN_BY), **arrays)

@@ -31,16 +31,9 @@ from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
 from .errors import OutputError
+from .io import WRITTEN_BY, atomic_path, umask, written_by
 
 MARKER = ".anatomic-hand.json"     # in every output folder: who wrote it and which files
-WRITTEN_BY = "anatomic-hand"       # the same word in our JSON files and .npz archives
-
-
-def umask() -> int:
-    """The process's umask (reading it means setting it, so it is set back at once)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -136,11 +129,6 @@ def _unchanged(folder: Path, rel: str, listed: dict) -> bool:
 
 def folder_is_ours(folder, command: str | None = None) -> bool:
     return _listed_files(Path(folder), command) is not None
-
-
-def written_by(command: str) -> str:
-    """The mark a command's files carry: ``"anatomic-hand weights"``."""
-    return f"{WRITTEN_BY} {command}"
 
 
 def file_is_ours(path, command: str) -> bool:
@@ -361,8 +349,6 @@ def output_file(path, suffix, command: str, overwrite=False, inputs=()):
     """Yield a temporary path to write one output file to; it replaces ``path`` only when the block succeeds
     (the temporary name does not exist yet, so a writer that keeps backups of what it overwrites, such as
     Blender's, leaves none)."""
-    from .io import atomic_path
-
     target = check_file(path, suffix, command, overwrite, inputs)
     made = _make_parents(target.parent)
     done = False
