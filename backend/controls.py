@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import naming
-from .anatomy.skeleton import Skeleton
+from .skeleton import Skeleton
 
 DIP_PIP_RATIO = 2.0 / 3.0         # Rijpkema & Girard 1991
 # full-curl joint angles, degrees: finger MCP and PIP (Hume et al. 1990), thumb CMC / MCP / IP (design,

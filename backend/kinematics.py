@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .anatomy.skeleton import Skeleton
+from .skeleton import Skeleton
 from .rotations import axis_angle, rotvec_to_matrix
 
 

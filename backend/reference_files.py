@@ -13,9 +13,10 @@ import numpy as np
 
 from . import io, naming, schema
 from .anatomy.reference import Reference
-from .anatomy.skeleton import Skeleton
+from .anatomy.skeleton import BASE_NAMES
 from .anatomy.tables import FEATURE_POINTS, LANDMARKS
 from .errors import AnatomicHandError
+from .skeleton import Skeleton
 
 REQUIRED = ("skin.ply", "skin_low.ply", "embedding.npz", "skeleton.json", "landmarks.json", "feature_points.json",
             "weights.npz")
@@ -55,7 +56,13 @@ def read_reference(folder) -> tuple[Reference, tuple]:
         raise AnatomicHandError(f"{folder} is not a reference folder (missing {', '.join(missing)}); make one with "
                                 f"anatomic-hand reference --out or anatomic-hand warp --out")
     sk = io.read_json(folder / "skeleton.json", "skeleton file")
-    skel = Skeleton.from_dict(sk, schema.Where(folder / "skeleton.json"))
+    where = schema.Where(folder / "skeleton.json")
+    bones = schema.mapping(schema.mapping(sk, where, ["bones"])["bones"], where["bones"])
+    missing = sorted(set(BASE_NAMES) - {naming.split_name(n)[0] for n in bones})
+    if missing or len(bones) != len(BASE_NAMES):
+        where["bones"].fail("expected the reference's bones (" + (f"missing {', '.join(missing[:4])}" if missing
+                                                                  else "extra names") + ")")
+    skel = Skeleton.from_dict(sk, where)
     sv, sf = io.read_mesh(folder / "skin.ply")
     lv, lf = io.read_mesh(folder / "skin_low.ply")
     emb = io.read_npz(folder / "embedding.npz", "skin embedding", ("faces", "coords"))
@@ -80,8 +87,7 @@ def read_reference(folder) -> tuple[Reference, tuple]:
     from scipy.spatial import cKDTree
 
     _, lm_vid = cKDTree(sv).query(np.array(list(lms.values())))
-    where = schema.Where(folder / "skeleton.json")["bones"]
-    masses = np.array([schema.number(sk["bones"][n].get("mass_kg", 0.0), where[n]["mass_kg"], 0.0, 100.0)
+    masses = np.array([schema.number(sk["bones"][n].get("mass_kg", 0.0), where["bones"][n]["mass_kg"], 0.0, 100.0)
                        for n in skel.names])
     ref = Reference(side=skel.side, skeleton=skel, skin_vertices=sv, skin_faces=sf, low_vertices=lv, low_faces=lf,
                     embedding_faces=ef, embedding_coords=ec, bones=bones, weights=W.tocsr(),

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import naming
 from .anatomy.reference import Reference
-from .anatomy.skeleton import Skeleton
+from .skeleton import Skeleton
 from .kinematics import Pose
 from .rotations import rotvec_to_matrix
 

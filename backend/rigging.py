@@ -21,7 +21,7 @@ import scipy.sparse as sp
 
 from . import geometry, kinematics, skinning
 from .anatomy.reference import Reference
-from .anatomy.skeleton import Skeleton
+from .skeleton import Skeleton
 from .errors import MeshError
 
 SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the mesh's length

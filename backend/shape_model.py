@@ -288,7 +288,7 @@ def check_projection(model: ShapeModel, vertices, projection: Projection, n_mode
     mirror image projects far better) or a mesh the model cannot make."""
     if projection.residual_mm <= PROJECTION_MAX_RESIDUAL_MM:
         return
-    from .anatomy.skeleton import MIRROR
+    from .skeleton import MIRROR
 
     mirror = project(model, np.asarray(vertices, float) @ MIRROR, n_modes=n_modes, align=align)
     if mirror.residual_mm < 0.5 * projection.residual_mm:
@@ -336,7 +336,7 @@ def mirrored(model: ShapeModel) -> ShapeModel:
     """The model of the other side: every shape mirrored like the reference (``Reference.mirrored``), so the
     variances, coefficients and quality figures stay the same."""
     from . import naming
-    from .anatomy.skeleton import MIRROR
+    from .skeleton import MIRROR
 
     def skeleton_vectors(y):
         y = np.array(y, float)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .anatomy.skeleton import Skeleton
+from .skeleton import Skeleton
 from .kinematics import PoseState
 from .rotations import axis_angle, matrix_to_rotvec
 

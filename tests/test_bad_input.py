@@ -616,7 +616,7 @@ def _inconsistent_weights(d):
 
 def _mirrored_mean(w):
     from anatomic_hand.backend import io
-    from anatomic_hand.backend.anatomy.skeleton import MIRROR
+    from anatomic_hand.backend.skeleton import MIRROR
 
     m = io.read_model(w / "model.npz")
     io.write_ply(w / "bad" / "left.ply", m.mean @ MIRROR, m.faces[:, ::-1])

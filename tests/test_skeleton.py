@@ -71,7 +71,7 @@ def test_left_is_the_mirror_with_L_names(skel):
 
 
 def test_json_round_trip(skel):
-    from anatomic_hand.backend.anatomy.skeleton import Skeleton
+    from anatomic_hand.backend.skeleton import Skeleton
 
     back = Skeleton.from_dict(skel.to_dict())
     assert back.names == skel.names

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import naming
 from . import layout
-from .skeleton import Skeleton
+from ..skeleton import Skeleton
 
 
 def icosphere(subdivisions: int = 3):

@@ -20,7 +20,8 @@ from ..skinning import SkinBinding, bind
 from ..weights import heat_weights
 from . import tables
 from .bones import reference_bones
-from .skeleton import MIRROR, Skeleton, build_reference_skeleton
+from ..skeleton import MIRROR, Skeleton
+from .skeleton import build_reference_skeleton
 from .skin_shape import SkinShape
 
 SKIN_SPACING_MM = 3.3

@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import kinematics
 from ..anatomy import tables
-from ..anatomy.skeleton import Skeleton
+from ..skeleton import Skeleton
 from ..errors import AnatomicHandError
 from . import table as T
 
