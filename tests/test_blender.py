@@ -101,6 +101,10 @@ def random_pose(skel, rng):
                   root_rotation=rng.normal(size=3) * 0.4, root_translation=rng.normal(size=3) * 20)
 
 
+HAND_MATCH_MM = 0.001      # Blender's Armature modifier against the backend's skinning (README: 0.0002 mm)
+FOREARM_MATCH_MM = 0.2     # the forearm's twist bones approximate the SLERP twist (README: 0.14 mm)
+
+
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_posing_matches_the_backend(side):
     arm, skin = fresh_hand(side=side, with_bones=False)
@@ -110,13 +114,16 @@ def test_posing_matches_the_backend(side):
     forearm = np.zeros(len(ref.skin_vertices), bool)
     forearm[b.forearm_idx] = True
     rng = np.random.default_rng(7)
-    for _ in range(4):
+    hand, arm_err = [], []
+    for _ in range(10):                      # the README's figure: 10 random in-range poses
         pose = random_pose(skel, rng)
         pose_blender(arm, skel, pose)
         ours = skinning.pose_vertices(K.forward(skel, pose), b, ref.skin_vertices)
         err = np.linalg.norm(deformed(skin) - ours, axis=1)
-        assert err[~forearm].max() <= 0.05, f"hand: {err[~forearm].max():.4f} mm"
-        assert err[forearm].max() <= 1.0, f"forearm: {err[forearm].max():.4f} mm"
+        hand.append(err[~forearm].max())
+        arm_err.append(err[forearm].max())
+    assert max(hand) <= HAND_MATCH_MM, f"hand: {max(hand):.6f} mm"
+    assert max(arm_err) <= FOREARM_MATCH_MM, f"forearm: {max(arm_err):.4f} mm"
 
 
 def test_left_and_right_are_mirror_images():

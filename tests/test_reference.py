@@ -4,7 +4,6 @@ import sys
 import time
 
 import numpy as np
-import pytest
 
 from anatomic_hand.backend import geometry, naming
 from anatomic_hand.backend.anatomy import tables
@@ -155,8 +154,7 @@ def test_reference_command_writes_the_folder(tmp_path):
     assert not list(r.glob(".*tmp*"))
 
 
-@pytest.mark.parametrize("side", ["right"])
-def test_reference_is_deterministic(side, ref):
+def test_reference_is_deterministic(ref):
     from anatomic_hand.backend.anatomy.reference import build_skin
 
     v, f = build_skin()

@@ -88,7 +88,8 @@ def test_quality_figures(model):
     gen = q["generalisation_mm"]
     assert len(gen) == q["n_training"] - 1 and gen[0] > gen[-1] > 0
     spec = q["specificity_mm"]
-    assert spec["modes"][0] == 1 and all(0 < s < 10 for s in spec["surface_mm"])
+    # this 12-hand model: 0.95-1.53 mm (the built-in model's README figure, 0.9-1.6, is tested with it)
+    assert spec["modes"][0] == 1 and all(0.6 < s < 2.2 for s in spec["surface_mm"])
     assert all(s <= v + 1e-9 for s, v in zip(spec["surface_mm"], spec["vertex_mm"]))
 
 
@@ -163,6 +164,8 @@ def test_model_commands_on_fit_folders(ref, population, tmp_path):
 def test_builtin_model_is_the_synthetic_population(ref):
     m = builtin.model("right")
     assert len(m.scores) == builtin.POPULATION and m.n_modes == builtin.POPULATION - 1
+    surface = m.quality["specificity_mm"]["surface_mm"]                  # README: 0.9-1.6 mm (0.89-1.56)
+    assert 0.85 <= min(surface) and max(surface) <= 1.6, surface
     assert m.compactness()[0] > 0.8 and m.compactness()[3] > 0.95       # paper 1: > 90% and > 97%
     assert {"generalisation_mm", "specificity_mm", "compactness"} <= set(m.quality)
     again = builtin.model("right")                                 # from the disk cache
