@@ -520,10 +520,8 @@ def cmd_animate(args):
 
 
 def cmd_solve_contractions(args):
-    from . import controls, io
+    from . import controls, io, schema
     from .muscles import pseudo, solve
-
-    from . import schema
 
     if args.preset and args.pose:
         raise AnatomicHandError("give a POSE.json or --preset, not both")

@@ -278,7 +278,7 @@ def read_npz(path, what, required):
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, NotImplementedError) as e:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
         reason = "it holds Python objects, which are never loaded" if "pickle" in str(e) else str(e)
         raise AnatomicHandError(f"{what} {path} is damaged or not of this kind: {reason}") from None
     missing = [k for k in required if k not in data]
