@@ -10,8 +10,7 @@ import bpy
 from mathutils import Matrix
 
 from ..backend import naming
-
-PROP_OWNER = "anatomic_hand_side"   # custom property marking an armature made by this add-on
+from .record import PROP_OWNER
 
 
 def _matrix(rows):
@@ -119,11 +118,11 @@ def _child_collection(collection, base, side):
 
 def build_bone_meshes(plan, arm, collection):
     by_name = {bp.name: bp for bp in plan.bones}
-    sub = _child_collection(collection, "HandBones", plan.side)
+    sub = _child_collection(collection, naming.BONE_MESHES, plan.side)
     out = []
     for name, (v, f) in plan.bone_meshes.items():
         me = _new_mesh(name, v, f)
-        ob = bpy.data.objects.new(naming.full_name("bone_" + naming.split_name(name)[0], plan.side), me)
+        ob = bpy.data.objects.new(naming.bone_mesh(naming.split_name(name)[0], plan.side), me)
         sub.objects.link(ob)
         _parent_to_bone(ob, arm, by_name[name])
         out.append(ob)
@@ -132,10 +131,10 @@ def build_bone_meshes(plan, arm, collection):
 
 def build_landmarks(plan, arm, collection):
     by_name = {bp.name: bp for bp in plan.bones}
-    sub = _child_collection(collection, "HandLandmarks", plan.side)
+    sub = _child_collection(collection, naming.LANDMARK_EMPTIES, plan.side)
     out = []
     for name, (pos, bone) in plan.landmarks.items():
-        e = bpy.data.objects.new(naming.full_name("lm_" + name, plan.side), None)
+        e = bpy.data.objects.new(naming.landmark_empty(name, plan.side), None)
         e.empty_display_type = "SPHERE"
         e.empty_display_size = 0.002
         sub.objects.link(e)
@@ -150,7 +149,7 @@ def build_hand(context, plan, progress=None):
     step = progress or (lambda fraction: None)
     if context.object is not None and context.object.mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")
-    collection = bpy.data.collections.new(naming.full_name("AnatomicHand", plan.side))
+    collection = bpy.data.collections.new(naming.full_name(naming.ARMATURE, plan.side))
     context.scene.collection.children.link(collection)
     arm = build_armature(context, plan, collection)
     step(0.4)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..backend import outputs
 from ..backend.errors import AnatomicHandError
+from .record import MUSCLE_PROP, PROP_OWNER, REFERENCE_PROP, VARIANCE_ATTRIBUTE
 
 
 class NoBlender(AnatomicHandError):
@@ -20,7 +21,7 @@ def _bpy():
     except ImportError:
         raise NoBlender("this command needs Blender's Python module: pip install 'bpy==5.0.*' "
                         "(Python 3.11)") from None
-    if not hasattr(bpy.types.Object, "anatomic_hand_muscles"):
+    if not hasattr(bpy.types.Object, MUSCLE_PROP):
         from . import register
 
         register()
@@ -115,15 +116,15 @@ def _hand_frame(arm):
     """World positions of the wrist and the elbow of a hand armature (for framing the hand)."""
     from ..backend import naming
 
-    side = arm["anatomic_hand_side"]
-    wrist = arm.pose.bones[naming.full_name("wrist", side)].head
-    elbow = arm.pose.bones[naming.full_name("humerus", side)].head
+    side = arm[PROP_OWNER]
+    wrist = arm.pose.bones[naming.full_name(naming.WRIST, side)].head
+    elbow = arm.pose.bones[naming.full_name(naming.HUMERUS, side)].head
     return tuple(arm.matrix_world @ wrist), tuple(arm.matrix_world @ elbow)
 
 
 def _model_jobs(bpy, args, settings):
     """Modes at chosen SDs (``model``) or random hands (``random``) on the rigged hand's shape keys."""
-    from ..backend import builtin, io, pictures, shape_model
+    from ..backend import builtin, framing, io, shape_model
     from . import render as R
     from .operators import make_hand
     from .shape import add_shape_model, set_shape_values, sync_rig
@@ -133,8 +134,6 @@ def _model_jobs(bpy, args, settings):
     model = io.read_model(path) if path else builtin.model(args.side)
     arm = make_hand(bpy.context, args.side, with_bones=False, with_landmarks=False)
     skin = add_shape_model(bpy.context, arm, path, model=model)
-    attr = skin.data.color_attributes.new("anatomic_hand_colour", "FLOAT_COLOR", "POINT")
-    R.set_material(skin, R.material("Anatomic Hand shape", R.SKIN_COLOUR, attribute=attr.name))
     K = model.n_modes
     if args.what == "model":
         coeffs = []
@@ -143,17 +142,18 @@ def _model_jobs(bpy, args, settings):
                 z = [0.0] * K
                 z[k] = sd
                 coeffs.append((f"mode{k + 1:02d}_{sd:+.1f}sd", z, k))
+        # the skin coloured by the mode's per-vertex variance (1 = its largest) through a Color Ramp
+        skin.data.attributes.new(VARIANCE_ATTRIBUTE, "FLOAT", "POINT")
+        R.set_material(skin, R.material("Anatomic Hand variance", R.SKIN_COLOUR, ramp_attribute=VARIANCE_ATTRIBUTE))
     else:
         coeffs = [(f"random_{i:03d}", z.tolist(), None)
                   for i, z in enumerate(shape_model.sample(model, args.count, args.seed, n_modes=args.modes))]
+        R.set_material(skin, R.material("Anatomic Hand skin", R.SKIN_COLOUR))
 
     def colours(k):
-        if k is None:
-            rgb = [R.SKIN_COLOUR[:3]] * len(skin.data.vertices)
-        else:
-            rgb = pictures.srgb_to_linear(pictures.colour_map(shape_model.vertex_variance(model, k)))
-        flat = [c for row in rgb for c in (float(row[0]), float(row[1]), float(row[2]), 1.0)]
-        attr.data.foreach_set("color", flat)
+        if k is not None:
+            values = framing.ramp_values(shape_model.vertex_variance(model, k))
+            skin.data.attributes[VARIANCE_ATTRIBUTE].data.foreach_set("value", values)
 
     points = []
     for _, z, _ in coeffs[:: max(1, len(coeffs) // 6)] + coeffs[-1:]:
@@ -180,7 +180,7 @@ def _animation_jobs(bpy, args, settings):
     from ..backend.muscles import keys as K
     from ..backend.muscles import table
     from . import render as R
-    from .muscles import MUSCLE_PROP, bake_muscles
+    from .muscles import bake_muscles
     from .operators import make_hand
     from .shape import hand_parts
 
@@ -343,9 +343,8 @@ def demo_blend(out: Path):
     from ..backend import io, naming, rig
     from ..backend.reference_files import read_reference
     from .build import build_hand
-    from .muscles import MUSCLE_PROP, bake_muscles
+    from .muscles import bake_muscles
     from .operators import make_hand
-    from .photo import REFERENCE_PROP
     from .shape import add_shape_model
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -365,8 +364,8 @@ def demo_blend(out: Path):
     scene.frame_start, scene.frame_end = int(min(frames)), int(max(frames))
     personal, _ = read_reference(out / "personal_hand")
     plan = rig.build_plan(personal, with_bones=True, with_landmarks=False)
-    plan = rig.RigPlan(**{**plan.__dict__, "armature_name": naming.full_name("PersonalHand", "right"),
-                          "skin_name": naming.full_name("PersonalSkin", "right")})
+    plan = rig.RigPlan(**{**plan.__dict__, "armature_name": naming.full_name(naming.PERSONAL_ARMATURE, "right"),
+                          "skin_name": naming.full_name(naming.PERSONAL_SKIN, "right")})
     other = build_hand(context, plan)
     other.location = (0.25, 0.0, 0.0)
     other[REFERENCE_PROP] = str((out / "personal_hand").resolve())
@@ -388,7 +387,7 @@ def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):
     sheet of them all."""
     from argparse import Namespace
 
-    from ..backend import io, pictures
+    from ..backend import framing, io
     from . import render as R
 
     common = dict(samples=samples, resolution=resolution, background="studio", view="palmar", columns=None,
@@ -401,9 +400,9 @@ def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):
         cmd_render(Namespace(what=what, source=source, out=str(out / "renders" / sub), **common, **extra))
         rep = io.read_json(out / "renders" / sub / "render_report.json", "render report")
         pictures_done += [out / "renders" / sub / p for p in rep["pictures"]]
-    sheet = pictures.contact_sheet([R.read_png(p) for p in pictures_done], columns=6)
+    sheet = framing.tile([R.read_png(p) for p in pictures_done], columns=6)
     with outputs.output_file(out / "renders" / "contact_sheet.png", ".png", "demo", overwrite=True) as tmp:
-        tmp.write_bytes(pictures.png_bytes(sheet))
+        R.write_png(tmp, sheet)
 
 
 def rig_blend(mesh_path, rigged, factor, out: Path):

@@ -16,9 +16,8 @@ import bpy
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from ..backend.muscles import table
-from .build import PROP_OWNER
+from .record import BAKE_PROP, CACHE_FOLDER, GRIDS_PROP, MUSCLE_PROP, hand_reference
 
-MUSCLE_PROP = "anatomic_hand_muscles"
 GROUPS = ("Wrist",) + tuple(naming.DIGIT_NAMES[d].capitalize() for d in naming.DIGITS)
 CACHE_MODIFIER = "Muscle Skin Cache"
 
@@ -72,11 +71,10 @@ def _fcurves(action):
 def cache_folder() -> Path:
     """``anatomic_hand_cache`` beside the .blend (the temporary folder while the file is unsaved)."""
     if bpy.data.filepath:
-        return Path(bpy.path.abspath("//")) / "anatomic_hand_cache"
-    return Path(tempfile.gettempdir()) / "anatomic_hand_cache"
+        return Path(bpy.path.abspath("//")) / CACHE_FOLDER
+    return Path(tempfile.gettempdir()) / CACHE_FOLDER
 
 
-GRIDS_PROP = "anatomic_hand_muscle_grids"   # the artist's painted muscles, on the armature
 
 
 def painted_grids(arm) -> dict:
@@ -132,20 +130,6 @@ def paint_muscle(context, arm, skin, muscle_id, rows=6, cols=3, thickness_mm=(2.
 
 def _cache_path(arm) -> Path:
     return cache_folder() / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
-
-
-def hand_reference(arm):
-    """``(reference, muscle grids or None)`` of a hand: its personal reference folder (a warped hand) if it
-    has one, else the built-in reference of its side."""
-    from ..backend.anatomy.reference import reference
-
-    folder = arm.get("anatomic_hand_reference")
-    if folder:
-        from ..backend.reference_files import read_reference
-
-        ref, grids = read_reference(folder)
-        return ref, (grids or None)
-    return reference(arm[PROP_OWNER]), None
 
 
 class MuscleBake:
@@ -214,7 +198,7 @@ class MuscleBake:
         mod.frame_scale = 1.0
         mod.deform_mode = "OVERWRITE"
         mod.interpolation = "LINEAR"
-        arm["anatomic_hand_bake"] = {"frames": len(self.frames), "cache": str(path),
+        arm[BAKE_PROP] = {"frames": len(self.frames), "cache": str(path),
                                      "max_spring_strain": float(self.sim.max_strain),
                                      "max_range_violation_deg": float(self.sim.max_violation)}
         return path

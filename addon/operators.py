@@ -1,15 +1,36 @@
 """Operators (``anatomic_hand.*``). Each supports undo and reports problems in the status bar."""
+import functools
 from contextlib import contextmanager
 from pathlib import Path
 
 import bpy
 
 from ..backend.errors import AnatomicHandError
-from .build import PROP_OWNER, build_hand, set_pose_euler
-from .properties import hand_skeleton
+from .build import build_hand, set_pose_euler
+from .record import REFERENCE_PROP, hand_reference, hand_skeleton, is_hand
 
 SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
 POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
+
+
+def reports_errors(*errors):
+    """Decorate an operator's ``execute``: an :class:`AnatomicHandError` (or one of ``errors``) raised in it
+    becomes an ERROR report in the status bar and ``{'CANCELLED'}``, with the undo step discarded by Blender.
+    Anything else is a bug and propagates."""
+    caught = (AnatomicHandError,) + errors
+
+    def decorate(execute):
+        @functools.wraps(execute)
+        def wrapper(self, context, *args):
+            try:
+                return execute(self, context, *args)
+            except caught as e:
+                self.report({"ERROR"}, f"Anatomic Hand: {e}")
+                return {"CANCELLED"}
+
+        return wrapper
+
+    return decorate
 
 
 @contextmanager
@@ -26,27 +47,20 @@ def progress_bar(context):
 def hand_armature(context):
     """The active object if it is an armature made by this add-on, else ``None``."""
     ob = context.object
-    if ob is not None and ob.type == "ARMATURE" and PROP_OWNER in ob:
-        return ob
-    return None
+    return ob if is_hand(ob) else None
 
 
 def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None):
     """Build the reference hand, or the hand of a reference folder (``reference --out``, ``warp --out``), into
     the scene (the operator and ``anatomic-hand blend`` both call this)."""
     from ..backend import rig
-    from ..backend.anatomy.reference import reference
+    from ..backend.reference_files import resolve_reference
 
-    if folder:
-        from ..backend.reference_files import read_reference
-
-        ref, _ = read_reference(folder)
-    else:
-        ref = reference(side)
+    ref, _ = resolve_reference(folder or None, None if folder else side)    # a folder's hand has its own side
     plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=with_landmarks)
     arm = build_hand(context, plan, progress=progress)
     if folder:
-        arm["anatomic_hand_reference"] = str(Path(folder).resolve())
+        arm[REFERENCE_PROP] = str(Path(folder).resolve())
     return arm
 
 
@@ -66,14 +80,11 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
                                      description="A personal hand (anatomic-hand warp --out) or a reference folder; "
                                                  "empty for the built-in reference")
 
+    @reports_errors(ImportError, RuntimeError)
     def execute(self, context):
-        try:
-            with progress_bar(context) as step:
-                make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
-                          folder=bpy.path.abspath(self.folder) if self.folder else None)
-        except (AnatomicHandError, ImportError, RuntimeError) as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        with progress_bar(context) as step:
+            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
+                      folder=bpy.path.abspath(self.folder) if self.folder else None)
         return {"FINISHED"}
 
 
@@ -90,16 +101,13 @@ class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
     def poll(cls, context):
         return hand_armature(context) is not None
 
+    @reports_errors()
     def execute(self, context):
         from ..backend import controls, rig
 
         arm = hand_armature(context)
-        try:
-            skel = hand_skeleton(arm)
-            angles = controls.pose_angles(skel, self.pose.lower())
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, str(e))
-            return {"CANCELLED"}
+        skel = hand_skeleton(arm)
+        angles = controls.pose_angles(skel, self.pose.lower())
         set_pose_euler(arm, rig.euler_from_angles(skel, angles))
         return {"FINISHED"}
 
@@ -149,16 +157,13 @@ class ANATOMIC_HAND_OT_add_shape_model(bpy.types.Operator):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
+    @reports_errors(OSError)
     def execute(self, context):
         from .shape import add_shape_model
 
         arm = hand_armature(context)
-        try:
-            with progress_bar(context):
-                add_shape_model(context, arm, None if self.builtin or not self.filepath else self.filepath)
-        except (AnatomicHandError, OSError) as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        with progress_bar(context):
+            add_shape_model(context, arm, None if self.builtin or not self.filepath else self.filepath)
         return {"FINISHED"}
 
 
@@ -220,6 +225,7 @@ class ANATOMIC_HAND_OT_fit_shape(bpy.types.Operator):
     def poll(cls, context):
         return shaped_hand(context) is not None and any(o.type == "MESH" for o in context.selected_objects)
 
+    @reports_errors()
     def execute(self, context):
         from .shape import fit_shape_to_mesh
 
@@ -228,11 +234,7 @@ class ANATOMIC_HAND_OT_fit_shape(bpy.types.Operator):
         if not targets:
             self.report({"ERROR"}, "Select a registered mesh (not the hand's own skin) together with the hand")
             return {"CANCELLED"}
-        try:
-            p = fit_shape_to_mesh(context, arm, targets[0])
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        p = fit_shape_to_mesh(context, arm, targets[0])
         self.report({"INFO"}, f"Fitted {targets[0].name}: residual {p.residual_mm * 1000:.2f} mm")
         return {"FINISHED"}
 
@@ -335,9 +337,7 @@ class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
         from .muscles import set_contractions
 
         arm = hand_armature(context)
-        from ..backend.anatomy.reference import reference
-
-        ref = reference(arm[PROP_OWNER])
+        ref, _ = hand_reference(arm)
         system = pseudo.build_system(ref.skeleton, ref.masses_kg)
         sol = solve.solve(system, controls.pose_angles(ref.skeleton, self.pose.lower()))
         set_contractions(arm, dict(zip(system.ids, sol.contraction.tolist())),
@@ -376,14 +376,11 @@ class ANATOMIC_HAND_OT_load_photo(bpy.types.Operator):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
+    @reports_errors()
     def execute(self, context):
         from .photo import load_photo
 
-        try:
-            load_photo(context, self.filepath)
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        load_photo(context, self.filepath)
         return {"FINISHED"}
 
 
@@ -473,16 +470,13 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
     def poll(cls, context):
         return active_photo(context) is not None
 
+    @reports_errors()
     def execute(self, context):
         from .photo import PHOTO_PROP, warp_from_photo
 
         photo = active_photo(context)
         photo[PHOTO_PROP]["ruler_mm"] = self.ruler_mm
-        try:
-            _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing)
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing)
         r = res.report
         self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points, "
                               f"length {r['hand_length_mm']:.0f} mm")
@@ -507,17 +501,19 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
     def poll(cls, context):
         return context.object is not None and context.object.type == "MESH"
 
+    @reports_errors()
     def execute(self, context):
         from .rigging import rig_selected
 
-        try:
-            with progress_bar(context):
-                arm, rigged = rig_selected(context, context.object, self.side)
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
-                              f"of the fitted hand within 3 mm of the mesh)")
+        with progress_bar(context):
+            arm, rigged = rig_selected(context, context.object, self.side)
+        outside = rigged.report["joints_outside_skin"]
+        if outside:
+            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {len(outside)} joint centres lie outside "
+                                     f"the skin ({', '.join(outside[:4])}): check the fit there")
+        else:
+            self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
+                                  f"of the fitted hand within 3 mm of the mesh)")
         return {"FINISHED"}
 
 
@@ -551,18 +547,15 @@ class ANATOMIC_HAND_OT_paint_muscle(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         ob = context.object
-        return ob is not None and ob.type == "MESH" and ob.parent is not None and PROP_OWNER in ob.parent
+        return ob is not None and ob.type == "MESH" and is_hand(ob.parent)
 
+    @reports_errors()
     def execute(self, context):
         from .muscles import paint_muscle
 
         skin = context.object
-        try:
-            g = paint_muscle(context, skin.parent, skin, self.muscle, self.rows, self.columns,
-                             (self.thickness_min, max(self.thickness_min, self.thickness_max)), self.skin_distance)
-        except AnatomicHandError as e:
-            self.report({"ERROR"}, f"Anatomic Hand: {e}")
-            return {"CANCELLED"}
+        g = paint_muscle(context, skin.parent, skin, self.muscle, self.rows, self.columns,
+                         (self.thickness_min, max(self.thickness_min, self.thickness_max)), self.skin_distance)
         self.report({"INFO"}, f"Muscle {g.id}: {len(g.grid)} x {len(g.grid[0])} grid on {', '.join(g.bones)}")
         return {"FINISHED"}
 

@@ -11,9 +11,8 @@ import bpy
 
 from ..backend.anatomy.tables import FEATURE_POINTS
 from ..backend.errors import AnatomicHandError
+from .record import MARKER_PROP, PHOTO_PROP, REFERENCE_PROP, WARP_REPORT_PROP
 
-PHOTO_PROP = "anatomic_hand_photo"
-REFERENCE_PROP = "anatomic_hand_reference"   # folder of a personal hand's reference layout
 RULER = ("ruler_0", "ruler_1")
 ORDER = FEATURE_POINTS + RULER       # the guided order: feature points, then the ruler's two marks
 MARKER_SIZE = 0.01
@@ -43,7 +42,7 @@ def markers(photo) -> dict:
     """Name -> marker empty of the clicks made on a photo."""
     out = {}
     for ob in photo.children:
-        name = ob.get("anatomic_hand_marker")
+        name = ob.get(MARKER_PROP)
         if name:
             out[name] = ob
     return out
@@ -67,7 +66,7 @@ def place_marker(photo, name, local_xy):
         ob = bpy.data.objects.new(f"fp_{name}", None)
         ob.empty_display_type = "SPHERE"
         ob.empty_display_size = MARKER_SIZE
-        ob["anatomic_hand_marker"] = name
+        ob[MARKER_PROP] = name
         for coll in photo.users_collection:
             coll.objects.link(ob)
         ob.parent = photo
@@ -105,5 +104,5 @@ def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, w
     folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"
     write_reference(res.reference, folder)          # what Bake Muscles simulates for this hand
     arm[REFERENCE_PROP] = str(folder)
-    arm["anatomic_hand_warp"] = {k: v for k, v in res.report.items() if isinstance(v, (int, float, str))}
+    arm[WARP_REPORT_PROP] = {k: v for k, v in res.report.items() if isinstance(v, (int, float, str))}
     return arm, res

@@ -2,16 +2,10 @@
 import bpy
 
 from ..backend import naming
-from .build import PROP_OWNER, set_pose_euler
+from .build import set_pose_euler
+from .record import PROP_OWNER, hand_skeleton
 
 DIGIT_PROPS = {d: f"curl_{naming.DIGIT_NAMES[d]}" for d in naming.DIGITS}
-
-
-def hand_skeleton(arm):
-    """The skeleton the finger controls of a hand armature pose."""
-    from ..backend.anatomy.reference import reference
-
-    return reference(arm[PROP_OWNER]).skeleton
 
 
 def apply_finger_controls(arm):

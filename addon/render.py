@@ -2,8 +2,8 @@
 transparent or studio background, one PNG per picture and a contact sheet of the batch. A picture that
 fails is reported and the batch goes on.
 
-Every number (camera placement, colours, the sheet's layout) comes from the backend (``rig.camera_for``,
-``pictures``); this module only writes it into the scene.
+Every number (camera placement, the variance colour ramp, the sheet's layout and its pixels) comes from the
+backend (``framing``); this module only writes it into the scene and reads and writes images with Blender.
 """
 from __future__ import annotations
 
@@ -56,8 +56,9 @@ def setup_scene(scene, settings: Settings):
             scene.collection.objects.link(light)
 
 
-def material(name, colour, attribute=None):
-    """A skin-like material: a flat colour, or the named colour attribute of the mesh."""
+def material(name, colour, ramp_attribute=None):
+    """A skin-like material: a flat colour, or the named float attribute of the mesh (values in [0, 1])
+    through a Color Ramp with the stops of ``framing.variance_ramp`` (viridis)."""
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
     mat.use_nodes = True
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
@@ -66,10 +67,21 @@ def material(name, colour, attribute=None):
     bsdf.inputs["Roughness"].default_value = 0.55
     if colour[3] < 1.0:
         bsdf.inputs["Alpha"].default_value = colour[3]
-    if attribute:
+    if ramp_attribute:
+        from ..backend import framing
+
         node = nodes.new("ShaderNodeAttribute")
-        node.attribute_name = attribute
-        links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+        node.attribute_name = ramp_attribute
+        ramp = nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.interpolation = "LINEAR"
+        stops = framing.variance_ramp()
+        elements = ramp.color_ramp.elements            # a new ramp has two stops, at 0 and 1
+        for element, (position, rgba) in zip((elements[0], elements[-1]), (stops[0], stops[-1])):
+            element.position, element.color = position, rgba
+        for position, rgba in stops[1:-1]:
+            elements.new(position).color = rgba
+        links.new(node.outputs["Fac"], ramp.inputs["Fac"])
+        links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
     return mat
 
 
@@ -98,10 +110,10 @@ def evaluated_points(objects):
 
 def frame_camera(scene, points, settings: Settings, wrist=None, elbow=None):
     """Place (or create) the scene camera so that the points fill the picture."""
-    from ..backend import rig
+    from ..backend import framing
 
     aspect = settings.resolution[0] / settings.resolution[1]
-    M, scale = rig.camera_for(points, settings.view, aspect=aspect, wrist_m=wrist, elbow_m=elbow)
+    M, scale = framing.camera_for(points, settings.view, aspect=aspect, wrist_m=wrist, elbow_m=elbow)
     cam = scene.camera
     if cam is None:
         cam = bpy.data.objects.new("Anatomic Hand camera", bpy.data.cameras.new("Anatomic Hand camera"))
@@ -122,8 +134,10 @@ def render_still(scene, path: Path):
 
 
 def read_png(path):
-    """``(h, w, 4) uint8`` pixels of a PNG, through Blender's image loader."""
+    """``(h, w, 4) uint8`` pixels of a PNG (rows top down), through Blender's image loader."""
     import numpy as np
+
+    from ..backend import framing
 
     img = bpy.data.images.load(str(path), check_existing=False)
     try:
@@ -132,13 +146,29 @@ def read_png(path):
         img.pixels.foreach_get(px)
     finally:
         bpy.data.images.remove(img)
-    return (np.clip(px.reshape(h, w, 4)[::-1], 0, 1) * 255 + 0.5).astype(np.uint8)
+    return framing.from_blender_pixels(px, w, h)
+
+
+def write_png(path, image):
+    """Write a picture ``(h, w, 3|4) uint8`` (rows top down) to ``path`` as an 8-bit RGBA PNG with Blender's
+    image writer. Adds no image to the blend data (the one it makes is removed)."""
+    from ..backend import framing
+
+    h, w = image.shape[:2]
+    img = bpy.data.images.new("Anatomic Hand picture", w, h, alpha=True)
+    try:
+        img.pixels.foreach_set(framing.to_blender_pixels(image))
+        img.filepath_raw = str(path)
+        img.file_format = "PNG"
+        img.save()
+    finally:
+        bpy.data.images.remove(img)
 
 
 def run_batch(jobs, out: Path, scene, columns=None) -> dict:
     """Render ``jobs`` (``(name, prepare)``: ``prepare()`` sets the scene up for that picture) into ``out``;
     failures are recorded and the batch goes on. Writes ``contact_sheet.png`` and ``render_report.json``."""
-    from ..backend import io, pictures
+    from ..backend import framing, io
 
     out.mkdir(parents=True, exist_ok=True)
     done, failed = [], []
@@ -159,9 +189,9 @@ def run_batch(jobs, out: Path, scene, columns=None) -> dict:
               file=sys.stderr, flush=True)
     report = {"pictures": [p.name for p in done], "failures": failed, "seconds": round(time.perf_counter() - t0, 1)}
     if done:
-        sheet = pictures.contact_sheet([read_png(p) for p in done], columns)
-        with io.atomic_path(out / "contact_sheet.png") as tmp:
-            tmp.write_bytes(pictures.png_bytes(sheet))
+        sheet = framing.tile([read_png(p) for p in done], columns)
+        with io.atomic_path(out / "contact_sheet.png", fresh=True) as tmp:
+            write_png(tmp, sheet)
         report["contact_sheet"] = "contact_sheet.png"
     io.write_json(out / "render_report.json", report)
     return report

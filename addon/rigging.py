@@ -11,7 +11,8 @@ import bpy
 
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
-from .build import PROP_OWNER, build_armature
+from .build import build_armature
+from .record import PROP_OWNER, RIGGED_MESH_PROP
 
 
 def mesh_points_mm(context, ob):
@@ -39,7 +40,7 @@ def apply_rig(context, ob, rigged, vertices_mm):
 
     bones, groups = rig.mesh_rig_plan(rigged.skeleton, rigged.weights, vertices_mm)
     side = rigged.side
-    plan = rig.RigPlan(side=side, armature_name=naming.full_name("AnatomicHand", side),
+    plan = rig.RigPlan(side=side, armature_name=naming.full_name(naming.ARMATURE, side),
                        skin_name=ob.name, skin_vertices=None, skin_faces=None, bones=tuple(bones),
                        vertex_groups=groups)
     collection = ob.users_collection[0] if ob.users_collection else context.scene.collection
@@ -48,6 +49,7 @@ def apply_rig(context, ob, rigged, vertices_mm):
     arm = build_armature(context, plan, collection)
     s = 1.0 / context.scene.unit_settings.scale_length
     arm.scale = (s, s, s)
+    context.view_layer.update()       # the parent inverse below must see the scaled armature, not the stale one
     for name, (ids, weights) in groups.items():
         old = ob.vertex_groups.get(name)
         if old is not None:
@@ -64,7 +66,7 @@ def apply_rig(context, ob, rigged, vertices_mm):
     ob.parent = arm
     ob.matrix_parent_inverse = arm.matrix_world.inverted()
     ob.matrix_world = world
-    arm["anatomic_hand_rigged_mesh"] = ob.name
+    arm[RIGGED_MESH_PROP] = ob.name
     arm[PROP_OWNER] = side
     context.view_layer.objects.active = arm
     return arm

@@ -18,9 +18,8 @@ from mathutils import Matrix
 
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
-from .build import PROP_OWNER
+from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton
 
-SHAPE_PROP = "anatomic_hand_shape"
 
 
 def hand_parts(arm):
@@ -33,9 +32,9 @@ def hand_parts(arm):
         elif ob.parent_type == "BONE" and ob.type == "MESH":
             bones[ob.parent_bone] = ob
         elif ob.parent_type == "BONE" and ob.type == "EMPTY":
-            base, _ = naming.split_name(ob.name)
-            if base.startswith("lm_"):
-                landmarks[naming.full_name(base[3:], side)] = ob
+            name = naming.landmark_of_empty(ob.name)
+            if name is not None:
+                landmarks[naming.full_name(name, side)] = ob
     if skin is None:
         raise AnatomicHandError(f"{arm.name} has no skin mesh with an Armature modifier")
     return skin, bones, landmarks
@@ -128,7 +127,6 @@ def sync_rig(context, arm, force=False) -> bool:
     called while the armature is being edited.
     """
     from ..backend import rig
-    from ..backend.anatomy.reference import reference
 
     data = arm.get(SHAPE_PROP)
     if data is None:
@@ -138,7 +136,7 @@ def sync_rig(context, arm, force=False) -> bool:
         return False
     if arm.mode == "EDIT":
         return False
-    skel = reference(arm[PROP_OWNER]).skeleton
+    skel = hand_skeleton(arm)
     K = len(data["key_names"])
     plans = rig.shaped_bone_plans(skel, _arrays(data, "skeleton_mean", (-1, 18)),
                                   _arrays(data, "skeleton_modes", (K, -1, 18)), z)

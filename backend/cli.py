@@ -7,6 +7,7 @@ replaced without ``--overwrite``.
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import time
@@ -58,6 +59,18 @@ def real(lo, hi, lo_open=False):
     return parse
 
 
+def handler(command):
+    """The CLI's handler of a typed command function: ``command`` called with the parsed options of its
+    parameters' names (so the demo and scripts call the same function with plain values)."""
+    names = list(inspect.signature(command).parameters)
+
+    def run(args):
+        return command(**{n: getattr(args, n) for n in names})
+
+    run.__name__ = run.__qualname__ = f"cmd_{command.__name__}"
+    return run
+
+
 def add_out(parser, kind, help):
     """``--out`` and ``--overwrite``, the same on every command."""
     parser.add_argument("--out", required=True, help=help)
@@ -75,18 +88,22 @@ def add_reference(parser):
                         help="a reference folder (reference --out, warp --out) instead of the built-in reference")
 
 
-def cmd_reference(args):
+def make_reference(out, side="right", overwrite=False):
+    """The reference folder of the built-in hand of ``side`` (``anatomic-hand reference``)."""
     from .anatomy.reference import reference
 
-    outputs.check_folder(args.out, args.overwrite, "reference")
+    outputs.check_folder(out, overwrite, "reference")
     t0 = time.perf_counter()
-    ref = reference(args.side)
-    out = Path(args.out)
-    with outputs.output_folder(out, "reference", args.overwrite) as tmp:
+    ref = reference(side)
+    out = Path(out)
+    with outputs.output_folder(out, "reference", overwrite) as tmp:
         write_reference(ref, tmp)
-    print(f"reference ({args.side}) written to {out} in {time.perf_counter() - t0:.1f} s: "
+    print(f"reference ({side}) written to {out} in {time.perf_counter() - t0:.1f} s: "
           f"{len(ref.skin_vertices)} skin vertices, {len(ref.low_faces)} mechanical triangles, "
           f"{len(ref.bones)} bone meshes")
+
+
+cmd_reference = handler(make_reference)
 
 
 def write_reference(ref, out: Path):
@@ -113,10 +130,11 @@ def cmd_weights(args):
 
 def cmd_synth(args):
     from . import io, synth
+    from .reference_files import resolve_reference
 
     outputs.check_folder(args.out, args.overwrite, "synth")
     outputs.check_space(args.out, args.count * 3 * 2 ** 20, f"{args.count} scans")
-    ref = _reference_for(args.reference, args.side)[0]
+    ref = resolve_reference(args.reference, args.side)[0]
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
     with outputs.output_folder(out, "synth", args.overwrite, inputs=_reference_files(args.reference)) as tmp:
@@ -134,14 +152,15 @@ def fit_file(scan, landmarks, out, units="mm", side=None, elastic_only=False, no
     import json
 
     from . import io
+    from .reference_files import resolve_reference
     from .registration import fit
+    from .registration.init import check_required
 
     outputs.check_folder(out, overwrite, "fit")
-    from .registration.init import check_required
 
     lms = io.read_landmarks(landmarks, units)
     check_required(lms, landmarks)
-    ref = _reference_for(reference_dir, side)[0]
+    ref = resolve_reference(reference_dir, side)[0]
     v, f = io.read_mesh(scan, units)
     res = fit(ref, v, f, lms, elastic_stage=not no_elastic, articulated_stage=not elastic_only,
               side="check" if side else "follow")
@@ -262,20 +281,24 @@ def _scheduler_client(address):
 SCHEDULER_TIMEOUT_S = 10
 
 
-def cmd_fit_batch(args):
+def fit_batch(scans_dir, out, units="mm", side=None, elastic_only=False, reference=None, workers=None,
+              scheduler=None, overwrite=False):
+    """Fit every scan of ``scans_dir`` into ``out`` (``anatomic-hand fit-batch``): local processes, or a dask
+    scheduler at ``scheduler``; a scan that fails is listed in ``failures.json`` and the batch goes on."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from . import io
+    from .reference_files import resolve_reference
 
-    jobs, done = batch_jobs(args.scans_dir, args.out)
-    outputs.check_folder(args.out, args.overwrite, "fit-batch")
-    if args.reference is not None:
-        _reference_for(args.reference, args.side)           # a bad reference folder fails here, not in every job
-    client = _scheduler_client(args.scheduler) if args.scheduler else None
-    out = Path(args.out)
-    params = (args.units, args.side, args.elastic_only, args.reference)
+    jobs, done = batch_jobs(scans_dir, out)
+    outputs.check_folder(out, overwrite, "fit-batch")
+    if reference is not None:
+        resolve_reference(reference, side)           # a bad reference folder fails here, not in every job
+    client = _scheduler_client(scheduler) if scheduler else None
+    out = Path(out)
+    params = (units, side, elastic_only, reference)
     results = []
-    with outputs.marked_folder(out, "fit-batch", args.overwrite):
+    with outputs.marked_folder(out, "fit-batch", overwrite):
         if client is not None:
             from dask.distributed import as_completed as dask_completed
 
@@ -290,7 +313,7 @@ def cmd_fit_batch(args):
                     client.cancel(futures)        # a stopped batch stops its jobs too
                     raise
         else:
-            pool = ProcessPoolExecutor(max_workers=args.workers)
+            pool = ProcessPoolExecutor(max_workers=workers)
             try:
                 futures = [pool.submit(_batch_item, s, lm, t, *params) for s, lm, t in jobs]
                 for k, fut in enumerate(as_completed(futures), 1):
@@ -314,6 +337,9 @@ def cmd_fit_batch(args):
                                 f"{Path(failures[0]['scan']).name}: {failures[0]['reason']}); see {out}/failures.json")
 
 
+cmd_fit_batch = handler(fit_batch)
+
+
 def cmd_evaluate(args):
     from . import evaluation, io
 
@@ -328,7 +354,7 @@ def cmd_evaluate(args):
           + f" (written to {args.fit_dir}/evaluation.json)")
 
 
-def fit_dirs(paths) -> list[Path]:
+def fit_folders(paths) -> list[Path]:
     """Fit folders among ``paths``: each path is a fit folder (it has ``normalised.ply``) or holds fit folders
     (the output of ``fit-batch``)."""
     out = []
@@ -345,44 +371,51 @@ def fit_dirs(paths) -> list[Path]:
     return out
 
 
-def cmd_model(args):
+def build_model(out, fit_dirs=(), side="right", modes=None, variance=None, synthetic=50, seed=2026,
+                overwrite=False):
+    """A PCA shape model of fits (``fit_dirs``) or, without them, of ``synthetic`` hands of the synthetic
+    population (``anatomic-hand model``)."""
     from . import io, shape_model
     from .anatomy.reference import reference
 
-    dirs = fit_dirs(args.fit_dirs) if args.fit_dirs else []
+    dirs = fit_folders(fit_dirs) if fit_dirs else []
     inputs = [f for d in dirs for f in (d / "normalised.ply", d / "normalised_skeleton.npz")]
-    outputs.check_file(args.out, ".npz", "model", args.overwrite, inputs=inputs)
+    outputs.check_file(out, ".npz", "model", overwrite, inputs=inputs)
     t0 = time.perf_counter()
-    if args.fit_dirs:
+    if fit_dirs:
         shapes, sources = [], []
-        ref = reference(args.side)
+        ref = reference(side)
         for d in dirs:
             shape, names = io.read_fit_shape(d)
             if tuple(names) != ref.skeleton.names:
                 raise AnatomicHandError(f"{d} is a fit of a {names[0].rsplit('.', 1)[-1]} hand; pass --side to match")
             shapes.append(shape)
             sources.append(str(d))
-        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
-                                  variance=args.variance, sources=sources, seed=args.seed)
+        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side, n_modes=modes,
+                                  variance=variance, sources=sources, seed=seed)
     else:
         from . import synth
 
-        ref = reference(args.side)
-        shapes = synth.population(ref, args.synthetic, args.seed)
-        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=args.side, n_modes=args.modes,
-                                  variance=args.variance, seed=args.seed,
-                                  sources=[f"synthetic subject {k} (seed {args.seed})" for k in range(len(shapes))])
-    with outputs.output_file(args.out, ".npz", "model", args.overwrite, inputs=inputs) as tmp:
+        ref = reference(side)
+        shapes = synth.population(ref, synthetic, seed)
+        model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side, n_modes=modes,
+                                  variance=variance, seed=seed,
+                                  sources=[f"synthetic subject {k} (seed {seed})" for k in range(len(shapes))])
+    with outputs.output_file(out, ".npz", "model", overwrite, inputs=inputs) as tmp:
         io.write_model(tmp, model)
     comp = model.compactness()
-    print(f"shape model of {len(model.scores)} hands written to {args.out} in {time.perf_counter() - t0:.1f} s: "
+    print(f"shape model of {len(model.scores)} hands written to {out} in {time.perf_counter() - t0:.1f} s: "
           f"{model.n_modes} modes, the first explains {100 * comp[0]:.1f}%, "
           f"the first four {100 * comp[min(3, len(comp) - 1)]:.1f}%")
+
+
+cmd_model = handler(build_model)
 
 
 def cmd_model_report(args):
     from . import io, model_report
 
+    model_report.check_matplotlib()                     # at the door: before the model is read
     outputs.check_folder(args.out, args.overwrite, "model-report")
     model = io.read_model(args.model)
     with outputs.output_folder(args.out, "model-report", args.overwrite) as tmp:
@@ -449,22 +482,6 @@ def _reference_files(path) -> list:
     return [p for p in Path(path).rglob("*") if p.is_file()] if path and Path(path).is_dir() else []
 
 
-def _reference_for(path, side):
-    """``(reference, muscle grids or None)``: the built-in reference, or a folder in the reference layout
-    (``reference --out``, ``warp --out``)."""
-    from .anatomy.reference import reference
-
-    if path is None:
-        return reference(side or "right"), None
-    from .reference_files import read_reference
-
-    ref, grids = read_reference(path)
-    if side is not None and side != ref.side:
-        raise AnatomicHandError(f"{path} holds a {ref.side} hand, but --side {side} was given: leave --side out or "
-                                f"pass --side {ref.side}")
-    return ref, (grids or None)
-
-
 def bones_document(ref, anim) -> dict:
     """``bones.json``: every bone's rotation per frame (Blender pose-bone Euler angles, YXZ mode, and the joint
     angles they come from)."""
@@ -493,25 +510,28 @@ def write_animation(ref, anim, out: Path):
 ANIMATION_FPS_ESTIMATE = 60     # frames simulated per second on one core (make bench), for the estimate
 
 
-def cmd_animate(args):
+def animate_keys(keys, out, frames=None, reference=None, side=None, overwrite=False):
+    """Simulate a keyframe file of muscle contractions into ``out`` (``anatomic-hand animate``)."""
     from . import io
-    from .muscles import animate, keys, table
+    from .muscles import animate, table
+    from .muscles import keys as keyframes
+    from .reference_files import resolve_reference
 
-    outputs.check_folder(args.out, args.overwrite, "animate")
-    k = keys.parse_keys(io.read_json(args.keys, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES],
-                        Path(args.keys).name)
-    frames = args.frames if args.frames is not None else k.last_frame - k.first_frame + 1
-    if frames > MAX_ANIMATION_FRAMES:
-        raise AnatomicHandError(f"{frames} frames would take about {frames / ANIMATION_FPS_ESTIMATE / 60:.0f} minutes "
-                                f"and {frames * 0.17e-3:.1f} GB of point cache; animate at most "
+    outputs.check_folder(out, overwrite, "animate")
+    k = keyframes.parse_keys(io.read_json(keys, "keyframe file"), [m.id for m in table.PSEUDO_MUSCLES],
+                             Path(keys).name)
+    n_frames = frames if frames is not None else k.last_frame - k.first_frame + 1
+    if n_frames > MAX_ANIMATION_FRAMES:
+        raise AnatomicHandError(f"{n_frames} frames would take about {n_frames / ANIMATION_FPS_ESTIMATE / 60:.0f} "
+                                f"minutes and {n_frames * 0.17e-3:.1f} GB of point cache; animate at most "
                                 f"{MAX_ANIMATION_FRAMES} frames at a time (--frames, or keys closer together)")
-    ref, grids = _reference_for(args.reference, args.side)
-    outputs.check_space(args.out, frames * len(ref.skin_vertices) * 12, f"a point cache of {frames} frames")
-    anim = animate.simulate(ref, k, frames=args.frames, progress=lambda i, n: Progress.show(i, n, "frames"),
+    ref, grids = resolve_reference(reference, side)
+    outputs.check_space(out, n_frames * len(ref.skin_vertices) * 12, f"a point cache of {n_frames} frames")
+    anim = animate.simulate(ref, k, frames=frames, progress=lambda i, n: Progress.show(i, n, "frames"),
                             grids=grids)
-    out = Path(args.out)
-    inputs = (args.keys, *_reference_files(args.reference))
-    with outputs.output_folder(out, "animate", args.overwrite, inputs=inputs) as tmp:
+    out = Path(out)
+    inputs = (keys, *_reference_files(reference))
+    with outputs.output_folder(out, "animate", overwrite, inputs=inputs) as tmp:
         write_animation(ref, anim, tmp)
     r = anim.report
     print(f"{r['frames']} frames written to {out} (bones.json, skin.pc2, report.json): simulated at "
@@ -519,16 +539,20 @@ def cmd_animate(args):
           f"max spring strain {r['max_spring_strain']:.3f}")
 
 
+cmd_animate = handler(animate_keys)
+
+
 def cmd_solve_contractions(args):
     from . import controls, io, schema
     from .muscles import pseudo, solve
+    from .reference_files import resolve_reference
 
     if args.preset and args.pose:
         raise AnatomicHandError("give a POSE.json or --preset, not both")
     if not args.preset and not args.pose:
         raise AnatomicHandError("give a POSE.json or --preset rest|fist|point|pinch|spread")
     outputs.check_file(args.out, ".json", "solve-contractions", args.overwrite, inputs=(args.pose,))
-    ref, _ = _reference_for(args.reference, args.side)
+    ref, _ = resolve_reference(args.reference, args.side)
     skel = ref.skeleton
     if args.preset:
         angles = controls.pose_angles(skel, args.preset)
@@ -556,20 +580,24 @@ def cmd_solve_contractions(args):
           + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))
 
 
-def cmd_warp(args):
+def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=0.0, overwrite=False):
+    """A personal hand from a feature-point file of a photo, in the reference layout (``anatomic-hand warp``)."""
     from . import io, warp
     from .reference_files import write_reference
 
-    outputs.check_folder(args.out, args.overwrite, "warp")
-    photo = warp.parse_points(io.read_json(args.points, "feature-point file"), Path(args.points).name)
-    res = warp.from_photo(photo, side=args.side, view=args.view, smoothing=args.smoothing, plane=args.plane)
-    out = Path(args.out)
-    with outputs.output_folder(out, "warp", args.overwrite, inputs=(args.points,)) as tmp:
+    outputs.check_folder(out, overwrite, "warp")
+    photo = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
+    res = warp.from_photo(photo, side=side, view=view, smoothing=smoothing, plane=plane)
+    out = Path(out)
+    with outputs.output_folder(out, "warp", overwrite, inputs=(points,)) as tmp:
         write_reference(res.reference, tmp)
         io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
     r = res.report
     print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
           f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
+
+
+cmd_warp = handler(warp_points)
 
 
 def cmd_rig(args, also=None):
@@ -599,6 +627,11 @@ def cmd_rig(args, also=None):
     print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
           f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
           f"{time.perf_counter() - t0:.0f} s")
+    outside = rigged.report["joints_outside_skin"]
+    if outside:
+        print(f"warning: {len(outside)} joint centres lie outside the skin ({', '.join(outside[:6])}"
+              f"{', ...' if len(outside) > 6 else ''}): the fit is poor there; check the result, or give landmarks",
+              file=sys.stderr)
     return rigged, factor
 
 
@@ -640,9 +673,9 @@ def cmd_demo(args):
     from .anatomy.reference import reference
     from .weights import heat_weights
 
+    model_report.check_matplotlib()          # the demo ends with the model's report: fail now, not after the fits
     out = Path(args.out)
     t_all = time.perf_counter()
-    again = ["--overwrite"] if args.overwrite else []
 
     def step(text, t0):
         print(f"demo: {text} ({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -650,7 +683,7 @@ def cmd_demo(args):
     with outputs.marked_folder(out, "demo", args.overwrite):
         t0 = time.perf_counter()
         for side in ("right", "left"):
-            run_command(["reference", "--side", side, "--out", out / f"reference_{side}", *again])
+            make_reference(out / f"reference_{side}", side, overwrite=args.overwrite)
         step(f"reference hands in {out}/reference_right and {out}/reference_left", t0)
 
         t0 = time.perf_counter()
@@ -666,8 +699,7 @@ def cmd_demo(args):
 
         t0 = time.perf_counter()
         try:
-            run_command(["fit-batch", scans, "--out", out / "fits", *again]
-                        + (["--workers", args.workers] if args.workers else []))
+            fit_batch(scans, out / "fits", workers=args.workers, overwrite=args.overwrite)
         except AnatomicHandError as e:        # the demo goes on with the scans that fitted
             print(f"demo: {e}", flush=True)
         rows = [evaluation.evaluate(out / "fits" / t.name.replace(".truth.json", ""), t)
@@ -677,7 +709,7 @@ def cmd_demo(args):
         step(f"fits in {out}/fits (mean landmark error {lm:.2f} mm over {len(rows)} scans)", t0)
 
         t0 = time.perf_counter()
-        run_command(["model", out / "fits", "--out", out / "model_fits.npz", "--seed", DEMO_SEED, *again])
+        build_model(out / "model_fits.npz", [out / "fits"], seed=DEMO_SEED, overwrite=args.overwrite)
         model = builtin.model("right")
         with outputs.output_file(out / "model.npz", ".npz", "model", args.overwrite) as tmp:
             io.write_model(tmp, model)
@@ -688,12 +720,12 @@ def cmd_demo(args):
 
         t0 = time.perf_counter()
         io.write_json(out / "fist_keys.json", demo_fist_keys(ref.skeleton, ref.masses_kg))
-        run_command(["animate", out / "fist_keys.json", "--out", out / "fist", *again])
+        animate_keys(out / "fist_keys.json", out / "fist", overwrite=args.overwrite)
         step(f"a fist from muscle contractions: {out}/fist_keys.json -> {out}/fist (bones.json, skin.pc2)", t0)
 
         t0 = time.perf_counter()
         io.write_json(out / "photo_points.json", demo_photo_points(ref))
-        run_command(["warp", out / "photo_points.json", "--out", out / "personal_hand", *again])
+        warp_points(out / "photo_points.json", out / "personal_hand", overwrite=args.overwrite)
         step(f"a personal hand from {out}/photo_points.json in {out}/personal_hand", t0)
 
         shared = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman_hand"

@@ -29,9 +29,9 @@ def finger_angles(skel: Skeleton, curls: dict[int, float], spread: float = 0.0, 
     for d, c in curls.items():
         c = float(np.clip(c, 0.0, 1.0))
         if d == 1:
-            angles[dof("metacarpal1", "flexion")] = np.radians(THUMB_CURL_DEG["cmc"] * c)
-            angles[dof("proximal1", "flexion")] = np.radians(THUMB_CURL_DEG["mcp"] * c)
-            angles[dof("distal1", "flexion")] = np.radians(THUMB_CURL_DEG["ip"] * c)
+            angles[dof(naming.metacarpal(1), "flexion")] = np.radians(THUMB_CURL_DEG["cmc"] * c)
+            angles[dof(naming.proximal(1), "flexion")] = np.radians(THUMB_CURL_DEG["mcp"] * c)
+            angles[dof(naming.distal(1), "flexion")] = np.radians(THUMB_CURL_DEG["ip"] * c)
         else:
             pip = FIST_DEG["pip"] * c
             angles[dof(naming.proximal(d), "flexion")] = np.radians(FIST_DEG["mcp"] * c)
@@ -41,17 +41,17 @@ def finger_angles(skel: Skeleton, curls: dict[int, float], spread: float = 0.0, 
     if s:
         for d in (2, 3, 4, 5):
             angles[dof(naming.proximal(d), "ulnar_deviation")] += np.radians(SPREAD_DEG[d] * s)
-        angles[dof("metacarpal1", "flexion")] += np.radians(SPREAD_DEG[1] * s)
+        angles[dof(naming.metacarpal(1), "flexion")] += np.radians(SPREAD_DEG[1] * s)
     return np.clip(angles, skel.dof_min, skel.dof_max)
 
 
 def _pose_pinch(skel):
     a = finger_angles(skel, {2: 0.42, 3: 0.15, 4: 0.1, 5: 0.1})
-    a[skel.dof("metacarpal1", "ulnar_deviation")] = np.radians(-35)   # palmar abduction toward the index
-    a[skel.dof("metacarpal1", "axial_rotation")] = np.radians(12)    # opposition roll
-    a[skel.dof("metacarpal1", "flexion")] = np.radians(10)
-    a[skel.dof("proximal1", "flexion")] = np.radians(25)
-    a[skel.dof("distal1", "flexion")] = np.radians(20)
+    a[skel.dof(naming.metacarpal(1), "ulnar_deviation")] = np.radians(-35)   # palmar abduction toward the index
+    a[skel.dof(naming.metacarpal(1), "axial_rotation")] = np.radians(12)    # opposition roll
+    a[skel.dof(naming.metacarpal(1), "flexion")] = np.radians(10)
+    a[skel.dof(naming.proximal(1), "flexion")] = np.radians(25)
+    a[skel.dof(naming.distal(1), "flexion")] = np.radians(20)
     return np.clip(a, skel.dof_min, skel.dof_max)
 
 

@@ -163,6 +163,38 @@ def relax_on_surface(sdf, verts, faces, h, iterations=4, step=0.5):
 # ---------------------------------------------------------------------------------------------------------
 # Mesh utilities
 # ---------------------------------------------------------------------------------------------------------
+def subdivide_to_quads(vertices, faces):
+    """One level of Catmull-Clark *topology* on triangles (face centres and edge midpoints, each triangle
+    becomes three quads, here split into six triangles), without smoothing: the vertex count Blender's
+    Subdivision modifier gives (V + E + F)."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    inv = inv.ravel().reshape(3, -1).T + len(v)           # edge-midpoint ids: (01, 12, 20) per face
+    centres = np.arange(len(f)) + len(v) + len(uniq)
+    nv = np.concatenate([v, v[uniq].mean(axis=1), v[f].mean(axis=1)])
+    a, b, c = f.T
+    m01, m12, m20 = inv.T
+    quads = [(a, m01, centres, m20), (b, m12, centres, m01), (c, m20, centres, m12)]
+    tris = []
+    for q0, q1, q2, q3 in quads:
+        tris += [np.stack([q0, q1, q2], 1), np.stack([q0, q2, q3], 1)]
+    return nv, np.concatenate(tris)
+
+
+def subdivide_triangles(vertices, faces):
+    """Midpoint subdivision: every triangle becomes four (no smoothing); vertex count V + E."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    m01, m12, m20 = (inv.ravel().reshape(3, -1) + len(v))
+    a, b, c = f.T
+    nv = np.concatenate([v, v[uniq].mean(axis=1)])
+    return nv, np.concatenate([np.stack(t, 1) for t in ((a, m01, m20), (b, m12, m01), (c, m20, m12), (m01, m12, m20))])
+
+
 def face_normals(verts, faces, normalise=True):
     n = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
     if normalise:
@@ -207,12 +239,6 @@ def connected_components(faces, n):
     return cc(adjacency(faces, n), directed=False)[1]
 
 
-def edge_lengths(verts, faces):
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    return np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1)
-
-
 def mesh_topology_report(verts, faces) -> dict:
     """Watertightness, winding, Euler characteristic and components of a triangle mesh."""
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
@@ -231,6 +257,20 @@ def mesh_topology_report(verts, faces) -> dict:
 # ---------------------------------------------------------------------------------------------------------
 # Closest points, rays, intersections
 # ---------------------------------------------------------------------------------------------------------
+def similarity(src, dst, scale=True):
+    """Least-squares similarity ``(s, R, t)`` with ``dst ~ s R src + t`` for corresponding points ``src``,
+    ``dst`` ``(n, 3) float`` (Umeyama 1991); ``scale=False`` gives the rigid motion (Kabsch), ``s = 1``."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, 1.0, d])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / (a ** 2).sum() if scale else 1.0
+    return s, R, md - s * R @ ms
+
+
 def closest_on_triangles(p, a, b, c):
     """Closest points on triangles (a, b, c) to points p, all ``(n, 3)``; returns (points, barycentric)."""
     ab, ac, ap = b - a, c - a, p - a

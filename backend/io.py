@@ -203,12 +203,25 @@ def read_skeleton_segments(path, units="mm"):
     return names, parent_idx, np.array(heads), np.array(tails)
 
 
+def sparse_arrays(matrix, prefix="") -> dict:
+    """The arrays of a sparse matrix in CSR form, named as ``scipy.sparse.save_npz`` names them (``data``,
+    ``indices``, ``indptr``, ``shape``), each after ``prefix``: the one layout for sparse matrices in files."""
+    W = sp.csr_matrix(matrix)
+    return {prefix + "data": W.data, prefix + "indices": W.indices, prefix + "indptr": W.indptr,
+            prefix + "shape": np.array(W.shape)}
+
+
+def sparse_matrix(arrays, prefix="") -> sp.csr_matrix:
+    """Inverse of :func:`sparse_arrays` (``arrays``: an npz archive or a dict)."""
+    return sp.csr_matrix((arrays[prefix + "data"], arrays[prefix + "indices"], arrays[prefix + "indptr"]),
+                         shape=tuple(int(x) for x in arrays[prefix + "shape"]))
+
+
 def write_weights(path, weights, bone_names):
-    """``weights.npz``: CSR arrays ``data``, ``indices``, ``indptr``, ``shape`` and ``bones`` (column names);
-    one row per mesh vertex in the mesh's order. :func:`read_weights` returns a CSR matrix."""
-    W = sp.csr_matrix(weights)
-    write_npz(path, mark="weights", data=W.data, indices=W.indices, indptr=W.indptr, shape=np.array(W.shape),
-              bones=np.array(list(bone_names)), format="csr")
+    """``weights.npz``: CSR arrays ``data``, ``indices``, ``indptr``, ``shape`` (:func:`sparse_arrays`) and
+    ``bones`` (column names); one row per mesh vertex in the mesh's order. :func:`read_weights` returns a CSR
+    matrix."""
+    write_npz(path, mark="weights", **sparse_arrays(weights), bones=np.array(list(bone_names)), format="csr")
 
 
 def read_weights(path):
@@ -230,7 +243,7 @@ def read_weights(path):
     if not ok:
         raise AnatomicHandError(f"weights file {path} is damaged (its sparse arrays do not fit together, or a "
                                 f"weight lies outside [0, 1]); write it again with anatomic-hand weights")
-    return sp.csr_matrix((data.astype(float), indices, indptr), shape=shape), bones
+    return sparse_matrix({"data": data.astype(float), "indices": indices, "indptr": indptr, "shape": shape}), bones
 
 
 def read_landmarks(path, units="mm") -> dict:

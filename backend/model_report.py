@@ -1,18 +1,52 @@
 """``anatomic-hand model-report``: a shape model's figures as ``report.json``, its quality curves as
 ``curves.svg`` and its first modes at -3, 0 and +3 standard deviations, coloured by per-vertex variance
-(paper 1 fig. 4), as ``modes.png`` and the labelled ``modes.svg``."""
+(paper 1 fig. 4), as ``modes.png`` and ``modes.svg``.
+
+The figures are drawn with matplotlib (the optional ``report`` extra; the backend inside Blender does not
+need it), through :class:`matplotlib.figure.Figure` alone, so that no pyplot state or global backend changes.
+The numbers (:func:`summary`, ``report.json``) need no matplotlib.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from . import io, pictures
-from .shape_model import ShapeModel
+from . import io
+from .errors import AnatomicHandError
+from .geometry import face_normals, vertex_normals
+from .shape_model import ShapeModel, vertex_variance
 
-CELL = (130, 420)          # pixels per hand picture
 SHOWN_MODES = 4
 SHOWN_SD = (-3.0, 0.0, 3.0)
+PANEL_INCHES = (1.15, 4.3)          # one hand picture (the hand and forearm are about 4x taller than wide)
+DPI = 130
+# the palmar view as camera rows (image right, image up, toward the viewer) in the ISB world frame (x anterior,
+# y up, z right): the palm toward the viewer, fingers up
+PALMAR = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
+LIGHT = np.array([0.3, 0.4, 0.87]) / np.linalg.norm([0.3, 0.4, 0.87])    # in the camera frame
+AMBIENT = 0.3
+COLOUR_MAP = "viridis"
+LINE_COLOURS = ("#2a6f97", "#c8553d", "#588157")
+
+
+class NoMatplotlib(AnatomicHandError):
+    """matplotlib, which draws the report's figures, is not installed."""
+
+
+def check_matplotlib():
+    """Raise :class:`NoMatplotlib` unless the figures can be drawn."""
+    _figure_class()
+
+
+def _figure_class():
+    """matplotlib's ``Figure``, or :class:`NoMatplotlib` with the command that installs it."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise NoMatplotlib("model-report draws its figures with matplotlib, which is not installed: "
+                           "pip install 'anatomic-hand[report]'") from None
+    return Figure
 
 
 def summary(model: ShapeModel) -> dict:
@@ -31,7 +65,8 @@ def summary(model: ShapeModel) -> dict:
     }
 
 
-def curves_svg(model: ShapeModel) -> str:
+def curve_panels(model: ShapeModel) -> list:
+    """The quality curves as panels ``{"title", "xlabel", "ylabel", "series": [(label, xs, ys)]}``."""
     q = model.quality
     comp = [0.0] + [100 * c for c in q.get("compactness", model.compactness().tolist())]
     panels = [{"title": "Compactness (eq. 9, normalised)", "xlabel": "number of modes", "ylabel": "variance (%)",
@@ -39,62 +74,118 @@ def curves_svg(model: ShapeModel) -> str:
     if "generalisation_mm" in q:
         g = q["generalisation_mm"]
         panels.append({"title": "Generalisation (leave one out)", "xlabel": "number of modes",
-                       "ylabel": "mean vertex error (mm)", "series": [("model", np.arange(len(g)), g)]})
+                       "ylabel": "mean vertex error (mm)", "series": [("model", np.arange(1, len(g) + 1), g)]})
     if "specificity_mm" in q:
         s = q["specificity_mm"]
         panels.append({"title": "Specificity (random hands)", "xlabel": "number of modes",
                        "ylabel": "distance to nearest (mm)",
                        "series": [("surface", s["modes"], s["surface_mm"]), ("vertices", s["modes"], s["vertex_mm"])]})
-    return pictures.line_charts_svg(panels, width=330 * len(panels))
+    return panels
 
 
-def modes_picture(model: ShapeModel, n_modes=SHOWN_MODES):
-    """``(png bytes, (w, h), labels)``: for each of the first modes, the hand at -3, 0, +3 SD."""
+def curves_figure(model: ShapeModel):
+    """A matplotlib ``Figure`` with one line chart per quality curve."""
+    panels = curve_panels(model)
+    fig = _figure_class()(figsize=(4.2 * len(panels), 3.4), layout="constrained")
+    for ax, panel in zip(fig.subplots(1, len(panels), squeeze=False)[0], panels):
+        for j, (label, xs, ys) in enumerate(panel["series"]):
+            ax.plot(xs, ys, color=LINE_COLOURS[j % len(LINE_COLOURS)], marker="o", markersize=2.5, label=label)
+        ax.set(title=panel["title"], xlabel=panel["xlabel"], ylabel=panel["ylabel"])
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        if len(panel["series"]) > 1:
+            ax.legend(frameon=False)
+    return fig
+
+
+def hand_polygons(vertices, faces, values, norm, cmap, view=PALMAR):
+    """The faces of a closed mesh that look toward the viewer, as an orthographic picture: ``(polygons
+    (m, 3, 2), colours (m, 4))`` in drawing order (farthest first, so that nearer faces cover them), coloured
+    by per-vertex ``values (n,)`` through ``cmap`` and ``norm`` and shaded by Lambert light from :data:`LIGHT`.
+    The faces turned away are hidden behind the near side, so they are left out (half the drawing)."""
+    p = np.asarray(vertices, float) @ np.asarray(view, float).T
+    f = np.asarray(faces, np.int64)
+    a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
+    outward = 1.0 if np.einsum("ij,ij->", a, np.cross(b, c)) >= 0 else -1.0     # the sign of the volume
+    keep = outward * face_normals(p, f)[:, 2] > 0
+    f = f[keep][np.argsort(p[f[keep], 2].mean(axis=1), kind="stable")]
+    # Lambert at the vertices (smooth normals), averaged over each face: flat normals of small faces speckle
+    light = AMBIENT + (1 - AMBIENT) * np.clip(outward * vertex_normals(p, np.asarray(faces)) @ LIGHT, 0.0, None)
+    shade = light[f].mean(axis=1)
+    rgba = cmap(norm(np.asarray(values, float)[f].mean(axis=1)))
+    rgba[:, :3] *= shade[:, None]
+    return p[f][:, :, :2], rgba
+
+
+def modes_figure(model: ShapeModel, n_modes=SHOWN_MODES):
+    """A matplotlib ``Figure``: for each of the first modes the hand at -3, 0 and +3 SD, coloured by the
+    mode's per-vertex variance (mm^2, one colour bar per mode), all at one scale."""
+    Figure = _figure_class()
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import Normalize
+
     K = min(n_modes, model.n_modes)
-    shapes, colours = [], []
+    shapes = {}
     for k in range(K):
-        var = model.variances[k] * (model.modes[k] ** 2).sum(axis=1)     # per-vertex variance of mode k, mm^2
-        col = pictures.colour_map(var)
         for z in SHOWN_SD:
             coeff = np.zeros(model.n_modes)
             coeff[k] = z
-            shapes.append(model.instance(coeff))
-            colours.append(col)
-    R = pictures.VIEWS["palmar"]
-    allp = np.concatenate(shapes) @ R.T
+            shapes[k, z] = model.instance(coeff)
+    allp = np.concatenate(list(shapes.values())) @ PALMAR.T
     lo, hi = allp[:, :2].min(axis=0), allp[:, :2].max(axis=0)
-    w, h = CELL
-    half = 0.5 * max((hi - lo)[0] * h / w, (hi - lo)[1]) * 1.04
-    frame = (0.5 * (lo + hi), half)
-    cells = [pictures.render_mesh(v, model.faces, c, CELL, frame=frame) for v, c in zip(shapes, colours)]
-    gap = np.full((h, 16, 3), 255, np.uint8)
-    row = []
-    labels = []
-    for k in range(K):
-        row.extend(cells[3 * k:3 * k + 3])
-        x0 = sum(c.shape[1] for c in row[:-3]) + 16 * k
+    pad = 0.02 * (hi - lo).max()
+    w, h = PANEL_INCHES
+    fig = Figure(figsize=(w * len(SHOWN_SD) * K + 0.3 * (K - 1), h + 1.4), dpi=DPI, layout="constrained")
+    cmap = colormaps[COLOUR_MAP]
+    for k, sub in enumerate(np.atleast_1d(fig.subfigures(1, K, wspace=0.02))):
+        var = vertex_variance(model, k)
+        norm = Normalize(0.0, float(var.max()))
         share = 100 * model.variances[k] / model.total_variance
-        labels.append((x0 + 1.5 * w, 20, f"mode {k + 1} ({share:.1f}% of variance)"))
-        for j, z in enumerate(SHOWN_SD):
-            labels.append((x0 + (j + 0.5) * w, h + 48, "mean" if z == 0 else f"{z:+.0f} SD"))
-        if k < K - 1:
-            row.append(gap)
-    image = np.concatenate(row, axis=1)
-    return pictures.png_bytes(image), (image.shape[1], image.shape[0]), labels
+        sub.suptitle(f"mode {k + 1}: {share:.1f}% of the variance", fontsize=10)
+        axes = sub.subplots(1, len(SHOWN_SD))
+        for ax, z in zip(axes, SHOWN_SD):
+            polys, colours = hand_polygons(shapes[k, z], model.faces, var, norm, cmap)
+            # each face's edge in its own colour closes the hairline seams between faces
+            ax.add_collection(PolyCollection(polys, facecolors=colours, edgecolors=colours, linewidths=0.4,
+                                             rasterized=True))
+            ax.set_xlim(lo[0] - pad, hi[0] + pad)
+            ax.set_ylim(lo[1] - pad, hi[1] + pad)
+            ax.set_aspect("equal")
+            ax.set_axis_off()
+            sd = "mean" if z == 0 else f"{z:+.0f} SD".replace("-", "\u2212")
+            ax.set_title(f"mode {k + 1}, {sd}", fontsize=8)
+        bar = sub.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, orientation="horizontal",
+                           fraction=0.03, aspect=25)
+        bar.set_label("per-vertex variance (mm\u00b2)", fontsize=8)
+        bar.ax.tick_params(labelsize=7)
+    return fig
 
 
-def write_report(model: ShapeModel, out) -> dict:
+def _save(fig, path, fmt):
+    """Write a figure through a temporary name; SVG text stays text (searchable, editable) and the hand
+    pictures in it are one embedded bitmap each (the faces are rasterised)."""
+    import matplotlib
+
+    # no date and fixed ids, so that the same model gives the same files
+    with io.atomic_path(path) as tmp, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "anatomic-hand"}):
+        fig.savefig(tmp, format=fmt, dpi=DPI, facecolor="white", metadata={"Date": None} if fmt == "svg" else None)
+
+
+def write_report(model: ShapeModel, out, figures=True) -> dict:
+    """Write ``report.json`` and, with ``figures``, ``curves.svg``, ``modes.png`` and ``modes.svg`` into
+    ``out``. Without matplotlib the figures raise :class:`NoMatplotlib` before anything is written; the
+    numbers alone (``figures=False``) need no matplotlib."""
+    if figures:
+        check_matplotlib()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rep = summary(model)
-    png, size, labels = modes_picture(model)
-    with io.atomic_path(out / "modes.png") as tmp:
-        tmp.write_bytes(png)
-    bar = (10, size[1] + 58, 200, "per-vertex variance (of each mode's largest)", 1.0)
-    svg = pictures.labelled_image_svg(png, size, labels, colour_bar=bar)
-    with io.atomic_path(out / "modes.svg") as tmp:
-        tmp.write_text(svg)
-    with io.atomic_path(out / "curves.svg") as tmp:
-        tmp.write_text(curves_svg(model))
+    if figures:
+        modes = modes_figure(model)
+        _save(modes, out / "modes.png", "png")
+        _save(modes, out / "modes.svg", "svg")
+        _save(curves_figure(model), out / "curves.svg", "svg")
     io.write_json(out / "report.json", rep)
     return rep

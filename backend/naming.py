@@ -42,6 +42,35 @@ def mirror_name(name: str) -> str:
     return full_name(base, "left" if side == "right" else "right")
 
 
+# The arm's bones, and the bone that carries the wrist's angles (the hand's root in the kinematic tree).
+RADIUS, ULNA, HUMERUS = "radius", "ulna", "humerus"
+WRIST = "wrist"            # the skeleton's root: the wrist's centre, between the forearm and the hand
+ARM_BONES = (HUMERUS, ULNA, RADIUS)
+# Scaling groups (paper 1 sec. 2.1): a part of the skeleton scaled along its bones (``:par``) or across
+# them (``:perp``); parts are bones, digits (``digit2``) or the regions below.
+FOREARM, UPPER_ARM, PALM = "forearm", "upper_arm", "palm"
+
+
+def along(part: str) -> str:
+    """Scaling group of ``part`` along its bones: ``along("digit2") == "digit2:par"``."""
+    return f"{part}:par"
+
+
+def across(part: str) -> str:
+    """Scaling group of ``part`` across its bones: ``across("palm") == "palm:perp"``."""
+    return f"{part}:perp"
+
+
+def digit(d: int) -> str:
+    """The scaling part of a whole digit: ``"digit2"``."""
+    return f"digit{d}"
+
+
+def finger(d: int) -> str:
+    """Name of a finger's group in the registration hierarchy: ``"finger2"``."""
+    return f"finger{d}"
+
+
 def metacarpal(d: int) -> str:
     return f"metacarpal{d}"
 
@@ -61,6 +90,10 @@ def distal(d: int) -> str:
     return f"distal{d}"
 
 
+# the hand's root: the third metacarpal carries the wrist's angles (flexion, deviation) in the hand's DOFs
+HAND_ROOT = metacarpal(3)
+
+
 def phalanges(d: int) -> tuple[str, ...]:
     """The phalanges of digit ``d``, proximal to distal."""
     if d == 1:
@@ -78,14 +111,75 @@ def digit_of(base: str) -> int | None:
 
 def collection_of(base: str) -> str:
     """Bone collection an artist sees in Blender (Arm, Wrist, Thumb, Index, Middle, Ring, Little)."""
-    if base in ("radius", "ulna", "humerus"):
+    if base in ARM_BONES:
         return "Arm"
     d = digit_of(base)
-    if d is None or (base == metacarpal(3)):
+    if d is None or base == HAND_ROOT:
         return "Wrist"
     return DIGIT_NAMES[d].capitalize()
+
+
+# Blender objects and collections of a built hand (each also gets the side suffix, :func:`full_name`)
+ARMATURE = "AnatomicHand"          # the armature, and the collection holding the hand's objects
+SKIN = "HandSkin"
+PERSONAL_ARMATURE, PERSONAL_SKIN = "PersonalHand", "PersonalSkin"    # the demo's second hand
+BONE_MESHES, LANDMARK_EMPTIES = "HandBones", "HandLandmarks"         # child collections
+_BONE_MESH, _LANDMARK = "bone_", "lm_"
+
+
+def bone_mesh(base: str, side: str) -> str:
+    """Name of a bone's mesh object: ``bone_mesh("radius", "right") == "bone_radius.R"``."""
+    return full_name(_BONE_MESH + base, side)
+
+
+def landmark_empty(name: str, side: str) -> str:
+    """Name of a landmark's empty: ``landmark_empty("tip2", "right") == "lm_tip2.R"``."""
+    return full_name(_LANDMARK + name, side)
+
+
+def landmark_of_empty(name: str) -> str | None:
+    """Inverse of :func:`landmark_empty`: the landmark's name, or ``None`` for another object."""
+    base, _ = split_name(name)
+    return base[len(_LANDMARK):] if base.startswith(_LANDMARK) else None
 
 
 def shape_key(k: int) -> str:
     """Name of the shape key of shape-model mode k (0-based): ``"Shape 01"``."""
     return f"Shape {k + 1:02d}"
+
+
+# Landmark and feature-point names (ANATOMY.md): a joint's landmark is named after the joint and its digit.
+def tip(d: int) -> str:
+    """Fingertip landmark of digit ``d``: ``"tip2"``."""
+    return f"tip{d}"
+
+
+def mcp(d: int) -> str:
+    """Metacarpophalangeal knuckle of digit ``d``: ``"mcp2"``."""
+    return f"mcp{d}"
+
+
+def pip(d: int) -> str:
+    """Proximal interphalangeal joint of finger ``d`` (2-5; the thumb has :data:`THUMB_IP`)."""
+    return f"pip{d}"
+
+
+def dip(d: int) -> str:
+    """Distal interphalangeal joint of finger ``d`` (2-5)."""
+    return f"dip{d}"
+
+
+def web(d: int) -> str:
+    """The web between digit ``d`` and the next: ``web(1) == "web12"``."""
+    return f"web{d}{d + 1}"
+
+
+THUMB_IP = "ip1"           # the thumb's interphalangeal joint
+FINGERS = (2, 3, 4, 5)
+
+
+def digit_chain(d: int) -> tuple[str, ...]:
+    """A digit's joint landmarks from the wrist outward to its tip."""
+    if d == 1:
+        return (mcp(1), THUMB_IP, tip(1))
+    return (mcp(d), pip(d), dip(d), tip(d))

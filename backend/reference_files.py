@@ -22,6 +22,32 @@ REQUIRED = ("skin.ply", "skin_low.ply", "embedding.npz", "skeleton.json", "landm
             "weights.npz")
 
 
+_READ: dict = {}       # resolved folder -> (the files' sizes and mtimes, (reference, grids))
+
+
+def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
+    """The one way every command and the add-on name a hand's reference: ``(reference, muscle grids or
+    None)``. Without ``folder``, the built-in reference of ``side`` (right when ``None``); with it, the
+    reference layout there (``reference --out``, ``warp --out``), read again only when its files change. A
+    ``side`` that contradicts the folder's hand is refused."""
+    from .anatomy.reference import reference
+
+    if folder is None:
+        return reference(side or "right"), None
+    path = Path(folder).resolve()
+    stamp = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns)
+                  for f in sorted(path.glob("*")) if f.is_file()) if path.is_dir() else ()
+    known = _READ.get(path)
+    if known is None or known[0] != stamp:
+        ref, grids = read_reference(folder)
+        known = _READ[path] = (stamp, (ref, grids or None))
+    ref, grids = known[1]
+    if side is not None and side != ref.side:
+        raise AnatomicHandError(f"{folder} holds a {ref.side} hand, not a {side} one: ask for {ref.side} or leave "
+                                f"the side out")
+    return ref, grids
+
+
 def write_reference(ref: Reference, out, grids=None):
     """Write the layout (atomically per file); ``grids`` default to the reference's geometric muscles."""
     from .muscles.geometric import reference_grids

@@ -122,7 +122,7 @@ def euler_from_angles(skel: Skeleton, angles) -> dict[str, tuple]:
 def root_basis(skel: Skeleton, pose: Pose) -> np.ndarray:
     """4x4 ``matrix_basis`` of the root bone in Blender for the pose's global rotation and translation
     (global scale is not part of a Blender pose)."""
-    r = skel.bone("wrist")
+    r = skel.bone(naming.WRIST)
     rest = blender_rest_matrix(skel, r)
     R = np.eye(4)
     R[:3, :3] = WORLD_TO_BLENDER @ rotvec_to_matrix(pose.root_rotation) @ WORLD_TO_BLENDER.T
@@ -166,7 +166,7 @@ def bone_plans(skel: Skeleton, side: str) -> tuple[list, list]:
             tail_inverse=_tail_inverse(blender_rest_matrix(skel, b), None, to_blender(skel.tails[b]))))
     # forearm twist (paper 1 eq. 6): twist bones along the ulna's kinematic bone (the pronation axis),
     # children of the radius, each copying the ulna's local rotation with influence t
-    u, r = skel.bone("ulna"), skel.bone("radius")
+    u, r = skel.bone(naming.ULNA), skel.bone(naming.RADIUS)
     ulna_plan = bones[u]
     head, tail = skel.heads[u], skel.tails[u]
     step = (tail - head) / TWIST_SEGMENTS
@@ -203,8 +203,8 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
             row = W[ref.landmark_vertices[name]].toarray().ravel()
             landmarks[name] = (to_blender(pos), names[int(np.argmax(row))])
     return RigPlan(
-        side=ref.side, armature_name=naming.full_name("AnatomicHand", ref.side),
-        skin_name=naming.full_name("HandSkin", ref.side), skin_vertices=to_blender(ref.skin_vertices),
+        side=ref.side, armature_name=naming.full_name(naming.ARMATURE, ref.side),
+        skin_name=naming.full_name(naming.SKIN, ref.side), skin_vertices=to_blender(ref.skin_vertices),
         skin_faces=ref.skin_faces, bones=tuple(bones), vertex_groups=groups, bone_meshes=bone_meshes,
         landmarks=landmarks)
 
@@ -218,7 +218,7 @@ def vertex_groups(skel: Skeleton, weights, binding, twist_names) -> dict:
     """Vertex groups from skin weights; the forearm share is spread over the twist chain by t."""
     W = weights.tocsc()
     groups: dict[str, list] = {}
-    r, u = skel.bone("radius"), skel.bone("ulna")
+    r, u = skel.bone(naming.RADIUS), skel.bone(naming.ULNA)
     for b in range(skel.n_bones):
         if b in (r, u) or not skel.deform[b]:
             continue
@@ -285,7 +285,7 @@ def shape_key_plan(model, ref: Reference) -> ShapeKeyPlan:
         raise AnatomicHandError("the shape model was built on another reference (vertex count or bones differ); "
                                 "rebuild it from fits of this version's reference")
     skel = ref.skeleton
-    root = skel.bone("wrist")
+    root = skel.bone(naming.WRIST)
     offset = skel.heads[root] - model.skeleton_mean[root, 0:3]
     y_mean = model.skeleton_mean.copy()
     y_mean[:, 0:3] += offset
@@ -338,45 +338,6 @@ def shaped_points(basis, deltas, z) -> np.ndarray:
 def key_positions(basis, deltas) -> np.ndarray:
     """Absolute positions ``(K, n, 3) float32`` of each shape key (Blender stores keys as positions)."""
     return (np.asarray(basis, float)[None] + np.asarray(deltas, float)).astype(np.float32)
-
-
-# ---------------------------------------------------------------------------------------------------------
-# Camera framing for renders (anatomic-hand render)
-# ---------------------------------------------------------------------------------------------------------
-# camera axes (columns: right, up, toward the camera) in Blender's frame: the palm faces -Y at rest and the
-# fingers point -Z, so the palmar view looks from -Y with image-up along -Z (fingers up)
-CAMERA_AXES = {"palmar": np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]]).T,
-               "dorsal": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]).T}
-
-
-def camera_for(points_m, view="palmar", aspect=0.75, margin=1.08, wrist_m=None, elbow_m=None, forearm_m=0.06):
-    """An orthographic camera that frames points (Blender metres): ``(4x4 camera matrix, ortho scale)``.
-
-    With ``wrist_m`` and ``elbow_m`` only the hand and ``forearm_m`` of the forearm are framed (points farther
-    up the arm are left out of the framing, not of the picture).
-    """
-    p = np.asarray(points_m, float)
-    if wrist_m is not None and elbow_m is not None:
-        axis = np.asarray(elbow_m, float) - np.asarray(wrist_m, float)
-        axis /= np.linalg.norm(axis)
-        p = p[(p - wrist_m) @ axis < forearm_m]
-    R = CAMERA_AXES[view]
-    local = p @ R
-    lo, hi = local.min(axis=0), local.max(axis=0)
-    centre = R @ (0.5 * (lo + hi))
-    width, height = hi[0] - lo[0], hi[1] - lo[1]
-    scale = margin * max(width, height / aspect) if aspect <= 1 else margin * max(width * aspect, height)
-    M = np.eye(4)
-    M[:3, :3] = R
-    M[:3, 3] = centre + R[:, 2] * (hi[2] - lo[2] + 1.0)
-    return M, float(scale)
-
-
-def sheet_layout(count, columns=None):
-    """Columns and rows of a contact sheet for ``count`` pictures."""
-    cols = columns or int(np.ceil(np.sqrt(count * 1.5)))
-    cols = max(1, min(cols, count))
-    return cols, int(np.ceil(count / cols))
 
 
 def transform_points(points, matrix) -> np.ndarray:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
-from . import geometry, kinematics, skinning
+from . import geometry, kinematics, naming, skinning
 from .anatomy.reference import Reference
 from .skeleton import Skeleton
 from .errors import MeshError
@@ -203,6 +203,18 @@ def skeleton_document(skel: Skeleton, factor=1.0, units="mm") -> dict:
     return d
 
 
+def joints_outside_skin(skel, vertices, faces) -> list | None:
+    """The hand's joint centres (the heads of its deforming bones beyond the forearm) that lie outside a
+    closed skin, by ray parity: a rig whose joints leave the skin bends the mesh wrong. ``None`` when the
+    skin is not closed (an open cut at the wrist), where inside has no meaning."""
+    if not geometry.mesh_topology_report(vertices, faces)["watertight"]:
+        return None
+    hand = [b for b, base in enumerate(skel.base_names)
+            if skel.deform[b] and naming.collection_of(base) != "Arm" and base != naming.WRIST]
+    inside = geometry.points_inside(skel.heads[hand], vertices, faces)
+    return [skel.names[b] for b, ok in zip(hand, inside) if not ok]
+
+
 def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     """Rig a hand mesh (millimetres): the articulated fit, the skeleton carried into the mesh, heat weights."""
     from .anatomy.reference import reference
@@ -276,7 +288,8 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None) -> Rigged:
     skel = rest_skeleton(ref.skeleton, res.pose)
     W = separate_digits(heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents), skel)
     report = {**res.report, "side": found, "hand_match_fraction": score,
-              "landmarks_from": "file" if landmarks else "geometry"}
+              "landmarks_from": "file" if landmarks else "geometry",
+              "joints_outside_skin": joints_outside_skin(skel, skin_v, fk)}
     return Rigged(skeleton=skel, weights=W, landmarks=res.landmarks, side=found, report=report)
 
 

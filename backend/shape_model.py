@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import geometry
 from .errors import AnatomicHandError
 
 ALIGN_ITERATIONS = 50      # rigid alignment + projection rounds of project()
@@ -266,7 +267,7 @@ def project_onto(mean, sd_modes, vertices, align=True, n_total=None) -> Projecti
     target = mean
     for _ in range(ALIGN_ITERATIONS if align else 1):
         if align:
-            R, t = rigid_alignment(v0, target)
+            _, R, t = geometry.similarity(v0, target, scale=False)
         v = v0 @ R.T + t
         zk = np.tensordot(D, v - mean, axes=([1, 2], [0, 1])) / norms
         inst = mean + np.tensordot(zk, D, axes=1)
@@ -299,16 +300,6 @@ def check_projection(model: ShapeModel, vertices, projection: Projection, n_mode
     raise AnatomicHandError(f"the mesh lies {projection.residual_mm:.1f} mm on average from the nearest hand the model "
                             f"can make (a mesh of this model's kind: 1-3 mm); is it a fit in this model's topology"
                             + ("" if align else ", in the model's frame (try without --no-align)") + "?")
-
-
-def rigid_alignment(source, target):
-    """Rotation ``R`` and translation ``t`` minimising ``sum |R source_i + t - target_i|^2`` (Kabsch)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    H = (source - cs).T @ (target - ct)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, ct - R @ cs
 
 
 def pose_leakage(model: ShapeModel, shapes, vertices=None) -> float:

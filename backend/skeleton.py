@@ -13,6 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from . import naming
+from .naming import across, along
 from .anatomy import tables     # data only: the sources of the ranges of motion
 
 # Mirroring a right-hand skeleton across the world z = 0 plane: world points get MIRROR, bone axes x and y
@@ -71,19 +72,20 @@ class Skeleton:
         a longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups'."""
         ix = self.bone
         groups: dict[str, tuple[np.ndarray, int]] = {}
-        arm = np.array([ix("radius"), ix("ulna")])
-        groups["forearm:perp"] = (arm, 0)
-        groups["forearm:par"] = (arm, 1)
-        groups["upper_arm:perp"] = (np.array([ix("humerus")]), 0)
-        palm = np.array([ix("metacarpal3")] + [ix(c) for c in naming.CARPALS])
-        groups["palm:perp"] = (palm, 0)
+        arm = np.array([ix(naming.RADIUS), ix(naming.ULNA)])
+        groups[across(naming.FOREARM)] = (arm, 0)
+        groups[along(naming.FOREARM)] = (arm, 1)
+        groups[across(naming.UPPER_ARM)] = (np.array([ix(naming.HUMERUS)]), 0)
+        palm = np.array([ix(naming.HAND_ROOT)] + [ix(c) for c in naming.CARPALS])
+        groups[across(naming.PALM)] = (palm, 0)
         for d in naming.DIGITS:
-            groups[f"metacarpal{d}:par"] = (np.array([ix(naming.metacarpal(d))]), 1)
+            groups[along(naming.metacarpal(d))] = (np.array([ix(naming.metacarpal(d))]), 1)
             phal = np.array([ix(p) for p in naming.phalanges(d)])
-            groups[f"digit{d}:par"] = (phal, 1)
-            groups[f"digit{d}:perp"] = (np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal, 0)
+            groups[along(naming.digit(d))] = (phal, 1)
+            width = np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal
+            groups[across(naming.digit(d))] = (width, 0)
             for p in naming.phalanges(d):
-                groups[f"{p}:par"] = (np.array([ix(p)]), 1)
+                groups[along(p)] = (np.array([ix(p)]), 1)
         return groups
 
     @property

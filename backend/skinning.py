@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import naming
 from .skeleton import Skeleton
 from .kinematics import PoseState
-from .rotations import axis_angle, matrix_to_rotvec
+from .rotations import matrix_to_rotvec
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +40,7 @@ class SkinBinding:
 
 def twist_parameter(skel: Skeleton, rest_vertices) -> np.ndarray:
     """``t_i`` of eq. 6: position of each rest vertex along the ulna-head-to-radius-head axis, in [0, 1]."""
-    u = skel.bone("ulna")
+    u = skel.bone(naming.ULNA)
     start = skel.heads[u]                                   # ulna head, on the pronation axis
     axis_world = skel.frames[u].T @ skel.dof_axis[skel.dofs_of(u)[0]]   # points distally
     end_len = np.dot(skel.tails[u] - start, -axis_world)     # the ulna bone ends at the radius head
@@ -50,7 +51,7 @@ def bind(skel: Skeleton, rest_vertices, weights) -> SkinBinding:
     w = sp.csr_matrix(weights)
     if w.shape != (len(rest_vertices), skel.n_bones):
         raise ValueError(f"weights must be ({len(rest_vertices)}, {skel.n_bones}), got {w.shape}")
-    r, u = skel.bone("radius"), skel.bone("ulna")
+    r, u = skel.bone(naming.RADIUS), skel.bone(naming.ULNA)
     forearm = np.asarray(w[:, [r, u]].sum(axis=1)).ravel()
     keep = np.ones(skel.n_bones)
     keep[[r, u]] = 0.0
@@ -62,44 +63,38 @@ def bind(skel: Skeleton, rest_vertices, weights) -> SkinBinding:
 
 
 def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
-    """Per-vertex affine maps ``(n, 3, 4)``."""
+    """Per-vertex affine maps ``(n, 3, 4)``: the same maps :func:`pose_vertices` applies."""
     A = state.affine()                                 # (B, 3, 4)
-    r, u = binding.radius, binding.ulna
     M = (binding.other @ A.reshape(-1, 12)).reshape(-1, 3, 4)
     idx = binding.forearm_idx
     if len(idx):
-        t = binding.twist_t[idx]
-        R_r, R_u = state.rotations[r], state.rotations[u]
-        rel = matrix_to_rotvec(R_r.T @ R_u)            # SLERP from the radius' to the ulna's rotation
-        angle = np.linalg.norm(rel)
-        axis = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-        Rt = R_r @ axis_angle(np.broadcast_to(axis, (len(t), 3)), t * angle)
-        S_r = state.linear[r] @ R_r.T                  # world-frame scaling of each bone (eq. 3, with g)
-        S_u = state.linear[u] @ R_u.T
-        S = (1 - t)[:, None, None] * S_r + t[:, None, None] * S_u
-        lin = S @ Rt
-        # the ulna head (on the pronation axis) maps to its posed position under every blend
-        off = state.heads[u] - np.einsum("nij,j->ni", lin, binding.pivot)
+        # the twisted map is affine, x -> L (x - pivot) + head of the ulna: its columns are L of the axes
+        lin = np.stack([_twist(state, binding, np.broadcast_to(e, (len(idx), 3))) for e in np.eye(3)], axis=2)
+        off = state.heads[binding.ulna] - np.einsum("nij,j->ni", lin, binding.pivot)
         M[idx] += binding.forearm_w[:, None, None] * np.concatenate([lin, off[:, :, None]], axis=2)
     return M
 
 
-def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
-    """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map: the
-    radius' rotation followed by ``t`` of the pronation (SLERP), scaling blended linearly."""
-    idx = binding.forearm_idx
+def _twist(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
+    """The linear part of the twisted map (eq. 6) applied to ``w (len(binding.forearm_idx), 3)``, one vector
+    per forearm vertex: the radius' rotation followed by ``t`` of the pronation (SLERP from the radius' to
+    the ulna's rotation), scaling blended linearly between the two bones."""
     r, u = binding.radius, binding.ulna
-    t = binding.twist_t[idx]
+    t = binding.twist_t[binding.forearm_idx]
     R_r, R_u = state.rotations[r], state.rotations[u]
     rel = matrix_to_rotvec(R_r.T @ R_u)
     angle = np.linalg.norm(rel)
     a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-    w = v_rest[idx] - binding.pivot
     c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
     y = w * c + np.cross(a, w) * s + np.outer(w @ a, a) * (1.0 - c)      # Rot(a, t angle) w
     Sr = state.linear[r]                                                   # = S_r R_r
     Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
-    return (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T) + state.heads[u]
+    return (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T)
+
+
+def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
+    """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map."""
+    return _twist(state, binding, v_rest[binding.forearm_idx] - binding.pivot) + state.heads[binding.ulna]
 
 
 def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:

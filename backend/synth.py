@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from . import geometry, kinematics, naming, skinning
 from .anatomy.reference import Reference
 from .anatomy.tables import INIT_LANDMARKS
+from .naming import across, along
 
 # Population figures (ANATOMY.md): hand length men 190.2 / women 176.2 mm (Ibeachu 2011); breadth P50
 # men 85 (SD 5) / women 75 (SD 4) mm (Pheasant). The hand-length SD is an estimate (about 5% of the mean,
@@ -48,29 +49,29 @@ class Subject:
 def sample_scales(ref: Reference, sex: str, rng) -> tuple[dict, float]:
     """Scaling-group values and global scale of one subject."""
     skel = ref.skeleton
-    length_ref = np.linalg.norm(ref.landmarks["tip3"] - skel.heads[skel.bone("wrist")])
+    length_ref = np.linalg.norm(ref.landmarks["tip3"] - skel.heads[skel.bone(naming.WRIST)])
     breadth_ref = 83.0   # the reference's breadth at the metacarpal heads (tests check 80-90 mm)
     g = rng.normal(*HAND_LENGTH[sex]) / length_ref
     perp = (rng.normal(*HAND_BREADTH[sex]) / breadth_ref) / g
     v = {}
-    v["palm:perp"] = perp
+    v[across(naming.PALM)] = perp
     for d in naming.DIGITS:
-        v[f"digit{d}:par"] = rng.normal(1, VARIATION["digit:par"])
-        v[f"digit{d}:perp"] = perp * rng.normal(1, VARIATION["digit:perp"])
-        v[f"metacarpal{d}:par"] = rng.normal(1, VARIATION["metacarpal:par"])
+        v[along(naming.digit(d))] = rng.normal(1, VARIATION["digit:par"])
+        v[across(naming.digit(d))] = perp * rng.normal(1, VARIATION["digit:perp"])
+        v[along(naming.metacarpal(d))] = rng.normal(1, VARIATION["metacarpal:par"])
         for p in naming.phalanges(d):
-            v[f"{p}:par"] = rng.normal(1, VARIATION["phalanx:par"])
-    v["forearm:par"] = rng.normal(1, VARIATION["forearm:par"])
-    v["forearm:perp"] = rng.normal(1, VARIATION["forearm:perp"])
-    v["upper_arm:perp"] = rng.normal(1, VARIATION["upper_arm:perp"])
+            v[along(p)] = rng.normal(1, VARIATION["phalanx:par"])
+    v[along(naming.FOREARM)] = rng.normal(1, VARIATION["forearm:par"])
+    v[across(naming.FOREARM)] = rng.normal(1, VARIATION["forearm:perp"])
+    v[across(naming.UPPER_ARM)] = rng.normal(1, VARIATION["upper_arm:perp"])
     return {k: float(np.clip(x, 0.75, 1.3)) for k, x in v.items()}, float(g)
 
 
 # The wrist-rooted tree carries the anatomical wrist angle twice: the hand's (third metacarpal's) angle and
 # the forearm's (radius's), seen from the root, add up to it (``anatomy.tables.RADIUS``). Each has the whole
 # wrist range, so drawn independently their sum would reach twice the range.
-WRIST_SPLIT = (("metacarpal3", "flexion", "radius", "flexion"),
-               ("metacarpal3", "ulnar_deviation", "radius", "ulnar_deviation"))
+WRIST_SPLIT = ((naming.HAND_ROOT, "flexion", naming.RADIUS, "flexion"),
+               (naming.HAND_ROOT, "ulnar_deviation", naming.RADIUS, "ulnar_deviation"))
 
 
 def sample_pose(skel, rng, kind="random", spread=0.6) -> np.ndarray:
@@ -208,7 +209,7 @@ GENERATING_FACTORS = {
     "size": ("global", 0.05),
     "breadth": ("perp", 0.05),
     "finger_length": ("digit_par", 0.04),
-    "forearm_length": ("forearm:par", 0.05),
+    "forearm_length": (along(naming.FOREARM), 0.05),
 }
 
 
@@ -224,10 +225,10 @@ def _factor_scales(ref: Reference, factors, rng) -> tuple[dict, float]:
         if what == "global":
             g = x
         elif what == "perp":
-            v["palm:perp"] = x
-            v.update({f"digit{d}:perp": x for d in naming.DIGITS})
+            v[across(naming.PALM)] = x
+            v.update({across(naming.digit(d)): x for d in naming.DIGITS})
         elif what == "digit_par":
-            v.update({f"digit{d}:par": x for d in naming.DIGITS})
+            v.update({along(naming.digit(d)): x for d in naming.DIGITS})
         else:
             v[what] = x
     return v, g
@@ -265,12 +266,11 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
                   target_vertices=None, outliers=20, landmark_noise_mm=2.0, cut_mm=None) -> Scan:
     """Scanner simulation of a subject (see module docstring). ``cut_mm``: where the arm is cut (rest-frame
     height; the elbow is at about 255 mm, a cut above 275 mm keeps it), random when ``None``."""
-    from .meshops import subdivide_to_quads
 
     import fast_simplification
 
-    sv, sf = subdivide_to_quads(subject.posed_vertices, subject.faces)
-    rv, _ = subdivide_to_quads(ref.skin_vertices, ref.skin_faces)          # rest positions, same topology
+    sv, sf = geometry.subdivide_to_quads(subject.posed_vertices, subject.faces)
+    rv, _ = geometry.subdivide_to_quads(ref.skin_vertices, ref.skin_faces)          # rest positions, same topology
     target = int(target_vertices or rng.integers(30000, 50000))
     dv, df = fast_simplification.simplify(sv.astype(np.float64), sf.astype(np.int32),
                                           target_count=2 * target)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import geometry, schema
+from . import geometry, naming, schema
 from .anatomy.reference import Reference
 from .anatomy.tables import FEATURE_POINTS
 from .errors import AnatomicHandError
@@ -42,7 +42,7 @@ PLAUSIBLE_SIZE_RATIO = (0.55, 1.5)
 OUTLIER_MM = 15.0          # a point this far from where the others put it is reported
 VIEWS = ("dorsal", "palmar")
 # joint order from the wrist outward, per digit: each must lie farther from the wrist than the one before
-CHAINS = {1: ("mcp1", "ip1", "tip1"), **{d: (f"mcp{d}", f"pip{d}", f"dip{d}", f"tip{d}") for d in (2, 3, 4, 5)}}
+CHAINS = {d: naming.digit_chain(d) for d in naming.DIGITS}
 
 
 @dataclass(frozen=True)
@@ -236,7 +236,7 @@ def apply_warp(ref: Reference, f) -> Reference:
 
 
 def volar_direction(ref: Reference):
-    return ref.skeleton.frames[ref.skeleton.bone("metacarpal3")][0]
+    return ref.skeleton.frames[ref.skeleton.bone(naming.HAND_ROOT)][0]
 
 
 def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, check=True, plane="fit",

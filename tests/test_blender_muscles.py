@@ -4,9 +4,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand.backend import io, naming, rig  # noqa: E402
-from anatomic_hand.backend.muscles import table  # noqa: E402
-from anatomic_hand.addon.muscles import CACHE_MODIFIER, MUSCLE_PROP, MuscleBake  # noqa: E402
+from anatomic_hand.backend import controls, io, naming, rig  # noqa: E402
+from anatomic_hand.backend.muscles import pseudo, solve, table  # noqa: E402
+from anatomic_hand.addon.muscles import CACHE_MODIFIER, MUSCLE_PROP, MuscleBake, _cache_path, _fcurves  # noqa: E402
 
 from test_blender import deformed, fresh_hand  # noqa: E402
 
@@ -28,14 +28,28 @@ def keyed_hand(frames=12):
     return arm, skin
 
 
+def keys_of(arm) -> dict:
+    """``{data path: [(frame, value), ...]}`` of the armature's F-curves."""
+    action = arm.animation_data.action if arm.animation_data else None
+    return {fc.data_path: [tuple(k.co) for k in fc.keyframe_points] for fc in (_fcurves(action) if action else [])}
+
+
+def skin_co(skin):
+    co = np.empty(3 * len(skin.data.vertices))
+    skin.data.vertices.foreach_get("co", co)
+    return co
+
+
 def test_one_keyframeable_slider_per_muscle():
     arm, _ = fresh_hand(with_bones=False)
     props = getattr(arm, MUSCLE_PROP)
     for m in table.PSEUDO_MUSCLES:
         assert getattr(props, m.id) == 0.0
+    assert {p.identifier for p in props.bl_rna.properties} - {"rna_type", "name"} == set(table.BY_ID)
     props.lumbrical_1 = 2.0
     assert props.lumbrical_1 == 1.0                     # clamped to [0, 1]
     assert arm.keyframe_insert(f"{MUSCLE_PROP}.lumbrical_1", frame=5)
+    assert keys_of(arm) == {f"{MUSCLE_PROP}.lumbrical_1": [(5.0, 1.0)]}
 
 
 def test_bake_writes_an_action_and_a_mesh_cache(ref, tmp_path):
@@ -56,35 +70,63 @@ def test_bake_writes_an_action_and_a_mesh_cache(ref, tmp_path):
     bpy.context.scene.frame_set(1)
     assert max(map(abs, pip.rotation_euler)) < 1e-6
     assert arm["anatomic_hand_bake"]["max_range_violation_deg"] == 0.0
+    # the cached skin starts at rest (0.000015 mm measured: float32) and the index fingertip closes on the palm
+    # frame after frame (136.8 -> 72.9 mm, each step 0.96 mm or more), the middle fingertip stays (0.8 mm measured)
+    mm = rig.from_blender(frames.astype(float))
+    assert np.abs(mm[0] - ref.skin_vertices).max() < 1e-4
+    skel, v = ref.skeleton, ref.skin_vertices
+    m3 = skel.bone("metacarpal3")
+    mid = 0.5 * (skel.heads[m3] + skel.tails[m3])
+    palmar = np.flatnonzero((v - mid) @ skel.frames[m3][0] > 0)
+    palm = palmar[np.argmin(np.linalg.norm(v[palmar] - mid, axis=1))]     # the palm's skin over the middle metacarpal
+    index, middle = (np.linalg.norm(mm[:, ref.landmark_vertices[t]] - mm[:, palm], axis=1) for t in ("tip2", "tip3"))
+    assert np.all(np.diff(index) < -0.3) and index[0] - index[-1] > 50.0, np.round(index, 1)
+    assert np.abs(middle - middle[0]).max() < 3.0, np.round(middle, 1)
 
 
 def test_a_cancelled_bake_changes_nothing():
     arm, skin = keyed_hand(6)
+    keys, co = keys_of(arm), skin_co(skin)
+    cache = _cache_path(arm)
+    stamp = cache.stat().st_mtime_ns if cache.exists() else None
     bake = MuscleBake(bpy.context, arm)
     bake.step()
     bake.step()
     bake.cancel()
-    assert CACHE_MODIFIER not in skin.modifiers
-    from anatomic_hand.addon.muscles import _fcurves
+    assert CACHE_MODIFIER not in skin.modifiers and "anatomic_hand_bake" not in arm
+    assert keys_of(arm) == keys and len(keys) == 2                  # only the sliders' own keys, as they were
+    assert (cache.stat().st_mtime_ns if cache.exists() else None) == stamp     # no cache written
+    # the skin's vertices as they were, and at the last frame it still lies at rest (no bone was keyed; the
+    # armature deform at rest rounds to 0.00006 mm, float32)
+    assert np.array_equal(skin_co(skin), co)
+    bpy.context.scene.frame_set(6)
+    assert np.abs(deformed(skin) - rig.from_blender(co.reshape(-1, 3))).max() < 1e-3
 
-    paths = [fc.data_path for fc in _fcurves(arm.animation_data.action)]
-    assert paths and all(p.startswith(MUSCLE_PROP) for p in paths)     # only the sliders' own keys
 
-
-def test_preset_keys_the_solved_contractions():
+def test_preset_keys_the_solved_contractions(ref):
     arm, _ = fresh_hand(with_bones=False)
     bpy.context.view_layer.objects.active = arm
     assert bpy.ops.anatomic_hand.muscle_preset(pose="FIST") == {"FINISHED"}
+    # the backend's minimal-effort contractions for a fist on the same reference, one key each at the current
+    # frame (slider and key within 1e-6 of them: float32, 2.5e-8 measured)
+    system = pseudo.build_system(ref.skeleton, ref.masses_kg)
+    c = solve.solve(system, controls.pose_angles(ref.skeleton, "fist")).contraction
+    assert c.max() > 0.2                                # a fist contracts the flexors: not all zero
+    frame = float(bpy.context.scene.frame_current)
+    keys = keys_of(arm)
+    assert set(keys) == {f"{MUSCLE_PROP}.{m}" for m in system.ids}
     props = getattr(arm, MUSCLE_PROP)
-    values = [getattr(props, m.id) for m in table.PSEUDO_MUSCLES]
-    assert max(values) > 0.2 and arm.animation_data is not None
+    for m, value in zip(system.ids, c):
+        ((f, key),) = keys[f"{MUSCLE_PROP}.{m}"]
+        assert f == frame and abs(key - value) < 1e-6 and abs(getattr(props, m) - value) < 1e-6, m
 
 
 def test_nothing_keyed_is_refused():
-    arm, _ = fresh_hand(with_bones=False)
+    arm, skin = fresh_hand(with_bones=False)
     bpy.context.view_layer.objects.active = arm
     with pytest.raises(RuntimeError, match="no muscle"):
         bpy.ops.anatomic_hand.bake_muscles()
+    assert keys_of(arm) == {} and CACHE_MODIFIER not in skin.modifiers and "anatomic_hand_bake" not in arm
 
 
 def test_a_painted_muscle_joins_the_bake(ref):
@@ -103,6 +145,18 @@ def test_a_painted_muscle_joins_the_bake(ref):
     assert bpy.ops.anatomic_hand.paint_muscle(muscle="dorsal_interosseus_2", rows=4, columns=2) == {"FINISHED"}
     grid = arm[GRIDS_PROP]["dorsal_interosseus_2"]
     assert len(grid["grid"]) == 4 and len(grid["grid"][0]) == 2 and grid["bones"]
+    # the grid lies on the back of the hand, on the bones between which the muscle runs
+    ids = np.asarray(grid["grid"]).ravel()
+    assert np.all((ref.low_vertices[ids] - mid) @ dorsal > 0)             # 1.1 mm or more dorsal, measured
+    assert {"metacarpal2", "metacarpal3"} <= set(grid["bones"])
     bpy.context.view_layer.objects.active = arm
     bake = MuscleBake(bpy.context, arm)
-    assert "dorsal_interosseus_2" in bake.sim.muscles.ids and "adductor_pollicis" in bake.sim.muscles.ids
+    muscles = bake.sim.muscles
+    assert "dorsal_interosseus_2" in muscles.ids and "adductor_pollicis" in muscles.ids
+    # the bake simulates the painted grid (not the built-in one of that id), and contracting it bulges the skin
+    # there: by more than 1 mm (1.8 mm measured), nowhere farther than 40 mm from the selection's centre (0 measured)
+    k = muscles.ids.index("dorsal_interosseus_2")
+    assert [list(r) for r in muscles.grids[k].grid] == [list(r) for r in grid["grid"]]
+    push = muscles.push(np.eye(len(muscles.ids))[k])
+    far = np.linalg.norm(ref.low_vertices - mid, axis=1) > 40.0
+    assert push.max() > 1.0 and push[far].max() == 0.0

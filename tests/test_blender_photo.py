@@ -5,8 +5,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand.backend import naming, pictures, rig, synth, warp  # noqa: E402
+from anatomic_hand.backend import naming, rig, synth, warp  # noqa: E402
 from anatomic_hand.addon import photo as P  # noqa: E402
+from anatomic_hand.addon.render import write_png  # noqa: E402
 
 
 
@@ -24,7 +25,7 @@ def photo_doc(ref):
 def clicked_photo(photo_doc, tmp_path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     w, h = photo_doc["image_size"]
-    (tmp_path / "hand.png").write_bytes(pictures.png_bytes(np.full((h, w, 3), 230, np.uint8)))
+    write_png(tmp_path / "hand.png", np.full((h, w, 3), 230, np.uint8))
     assert bpy.ops.anatomic_hand.load_photo(filepath=str(tmp_path / "hand.png")) == {"FINISHED"}
     photo = bpy.context.object
     assert photo.empty_display_type == "IMAGE" and tuple(photo[P.PHOTO_PROP]["image_size"]) == (w, h)

@@ -4,7 +4,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from anatomic_hand.backend import naming, rig  # noqa: E402
+from anatomic_hand.backend import geometry, naming, rig, rigging  # noqa: E402
 from anatomic_hand.addon.build import PROP_OWNER  # noqa: E402
 
 from test_blender import deformed  # noqa: E402
@@ -13,7 +13,17 @@ from test_blender import deformed  # noqa: E402
 pytestmark = pytest.mark.usefixtures("blender_addon")
 
 
-def test_rig_selected_mesh_in_a_centimetre_scene(makehuman, ref):
+def mesh_state(ob):
+    """``(matrix_world (4, 4), vertex coordinates (3 n,))`` of a mesh object as Blender holds them."""
+    co = np.empty(3 * len(ob.data.vertices))
+    ob.data.vertices.foreach_get("co", co)
+    return np.array(ob.matrix_world), co
+
+
+@pytest.fixture(scope="module")
+def rigged_scene(blender_addon, makehuman):
+    """The MakeHuman hand rigged once by the operator in a centimetre scene: the armature, the mesh object, the
+    mesh's state before and after, and the backend's result that the operator applied."""
     v, f, *_ = makehuman
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -24,20 +34,72 @@ def test_rig_selected_mesh_in_a_centimetre_scene(makehuman, ref):
     scene.collection.objects.link(ob)
     bpy.context.view_layer.objects.active = ob
     ob.select_set(True)
-    assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
-    arm = bpy.data.objects[naming.full_name("AnatomicHand", "right")]
+    before = mesh_state(ob)
+    # the operator's own fit, recorded on its way out (the real backend runs once; nothing is replaced)
+    fits = []
+    rig_mesh = rigging.rig_mesh
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rigging, "rig_mesh", lambda *a, **k: fits.append(rig_mesh(*a, **k)) or fits[-1])
+        result = bpy.ops.anatomic_hand.rig_selected(side="right")
+    bpy.context.view_layer.update()                     # what the viewport shows next
+    return dict(result=result, arm=bpy.data.objects.get(naming.full_name("AnatomicHand", "right")), ob=ob,
+                before=before, after=mesh_state(ob), rigged=fits[0] if fits else None)
+
+
+def test_rig_selected_mesh_in_a_centimetre_scene(rigged_scene, makehuman, ref):
+    v, f, mh_names, mh_heads, _ = makehuman
+    arm, ob, rigged = rigged_scene["arm"], rigged_scene["ob"], rigged_scene["rigged"]
+    assert rigged_scene["result"] == {"FINISHED"} and rigged.side == "right"
     assert arm[PROP_OWNER] == "right" and ob.parent == arm
     assert {b.name for b in arm.data.bones} == {bp.name for bp in rig.build_plan(ref).bones}
     assert {c.name for c in arm.data.collections} >= {"Arm", "Thumb", "Index", "Middle", "Ring", "Little"}
     pb = arm.pose.bones[naming.full_name("middle2", "right")]
     assert any(c.type == "LIMIT_ROTATION" for c in pb.constraints)
     assert ob.modifiers["Armature"].object == arm and len(ob.vertex_groups) > 20
-    # a head in the scene's units sits where the backend put it (cm = mm / 10)
-    head_bu = np.array(arm.matrix_world @ arm.data.bones[naming.full_name("proximal3", "right")].head_local)
-    assert np.all(np.isfinite(head_bu)) and abs(np.linalg.norm(head_bu) - np.linalg.norm(v.mean(0)) / 10) < 60
+    # rigging leaves the mesh's vertices as they were, bit for bit
+    assert np.array_equal(rigged_scene["after"][1], rigged_scene["before"][1])
+    # every bone where the backend's plan (what the operator applied) put it: world Blender units -> metres
+    # (the scene's scale_length) -> mm; 0.000046 mm (heads) and 0.000055 mm (tails) measured, float32 rounding
+    plans = {bp.name: bp for bp in rig.bone_plans(rigged.skeleton, rigged.side)[0]}     # mesh_rig_plan's bones
+    assert set(plans) == {b.name for b in arm.data.bones}
+    scale = bpy.context.scene.unit_settings.scale_length
+
+    def world_mm(p):
+        return rig.from_blender(np.array(arm.matrix_world @ p) * scale)
+
+    heads = {b.name: world_mm(b.head_local) for b in arm.data.bones}
+    for b in arm.data.bones:
+        bp = plans[b.name]
+        assert np.linalg.norm(heads[b.name] - rig.from_blender(bp.head)) < 2e-4, b.name
+        assert np.linalg.norm(world_mm(b.tail_local) - rig.from_blender(bp.tail)) < 2e-4, b.name
+    # the joint centres inside the artist's skin (the elbow sits on the mesh's cut), and the middle of each
+    # fingertip bone (its tail is the tip itself, on the skin, as in the reference)
+    hand = [n for n in rigged.skeleton.names if not n.startswith("humerus")]
+    inside = geometry.points_inside(np.array([heads[n] for n in hand]), v, f)
+    assert inside.all(), [n for n, i in zip(hand, inside) if not i]
+    distal = [naming.full_name(naming.distal(d), "right") for d in naming.DIGITS]
+    assert geometry.points_inside(np.array([0.5 * (heads[n] + world_mm(arm.data.bones[n].tail_local))
+                                            for n in distal]), v, f).all()
+    # each fingertip bone in its own finger: its head (the DIP, the thumb's IP) nearest to the artist's own
+    # joint of that finger, within 8 mm (1.7-5.3 mm measured; the next finger's is 29 mm or more away)
+    mh = dict(zip(mh_names, mh_heads))
+    for d, n in zip(naming.DIGITS, distal):
+        dist = np.array([np.linalg.norm(heads[n] - mh[f"finger{e}-3.R"]) for e in naming.DIGITS])
+        assert np.argmin(dist) == d - 1 and dist[d - 1] < 8.0, (d, np.round(dist, 1))
     # the finger controls curl the artist's mesh
     before = deformed(ob)             # deformed() reads Blender units as metres: here 1 unit = 1 cm
     arm.anatomic_hand.curl_index = 1.0
     after = deformed(ob)
     assert np.abs(after - before).max() > 1000.0              # more than one centimetre: the index moved
     assert len(after) == len(v)
+
+
+def test_rigging_keeps_the_mesh_in_its_place(rigged_scene, makehuman):
+    v, *_ = makehuman
+    ob = rigged_scene["ob"]
+    (m0, _), (m1, co) = rigged_scene["before"], rigged_scene["after"]
+    # the object's transform as it was (identity here) and its world vertices still the artist's, in mm
+    scale = bpy.context.scene.unit_settings.scale_length
+    world_mm = rig.from_blender(rig.transform_points(co.reshape(-1, 3), m1.tolist()) * scale)
+    assert ob.parent is not None and np.abs(m1 - m0).max() < 1e-6
+    assert np.abs(world_mm - v).max() < 1e-3

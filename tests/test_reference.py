@@ -7,6 +7,7 @@ import numpy as np
 
 from anatomic_hand.backend import geometry, naming
 from anatomic_hand.backend.anatomy import tables
+from shapes import edge_lengths
 
 
 def _extent_along(points, direction):
@@ -42,7 +43,7 @@ def test_skin_is_one_closed_manifold_without_self_intersections(ref):
 
 def test_skin_is_fairly_uniform_and_smooth(ref):
     v, f = ref.skin_vertices, ref.skin_faces
-    e = geometry.edge_lengths(v, f)
+    e = edge_lengths(v, f)
     assert e.std() / e.mean() < 0.35
     assert np.percentile(e, 1) > 0.3 * e.mean()
     # smooth: neighbouring face normals turn by little (no voxel staircase)

@@ -9,7 +9,8 @@ import pytest
 
 from anatomic_hand.backend import geometry, synth
 from anatomic_hand.backend.registration import fit
-from anatomic_hand.backend.registration.init import initial_pose, similarity
+from anatomic_hand.backend.geometry import similarity
+from anatomic_hand.backend.registration.init import initial_pose
 from anatomic_hand.backend.rotations import rotvec_to_matrix
 
 

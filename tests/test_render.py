@@ -1,8 +1,10 @@
-"""anatomic-hand render with the real bpy module: Cycles pictures, the contact sheet, failures reported."""
+"""anatomic-hand render with the real bpy module: Cycles pictures, the contact sheet, failures reported, the
+variance colour ramp; and the framing they use (backend/framing.py)."""
 import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
@@ -28,6 +30,78 @@ def test_random_hands_render_with_a_contact_sheet(tmp_path, ref):
 
     px = read_png(tmp_path / "r" / "random_000.png")
     assert px.shape == (80, 64, 4) and px[..., 3].max() == 255 and px[..., 3].min() == 0   # a hand, transparent
+    sheet = read_png(tmp_path / "r" / "contact_sheet.png")           # two columns, 8-pixel gaps, on white
+    assert sheet.shape == (80 + 16, 2 * 64 + 24, 4) and (sheet[:8] == 255).all()
+    assert (sheet[8:88, 8:72, :3] < 250).any()                        # the hand is in the first cell
+
+
+def test_model_renders_colour_the_skin_by_variance(tmp_path, ref):
+    from anatomic_hand.addon.render import read_png
+    from anatomic_hand.backend import io, shape_model, synth
+
+    m = shape_model.build(synth.population(ref, 5, 3), ref.skin_faces, ref.skeleton.names, quality=False)
+    io.write_model(tmp_path / "m.npz", m)
+    r = cli("render", "model", tmp_path / "m.npz", "--modes", 1, "--sd", 3, "--out", tmp_path / "r", "--samples", 2,
+            "--resolution", "48x64", "--background", "transparent")
+    assert r.returncode == 0, r.stderr[-2000:]
+    px = read_png(tmp_path / "r" / "mode01_+3.0sd.png").astype(float)
+    hand = px[px[..., 3] == 255][:, :3]
+    assert len(hand) > 100
+    # viridis (blue-violet to green to yellow) rather than the skin colour (red above green above blue)
+    assert np.mean(hand[:, 2] > hand[:, 0]) > 0.5
+
+
+def test_the_variance_ramp_is_viridis():
+    matplotlib = pytest.importorskip("matplotlib")
+    from anatomic_hand.addon import render as R
+    from anatomic_hand.backend import framing
+
+    viridis = matplotlib.colormaps["viridis"]
+    assert np.abs(framing.VIRIDIS_STOPS - viridis(np.linspace(0, 1, len(framing.VIRIDIS_STOPS)))[:, :3]).max() < 1e-4
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mat = R.material("ramp test", R.SKIN_COLOUR, ramp_attribute="v")
+    ramp = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeValToRGB").color_ramp
+    assert len(ramp.elements) == len(framing.VIRIDIS_STOPS)
+    t = np.linspace(0, 1, 101)
+    lin = np.array([ramp.evaluate(x)[:3] for x in t])                # Blender's ramp, linear colours
+    srgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
+    assert np.abs(srgb - viridis(t)[:, :3]).max() < 6.5 / 255
+
+
+def test_pngs_round_trip_through_blender(tmp_path):
+    from anatomic_hand.addon.render import read_png, write_png
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    rgb = np.random.default_rng(0).integers(0, 256, (7, 5, 3), dtype=np.uint8)
+    write_png(tmp_path / "a.png", rgb)
+    px = read_png(tmp_path / "a.png")
+    assert px.shape == (7, 5, 4) and np.array_equal(px[..., :3], rgb) and (px[..., 3] == 255).all()
+    assert len(bpy.data.images) == 0
+
+
+def test_framing_tiles_pictures_and_converts_blender_pixels():
+    from anatomic_hand.backend import framing
+
+    red = np.zeros((4, 3, 3), np.uint8)
+    red[..., 0] = 255
+    clear = np.zeros((2, 2, 4), np.uint8)                                 # fully transparent: the background
+    half = np.full((4, 3, 4), 0, np.uint8)
+    half[..., 3] = 128
+    sheet = framing.tile([red, clear, half], columns=2, gap=1)
+    assert framing.sheet_layout(3, 2) == (2, 2) and sheet.shape == (2 * 4 + 3, 2 * 3 + 3, 3)
+    assert (sheet[1:5, 1:4] == (255, 0, 0)).all() and (sheet[1:5, 5:8] == 255).all()
+    assert (sheet[6:10, 1:4] == 127).all() and (sheet[0] == 255).all()
+    assert framing.sheet_layout(5) == (3, 2) and framing.sheet_layout(1, columns=4) == (1, 1)
+    with pytest.raises(ValueError):
+        framing.tile([])
+    img = np.random.default_rng(1).integers(0, 256, (3, 4, 4), dtype=np.uint8)
+    flat = framing.to_blender_pixels(img)
+    assert flat.shape == (3 * 4 * 4,) and flat.dtype == np.float32
+    assert np.allclose(flat[:4], img[-1, 0] / 255.0)                      # Blender's rows run bottom up
+    assert np.array_equal(framing.from_blender_pixels(flat, 4, 3), img)
+    assert np.allclose(framing.ramp_values([0.0, 2.0, 4.0]), [0.0, 0.5, 1.0])
+    M, scale = framing.camera_for(np.array([[0.0, 0.0, 0.0], [0.1, 0.0, -0.2]]), "palmar", aspect=0.5)
+    assert np.isclose(scale, 1.08 * 0.4) and np.allclose(M[:3, :3], framing.CAMERA_AXES["palmar"])
 
 
 def test_a_failed_picture_is_reported_and_the_batch_goes_on(tmp_path):

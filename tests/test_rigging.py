@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import geometry, io, kinematics, meshops, naming, rigging, skinning
+from anatomic_hand.backend import geometry, io, kinematics, naming, rigging, skinning
+from shapes import torus
 from anatomic_hand.backend.errors import MeshError
 
 # MakeHuman bone whose head is the joint centre of each of our bones (its README: finger1 is the thumb and
@@ -92,7 +93,7 @@ def test_a_loose_ring_follows_its_finger(makehuman, rigged):
     skel = rigged.skeleton
     b = skel.bone("proximal4")
     centre = 0.5 * (skel.heads[b] + skel.tails[b])
-    rv, rf = meshops.torus(centre, skel.tails[b] - skel.heads[b], 11.0, 1.5)
+    rv, rf = torus(centre, skel.tails[b] - skel.heads[b], 11.0, 1.5)
     ringed = rigging.rig_mesh(np.concatenate([v, rv]), np.concatenate([f, rf + len(v)]), side="right")
     W = ringed.weights.tocsr()[len(v):]
     assert np.asarray(W.sum(axis=1)).ravel().min() > 0.999

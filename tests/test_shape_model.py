@@ -143,7 +143,10 @@ def test_model_commands_on_fit_folders(ref, population, tmp_path):
     assert rep["n_training"] == 5 and "generalisation_mm" in rep["quality"]
     png = (tmp_path / "report" / "modes.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 10000
-    assert "<polyline" in (tmp_path / "report" / "curves.svg").read_text()
+    curves = (tmp_path / "report" / "curves.svg").read_text()
+    assert "Compactness" in curves and "Generalisation" in curves and "Specificity" in curves
+    modes = (tmp_path / "report" / "modes.svg").read_text()
+    assert "mode 1, \u22123 SD" in modes and "per-vertex variance" in modes and "<image" in modes
     r = cli("model-sample", tmp_path / "model.npz", "--count", 2, "--out", tmp_path / "samples")
     assert r.returncode == 0 and (tmp_path / "samples" / "hand_001.ply").is_file()
     r = cli("model-project", tmp_path / "model.npz", fits / "f3" / "normalised.ply", "--out", tmp_path / "c.json")
@@ -158,6 +161,48 @@ def test_model_commands_on_fit_folders(ref, population, tmp_path):
     io.write_ply(tmp_path / "ball.ply", ball.vertices, ball.faces)
     r = cli("model-project", tmp_path / "model.npz", tmp_path / "ball.ply", "--out", tmp_path / "c2.json")
     assert r.returncode == 2 and "reference topology" in r.stderr and not (tmp_path / "c2.json").exists()
+
+
+def test_modes_picture_shows_the_hands_shaded_coloured_and_labelled(model):
+    pytest.importorskip("matplotlib")
+    from io import BytesIO
+
+    import matplotlib.image
+
+    from anatomic_hand.backend import model_report
+
+    fig = model_report.modes_figure(model, n_modes=2)
+    first = fig.subfigs[0]
+    assert [ax.get_title() for ax in first.axes[:3]] == ["mode 1, \u22123 SD", "mode 1, mean", "mode 1, +3 SD"]
+    assert first.axes[3].get_xlabel() == "per-vertex variance (mm\u00b2)"          # the colour bar
+    buf = BytesIO()
+    fig.savefig(buf, format="png", dpi=60)
+    px = matplotlib.image.imread(BytesIO(buf.getvalue()))[..., :3]
+    hand = px[(px < 0.9).any(axis=2) & (np.ptp(px, axis=2) > 0.05)]     # coloured: not white, not grey text
+    assert len(hand) > 0.05 * px.shape[0] * px.shape[1]
+    assert np.ptp(hand.sum(axis=1)) > 0.5                                 # shaded and coloured, not flat
+
+
+def test_model_report_without_matplotlib(model, tmp_path, monkeypatch):
+    """The figures need the report extra; the numbers do not, and the command says what to install."""
+    from anatomic_hand.backend import model_report
+
+    io.write_model(tmp_path / "m.npz", model)
+    code = ("import sys; sys.modules['matplotlib'] = None; from anatomic_hand.cli import main; "
+            "sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, "model-report", str(tmp_path / "m.npz"), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "pip install 'anatomic-hand[report]'" in r.stderr
+    assert not (tmp_path / "o").exists()
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    with pytest.raises(model_report.NoMatplotlib, match="anatomic-hand\\[report\\]"):
+        model_report.write_report(model, tmp_path / "a")
+    assert not (tmp_path / "a").exists()
+    rep = model_report.write_report(model, tmp_path / "b", figures=False)
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["report.json"]
+    assert json.loads((tmp_path / "b" / "report.json").read_text())["n_modes"] == rep["n_modes"] == model.n_modes
 
 
 @pytest.mark.slow

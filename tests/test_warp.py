@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import geometry, kinematics, shape_model, skinning, synth, warp
+from anatomic_hand.backend import geometry, kinematics, skinning, synth, warp
 from anatomic_hand.backend.errors import AnatomicHandError
 from anatomic_hand.backend.registration.articulated import hand_vertices
 from anatomic_hand.backend.rotations import rotvec_to_matrix
@@ -40,7 +40,7 @@ def test_a_scaled_or_turned_photo_of_the_reference_gives_it_back(ref, scale, tur
 
 
 def _similarity(a, b):
-    from anatomic_hand.backend.registration.init import similarity
+    from anatomic_hand.backend.geometry import similarity
 
     return similarity(a, b)
 
@@ -58,11 +58,11 @@ def test_a_synthetic_photograph_is_recovered(ref, subject_warp):
     shape, n, res, _ = subject_warp
     hand = hand_vertices(ref)
     w = res.reference.skin_vertices
-    R, t = shape_model.rigid_alignment(w[hand], shape.vertices[hand])
+    R, t = geometry.similarity(w[hand], shape.vertices[hand], scale=False)[1:]
     d = (w @ R.T + t) - shape.vertices
     in_plane = np.linalg.norm(d - np.outer(d @ n, n), axis=1)[hand]
     before = ref.skin_vertices
-    R0, t0 = shape_model.rigid_alignment(before[hand], shape.vertices[hand])
+    R0, t0 = geometry.similarity(before[hand], shape.vertices[hand], scale=False)[1:]
     d0 = (before @ R0.T + t0) - shape.vertices
     assert in_plane.mean() <= 1.5                                      # the hand the photo shows
     assert in_plane.mean() < 0.5 * np.linalg.norm(d0 - np.outer(d0 @ n, n), axis=1)[hand].mean()
@@ -167,6 +167,6 @@ def test_a_photo_of_a_flat_hand_with_the_palm_plane(ref):
     res = warp.from_photo(warp.parse_points(warp.synthetic_photo(fp, n, up)), plane="palm")
     hand = hand_vertices(ref)
     w = res.reference.skin_vertices
-    R, t = shape_model.rigid_alignment(w[hand], shape.vertices[hand])
+    R, t = geometry.similarity(w[hand], shape.vertices[hand], scale=False)[1:]
     d = (w @ R.T + t) - shape.vertices
     assert np.linalg.norm(d - np.outer(d @ n, n), axis=1)[hand].mean() <= 1.5

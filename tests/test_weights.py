@@ -7,7 +7,8 @@ import pytest
 
 from anatomic_hand.backend import naming
 from anatomic_hand.backend.errors import MeshError, SkeletonError
-from anatomic_hand.backend.meshops import subdivide_to_quads, torus
+from anatomic_hand.backend.geometry import subdivide_to_quads
+from shapes import torus
 from anatomic_hand.backend.weights import heat_weights
 from conftest import MAKEHUMAN
 

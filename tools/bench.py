@@ -56,7 +56,7 @@ def bench_pose():
 
 def makehuman_subdivided():
     from anatomic_hand.backend import io
-    from anatomic_hand.backend.meshops import subdivide_to_quads
+    from anatomic_hand.backend.geometry import subdivide_to_quads
 
     v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
     names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
@@ -129,7 +129,7 @@ def bench_blender_weights():
 def bench_muscles():
     """Frames per second of the muscle simulation (pseudo + geometric muscles + mass-spring skin) on the
     mechanical skin, and how the frame time grows with 4 and 16 times the nodes (midpoint subdivision)."""
-    from anatomic_hand.backend import controls, meshops
+    from anatomic_hand.backend import controls, geometry
     from anatomic_hand.backend.anatomy.reference import reference
     from anatomic_hand.backend.muscles import animate, keys, pseudo, solve
 
@@ -155,7 +155,7 @@ def bench_muscles():
                     else f"{len(v):6d} nodes, {len(sim.springs.edges):6d} springs")
             print(f"muscle animation, {what}: {1 / per:7.1f} frames/s ({per * 1000:6.2f} ms/frame"
                   + (f", {per / base:4.1f} x the 1,500-node frame)" if not with_high else ")"))
-        v, f = meshops.subdivide_triangles(v, f)       # 4 x the nodes for the next round
+        v, f = geometry.subdivide_triangles(v, f)       # 4 x the nodes for the next round
 
 
 def main():

@@ -83,14 +83,14 @@ class Reference:
     def joint_bones(self) -> dict[str, int]:
         """``joints.json`` names -> the bone whose head is that joint centre."""
         ix = self.skeleton.bone
-        out = {"wrist": ix("wrist")}
+        out = {naming.WRIST: ix(naming.WRIST)}
         for d in naming.DIGITS:
-            out[f"mcp{d}"] = ix(naming.proximal(d))
-        out["ip1"] = ix("distal1")
+            out[naming.mcp(d)] = ix(naming.proximal(d))
+        out[naming.THUMB_IP] = ix(naming.distal(1))
         for d in (2, 3, 4, 5):
-            out[f"pip{d}"] = ix(naming.middle(d))
-            out[f"dip{d}"] = ix(naming.distal(d))
-        out["elbow"] = ix("humerus")
+            out[naming.pip(d)] = ix(naming.middle(d))
+            out[naming.dip(d)] = ix(naming.distal(d))
+        out["elbow"] = ix(naming.HUMERUS)
         return out
 
     def joints_at(self, heads) -> dict:
@@ -156,15 +156,15 @@ def _joint_landmark_rays(skel: Skeleton):
     """name -> (origin, direction, mode) for the 22 landmarks; mode 'exit' = the ray leaves the skin."""
     ix = skel.bone
     rays = {}
-    elbow = skel.heads[ix("humerus")]
-    rays["elbow_pit"] = (elbow, skel.frames[ix("humerus")][0])
-    wrist = skel.heads[ix("wrist")]
-    z = skel.frames[ix("wrist")][2]     # radial for the right hand
+    elbow = skel.heads[ix(naming.HUMERUS)]
+    rays["elbow_pit"] = (elbow, skel.frames[ix(naming.HUMERUS)][0])
+    wrist = skel.heads[ix(naming.WRIST)]
+    z = skel.frames[ix(naming.WRIST)][2]     # radial for the right hand
     rays["wrist_radial"] = (wrist, z)
     rays["wrist_ulnar"] = (wrist, -z)
     for d in naming.DIGITS:
         dist = ix(naming.distal(d))
-        rays[f"tip{d}"] = (skel.heads[dist], -skel.frames[dist][1])
+        rays[naming.tip(d)] = (skel.heads[dist], -skel.frames[dist][1])
         joints = [("mcp", naming.proximal(d))]
         joints += [("ip", naming.distal(1))] if d == 1 else [("pip", naming.middle(d)), ("dip", naming.distal(d))]
         for label, bone in joints:
@@ -188,7 +188,7 @@ def place_feature_points(skel, shape, verts, faces, landmarks):
     """The 26 photo feature points of paper 2 sec. 5.1 on the rest skin."""
     ix = skel.bone
     fp = {k: landmarks[k] for k in tables.FEATURE_POINTS if k in landmarks}
-    dist_joint = {1: skel.heads[ix("distal1")]}
+    dist_joint = {1: skel.heads[ix(naming.distal(1))]}
     base_joint = {d: skel.heads[ix(naming.proximal(d))] for d in naming.DIGITS}
     for d in (2, 3, 4, 5):
         dist_joint[d] = skel.heads[ix(naming.middle(d))]
@@ -196,12 +196,12 @@ def place_feature_points(skel, shape, verts, faces, landmarks):
         origin = 0.5 * (dist_joint[a] + dist_joint[b])
         target = 0.5 * (base_joint[a] + base_joint[b])
         if shape(origin[None])[0] <= 0:
-            raise RuntimeError(f"web{a}{b}: the gap between the digits is not open at rest")
+            raise RuntimeError(f"{naming.web(a)}: the gap between the digits is not open at rest")
         hit = geometry.first_hit(origin, target - origin, verts, faces)
         if hit is None:
-            raise RuntimeError(f"web{a}{b}: no skin between the digits")
-        fp[f"web{a}{b}"] = hit
-    u = ix("ulna")
+            raise RuntimeError(f"{naming.web(a)}: no skin between the digits")
+        fp[naming.web(a)] = hit
+    u = ix(naming.ULNA)
     fp["ulna_head"] = geometry.first_hit(skel.heads[u], -skel.frames[u][2] - 0.5 * skel.frames[u][0], verts, faces)
     return {k: fp[k] for k in tables.FEATURE_POINTS}
 
@@ -218,9 +218,7 @@ def segment_masses(skel: Skeleton, shape: SkinShape, spacing=3.0) -> np.ndarray:
     d, _ = segment_distances(inside, skel.heads[deform], skel.tails[deform])
     owner = deform[np.argmin(d, axis=1)]
     volume_cm3 = np.bincount(owner, minlength=skel.n_bones) * spacing ** 3 / 1000.0
-    density = np.array([tables.DENSITY_G_PER_CM3["forearm" if n in ("radius", "ulna") else
-                                                 "upper_arm" if n == "humerus" else "hand"]
-                        for n in skel.base_names])
+    density = np.array([tables.density_g_per_cm3(n) for n in skel.base_names])
     return volume_cm3 * density / 1000.0
 
 
@@ -252,12 +250,13 @@ def build_reference(side: str = "right") -> Reference:
 
 
 def _save(path: Path, ref: Reference):
+    from .. import io
+
     arrays = {
         "skin_vertices": ref.skin_vertices, "skin_faces": ref.skin_faces, "low_vertices": ref.low_vertices,
         "low_faces": ref.low_faces, "embedding_faces": ref.embedding_faces,
         "embedding_coords": ref.embedding_coords, "masses_kg": ref.masses_kg,
-        "w_data": ref.weights.data, "w_indices": ref.weights.indices, "w_indptr": ref.weights.indptr,
-        "w_shape": np.array(ref.weights.shape),
+        **io.sparse_arrays(ref.weights, prefix="w_"),
         "lm_names": np.array(list(ref.landmarks)), "lm_pos": np.array(list(ref.landmarks.values())),
         "lm_vid": np.array([ref.landmark_vertices[k] for k in ref.landmarks]),
         "fp_names": np.array(list(ref.feature_points)), "fp_pos": np.array(list(ref.feature_points.values())),
@@ -265,12 +264,12 @@ def _save(path: Path, ref: Reference):
     }
     for k, (v, f) in ref.bones.items():
         arrays[f"bv_{k}"], arrays[f"bf_{k}"] = v, f
-    from .. import io
-
     io.write_npz(path, **arrays)
 
 
 def _load(path: Path) -> Reference:
+    from .. import io
+
     z = np.load(path, allow_pickle=False)
     skel = build_reference_skeleton("right")
     return Reference(
@@ -278,7 +277,7 @@ def _load(path: Path) -> Reference:
         low_vertices=z["low_vertices"], low_faces=z["low_faces"], embedding_faces=z["embedding_faces"],
         embedding_coords=z["embedding_coords"],
         bones={str(k): (z[f"bv_{k}"], z[f"bf_{k}"]) for k in z["bone_names"]},
-        weights=sp.csr_matrix((z["w_data"], z["w_indices"], z["w_indptr"]), shape=tuple(z["w_shape"])),
+        weights=io.sparse_matrix(z, prefix="w_"),
         landmarks={str(k): p for k, p in zip(z["lm_names"], z["lm_pos"])},
         landmark_vertices={str(k): int(i) for k, i in zip(z["lm_names"], z["lm_vid"])},
         feature_points={str(k): p for k, p in zip(z["fp_names"], z["fp_pos"])},

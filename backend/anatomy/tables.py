@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .. import naming
+
 # --------------------------------------------------------------------------------------------------------
 # Sources (short keys used in the tables below)
 # --------------------------------------------------------------------------------------------------------
@@ -112,7 +114,14 @@ HAND_BREADTH_MM = (80.0, 90.0)         # at the metacarpal heads (pheasant)
 FOREARM_LENGTH_MM = (240.0, 270.0)     # wrist to elbow joint centre (design, see issue 2)
 
 # Segment densities, g/cm^3 (winter2009). Bone-plus-tissue masses are volume x density.
-DENSITY_G_PER_CM3 = {"hand": 1.16, "forearm": 1.13, "upper_arm": 1.07}
+DENSITY_G_PER_CM3 = {"hand": 1.16, naming.FOREARM: 1.13, naming.UPPER_ARM: 1.07}
+
+
+def density_g_per_cm3(base: str) -> float:
+    """The tissue density of the segment a bone belongs to (forearm, upper arm, or the hand)."""
+    if base in (naming.RADIUS, naming.ULNA):
+        return DENSITY_G_PER_CM3[naming.FOREARM]
+    return DENSITY_G_PER_CM3[naming.UPPER_ARM if base == naming.HUMERUS else "hand"]
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -120,19 +129,19 @@ DENSITY_G_PER_CM3 = {"hand": 1.16, "forearm": 1.13, "upper_arm": 1.07}
 # --------------------------------------------------------------------------------------------------------
 LANDMARKS = (
     ("elbow_pit", "wrist_radial", "wrist_ulnar")
-    + tuple(f"tip{d}" for d in range(1, 6))
-    + tuple(f"mcp{d}" for d in range(1, 6))
-    + ("ip1",)
-    + tuple(f"pip{d}" for d in range(2, 6))
-    + tuple(f"dip{d}" for d in range(2, 6))
+    + tuple(naming.tip(d) for d in naming.DIGITS)
+    + tuple(naming.mcp(d) for d in naming.DIGITS)
+    + (naming.THUMB_IP,)
+    + tuple(naming.pip(d) for d in naming.FINGERS)
+    + tuple(naming.dip(d) for d in naming.FINGERS)
 )
 INIT_LANDMARKS = ("wrist_radial", "wrist_ulnar", "tip3")
 FEATURE_POINTS = (
-    tuple(f"tip{d}" for d in range(1, 6))
-    + tuple(f"dip{d}" for d in range(2, 6))
-    + ("ip1",)
-    + tuple(f"pip{d}" for d in range(2, 6))
-    + tuple(f"mcp{d}" for d in range(1, 6))
-    + ("web12", "web23", "web34", "web45", "wrist_radial", "wrist_ulnar", "ulna_head")
+    tuple(naming.tip(d) for d in naming.DIGITS)
+    + tuple(naming.dip(d) for d in naming.FINGERS)
+    + (naming.THUMB_IP,)
+    + tuple(naming.pip(d) for d in naming.FINGERS)
+    + tuple(naming.mcp(d) for d in naming.DIGITS)
+    + tuple(naming.web(d) for d in (1, 2, 3, 4)) + ("wrist_radial", "wrist_ulnar", "ulna_head")
 )
 assert len(LANDMARKS) == 22 and len(FEATURE_POINTS) == 26

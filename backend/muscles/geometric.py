@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .. import geometry
+from .. import geometry, naming
 from ..errors import AnatomicHandError
 
 # name -> (side, origin, insertion, width mm, thickness (min, max) mm, skin distance mm, bones)
@@ -103,7 +103,7 @@ def _point(skel, spec):
 
 
 def _side_direction(skel, side):
-    mc3, mc2, mc5 = skel.bone("metacarpal3"), skel.bone("metacarpal2"), skel.bone("metacarpal5")
+    mc3, mc2, mc5 = (skel.bone(naming.metacarpal(d)) for d in (3, 2, 5))
     volar = skel.frames[mc3][0]
     if side == "palmar":
         return volar

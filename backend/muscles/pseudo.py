@@ -67,8 +67,7 @@ def build_system(skel: Skeleton, masses_kg, muscles=T.PSEUDO_MUSCLES) -> MuscleS
         for a in m.actions:
             lever[i, skel.dof(a.bone, a.label)] += a.sign * a.lever_mm * MM
     lengths = np.linalg.norm(skel.tails - skel.heads, axis=1) * MM
-    density = np.array([tables.DENSITY_G_PER_CM3["forearm" if n in ("radius", "ulna") else
-                                                 "upper_arm" if n == "humerus" else "hand"] for n in skel.base_names])
+    density = np.array([tables.density_g_per_cm3(n) for n in skel.base_names])
     mass = np.asarray(masses_kg, float)
     radius = np.sqrt(mass / (density * 1000.0 * np.pi * np.maximum(lengths, 1e-6)))
     desc = kinematics.descendants(skel)

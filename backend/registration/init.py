@@ -4,26 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import geometry, naming
 from ..anatomy.reference import Reference
 from ..errors import AnatomicHandError
-from ..geometry import face_areas
 from ..kinematics import Pose, bone_scales
 from ..rotations import matrix_to_rotvec
 
 REQUIRED = ("wrist_radial", "wrist_ulnar", "tip3")
-
-
-def similarity(src, dst):
-    """Least-squares similarity (s, R, t) with dst ~ s R src + t (Umeyama 1991)."""
-    src, dst = np.asarray(src, float), np.asarray(dst, float)
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, S, Vt = np.linalg.svd(b.T @ a)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, 1.0, d])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (a ** 2).sum()
-    return s, R, md - s * R @ ms
 
 
 def forearm_axis(points, normals, wrist_mid, distal_hint, reach=(25.0, 110.0)):
@@ -89,7 +76,7 @@ def hand_area(vertices, faces, wrist_mid, to_elbow) -> float:
     3 mm (was 2: fits from starts 19% and 23% too small, now 0.88 and 1.98 mm)."""
     v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
     distal = (v[f].mean(axis=1) - wrist_mid) @ to_elbow < 0.0
-    return float(face_areas(v, f[distal]).sum())
+    return float(geometry.face_areas(v, f[distal]).sum())
 
 
 def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals=None,
@@ -110,13 +97,13 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
     if not 0.4 < wrist_scan / wrist_ref < 2.5:
         raise AnatomicHandError(f"the wrist landmarks are {wrist_scan:.1f} mm apart, implausible for a hand "
                                 f"(the reference's are {wrist_ref:.1f} mm): check the landmark units")
-    s, R, t = similarity(src, dst)
+    s, R, t = geometry.similarity(src, dst)
     cues = _scale_cues(ref, landmarks, src, dst)
     if scan_points is not None and scan_normals is not None:
         mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
         axis_scan = forearm_axis(scan_points, scan_normals, mid_scan, dst[2] - mid_scan)
         if axis_scan is not None:
-            r = skel.bone("radius")
+            r = skel.bone(naming.RADIUS)
             axis_ref = ref.skeleton.frames[r][1]                     # toward the elbow
             ru_ref, ru_scan = src[0] - src[1], dst[0] - dst[1]       # ulnar -> radial
             R = _frame(axis_scan, ru_scan) @ _frame(axis_ref, ru_ref).T
@@ -129,10 +116,10 @@ def initial_pose(ref: Reference, landmarks: dict, scan_points=None, scan_normals
             # valley against the scale factors is flat: pose leakage 1.12% against 0.49%)
             s = min(max(cues.values()), 1.3 * cues["width"])     # a misplaced landmark cannot blow the hand up
             t = mid_scan - s * R @ mid_ref
-    h = skel.heads[skel.bone("wrist")]
+    h = skel.heads[skel.bone(naming.WRIST)]
     groups = {}
     if "pit" in cues:
-        groups["forearm:par"] = float(np.clip(cues["pit"] / s, *ARM_LENGTH_RANGE))
+        groups[naming.along(naming.FOREARM)] = float(np.clip(cues["pit"] / s, *ARM_LENGTH_RANGE))
     pose = Pose(angles=np.zeros(skel.n_dofs), root_rotation=matrix_to_rotvec(R),
                 root_translation=t + s * R @ h - h, scales=bone_scales(skel, groups), global_scale=float(s))
     return pose, groups

@@ -1,0 +1,40 @@
+"""What the add-on stores on the Blender data it makes, and the one way to read a hand back.
+
+Every custom property the add-on writes has its key here, so that a reader of a .blend (or a script) finds
+them in one list. :func:`hand_reference` is the one resolver every control, preset, muscle operator, shape
+sync and bake uses to find the reference a hand armature was built from.
+"""
+from __future__ import annotations
+
+# --- custom properties on the armature ---------------------------------------------------------------------
+PROP_OWNER = "anatomic_hand_side"             # marks an armature made by this add-on; its value is the side
+REFERENCE_PROP = "anatomic_hand_reference"    # folder of a personal hand's reference layout (warp --out)
+SHAPE_PROP = "anatomic_hand_shape"            # the shape model's arrays and applied slider values
+MUSCLE_PROP = "anatomic_hand_muscles"         # the muscle contraction sliders (a PointerProperty)
+GRIDS_PROP = "anatomic_hand_muscle_grids"     # the artist's painted muscles
+BAKE_PROP = "anatomic_hand_bake"              # the last muscle bake's report
+RIGGED_MESH_PROP = "anatomic_hand_rigged_mesh"   # the artist mesh a Rig Selected Mesh armature deforms
+WARP_REPORT_PROP = "anatomic_hand_warp"       # the photo warp's report (a personal hand)
+# --- on other objects -------------------------------------------------------------------------------------
+PHOTO_PROP = "anatomic_hand_photo"            # an image empty holding a photo to personalise from
+MARKER_PROP = "anatomic_hand_marker"          # a feature-point marker's name, on its empty
+VARIANCE_ATTRIBUTE = "anatomic_hand_variance"  # float point attribute of the skin in model renders
+CACHE_FOLDER = "anatomic_hand_cache"          # the bakes' point caches, beside the .blend or in the temp folder
+
+
+def is_hand(ob) -> bool:
+    """Whether ``ob`` is an armature this add-on made."""
+    return ob is not None and ob.type == "ARMATURE" and PROP_OWNER in ob
+
+
+def hand_reference(arm):
+    """``(reference, muscle grids or None)`` of a hand armature: the personal reference folder it was built
+    from (a warped hand) if it has one, else the built-in reference of its side."""
+    from ..backend.reference_files import resolve_reference
+
+    return resolve_reference(arm.get(REFERENCE_PROP) or None, arm[PROP_OWNER])
+
+
+def hand_skeleton(arm):
+    """The skeleton a hand armature's controls, presets and shape sync pose."""
+    return hand_reference(arm)[0].skeleton
