@@ -10,7 +10,7 @@ import bpy
 from mathutils import Matrix
 
 from ..backend import naming
-from .record import PROP_OWNER
+from .record import PROP_OWNER, SKELETON_PROP
 
 
 def _matrix(rows):
@@ -24,6 +24,8 @@ def build_armature(context, plan, collection):
     arm = bpy.data.objects.new(plan.armature_name, data)
     collection.objects.link(arm)
     arm[PROP_OWNER] = plan.side
+    if plan.skeleton_record:
+        arm[SKELETON_PROP] = plan.skeleton_record
     context.view_layer.objects.active = arm
     arm.select_set(True)
     bcolls = {}

@@ -74,20 +74,27 @@ def add_commands(sub):
     b.set_defaults(func=cmd_blend)
 
     r = sub.add_parser("render", help="batch renders with Cycles (CPU) and a contact sheet (needs the bpy module)")
-    r.add_argument("what", choices=("model", "random", "animation", "blend", "scan"),
+    r.add_argument("what", choices=("model", "random", "animation", "blend", "scan", "turntable"),
                    help="model: modes at SDs; random: random hands; animation: a keyframe JSON baked and rendered; "
-                        "blend: a .blend's frames; scan: a fit folder's registered.ply over its scan")
+                        "blend: a .blend's frames; scan: a fit folder's registered.ply over its scan; turntable: a "
+                        "mesh or .blend turning once around the vertical")
     r.add_argument("source", nargs="?", default=None,
-                   help="model.npz or 'builtin' (model, random), KEYS.json (animation), FILE.blend, FIT_DIR (scan)")
+                   help="model.npz or 'builtin' (model, random), KEYS.json (animation), FILE.blend, FIT_DIR (scan), "
+                        "MESH or FILE.blend (turntable)")
     add_out(r, "folder", "folder for the PNGs, contact_sheet.png and render_report.json")
-    r.add_argument("--samples", type=count(1, 4096), default=16)
-    r.add_argument("--resolution", default="480x640", help="WIDTHxHEIGHT")
+    r.add_argument("--samples", type=count(1, 4096), default=24, help="Cycles samples (denoised)")
+    r.add_argument("--resolution", default="1024x1280", help="WIDTHxHEIGHT")
+    r.add_argument("--no-denoise", dest="denoise", action="store_false", help="leave OpenImageDenoise off")
+    r.add_argument("--no-labels", dest="labels", action="store_false", help="no name in each picture's corner")
+    r.add_argument("--video", default=None, metavar="FILE.mp4",
+                   help="animation, blend, turntable: also write the pictures as an H.264 video (Blender's FFmpeg)")
+    r.add_argument("--fps", type=count(1, 240), default=24, help="the video's frames per second")
     r.add_argument("--background", choices=("studio", "transparent"), default="studio")
     r.add_argument("--view", choices=("palmar", "dorsal"), default="palmar")
     r.add_argument("--modes", type=count(1, 100), default=4, help="model: the first modes; random: vary this many")
     r.add_argument("--sd", type=real(-5.0, 5.0), nargs="+", default=[-3.0, 0.0, 3.0],
                    help="model: standard deviations")
-    r.add_argument("--count", type=count(1, 500), default=8, help="random: how many hands")
+    r.add_argument("--count", type=count(1, 500), default=8, help="random: how many hands; turntable: frames")
     r.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=0)
     r.add_argument("--step", type=count(1, 100000), default=4, help="animation: render every STEP-th frame")
     r.add_argument("--frames", default=None, help="blend: START:END[:STEP] (default: the current frame)")
@@ -272,22 +279,73 @@ def _scan_jobs(bpy, args, settings):
     return jobs
 
 
+def _turntable_jobs(bpy, args, settings):
+    """A mesh file (``--units``) or the visible meshes of a .blend, turning once about the vertical through
+    their centre, in ``--count`` pictures; framed once for every angle."""
+    from ..backend import framing, io, rig
+    from . import render as R
+    from .build import _new_mesh
+
+    path = Path(args.source)
+    if not path.is_file():
+        raise AnatomicHandError(f"{path} does not exist")
+    scene = bpy.context.scene
+    if path.suffix == ".blend":
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(path))
+        except RuntimeError as e:
+            raise AnatomicHandError(f"cannot open {path}: {e}") from None
+        scene = bpy.context.scene
+        R.setup_scene(scene, settings)
+        meshes = [ob for ob in scene.objects if ob.type == "MESH" and ob.visible_get()]
+        if not meshes:
+            raise AnatomicHandError(f"{path} has no visible mesh to turn")
+    else:
+        v, f = io.read_mesh(path, args.units)
+        ob = bpy.data.objects.new(path.stem, _new_mesh(path.stem, rig.to_blender(v), f))
+        scene.collection.objects.link(ob)
+        R.set_material(ob, R.material("Anatomic Hand skin", R.SKIN_COLOUR))
+        meshes = [ob]
+    points = R.evaluated_points(meshes)
+    pivot = bpy.data.objects.new("Anatomic Hand turntable", None)
+    scene.collection.objects.link(pivot)
+    pivot.location = tuple(points.mean(axis=0))
+    for ob in meshes:
+        if ob.parent is None:
+            world = ob.matrix_world.copy()
+            ob.parent = pivot
+            ob.matrix_parent_inverse = pivot.matrix_world.inverted()
+            ob.matrix_world = world
+    angles = framing.turntable_angles(args.count)
+    R.frame_camera(scene, framing.turned(points, points.mean(axis=0), angles), settings)
+
+    def turn(a):
+        pivot.rotation_euler = (0.0, 0.0, a)
+    return [(f"turn_{k:03d}", (lambda a=a: turn(a))) for k, a in enumerate(angles)]
+
+
 def cmd_render(args):
     """Batch renders with Cycles on the CPU and a contact sheet (see addon/render.py)."""
     outputs.check_folder(args.out, args.overwrite, "render")
-    if args.what in ("animation", "blend", "scan") and not args.source:
+    if args.what in ("animation", "blend", "scan", "turntable") and not args.source:
         raise AnatomicHandError(f"render {args.what} needs its source: "
-                                + {"animation": "KEYS.json", "blend": "FILE.blend", "scan": "FIT_DIR"}[args.what])
+                                + {"animation": "KEYS.json", "blend": "FILE.blend", "scan": "FIT_DIR",
+                                   "turntable": "a mesh file or FILE.blend"}[args.what])
+    if args.video is not None:
+        if args.what in ("model", "random", "scan"):
+            raise AnatomicHandError(f"--video is for animation, blend and turntable renders, not {args.what}")
+        outputs.check_file(args.video, ".mp4", "render", args.overwrite)
     settings = render_settings(args)
     _check_render_time(_picture_count(args), settings)
     bpy = _bpy()
     from . import render as R
 
-    if args.what != "blend":
+    opens_blend = args.what == "blend" or (args.what == "turntable" and str(args.source).endswith(".blend"))
+    if not opens_blend:
         bpy.ops.wm.read_factory_settings(use_empty=True)
     make = {"model": _model_jobs, "random": _model_jobs, "animation": _animation_jobs, "blend": _blend_jobs,
-            "scan": _scan_jobs}[args.what]
-    if args.what != "blend":
+            "scan": _scan_jobs, "turntable": _turntable_jobs}[args.what]
+    if not opens_blend:
         R.setup_scene(bpy.context.scene, settings)
     jobs = make(bpy, args, settings)
     if not jobs:
@@ -297,8 +355,13 @@ def cmd_render(args):
         rep = R.run_batch(jobs, tmp, bpy.context.scene, args.columns)
         if not rep["pictures"]:
             raise AnatomicHandError(f"every picture failed: {rep['failures'][0]['reason']}")
+        if args.video is not None:
+            with outputs.output_file(args.video, ".mp4", "render", args.overwrite) as video:
+                R.write_video([tmp / p for p in rep["pictures"]], video, args.fps)
+            rep["video"] = str(args.video)
     print(f"{len(rep['pictures'])} pictures rendered into {out} in {rep['seconds']:.0f} s"  # noqa: T201
           + (f", contact sheet {out}/contact_sheet.png" if rep.get("contact_sheet") else "")
+          + (f", video {args.video}" if rep.get("video") else "")
           + (f"; {len(rep['failures'])} failed (see {out}/render_report.json)" if rep["failures"] else ""))
 
 
@@ -317,6 +380,8 @@ def _picture_count(args) -> int:
         return -(-(k.last_frame - k.first_frame + 1) // args.step)
     if args.what == "blend":
         return len(_frames(args.frames)) if args.frames else 1
+    if args.what == "turntable":
+        return args.count
     return 2
 
 
@@ -333,7 +398,7 @@ def render_settings(args):
     from .render import Settings
 
     return Settings(samples=args.samples, resolution=_resolution(args.resolution), background=args.background,
-                    view=args.view)
+                    view=args.view, denoise=args.denoise, labels=args.labels)
 
 
 def demo_blend(out: Path):

@@ -16,7 +16,7 @@ import bpy
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from ..backend.muscles import table
-from .record import BAKE_PROP, CACHE_FOLDER, GRIDS_PROP, MUSCLE_PROP, hand_reference
+from .record import BAKE_PROP, CACHE_FOLDER, GRIDS_PROP, MUSCLE_PROP, hand_reference, refuse_rigged_mesh
 
 GROUPS = ("Wrist",) + tuple(naming.DIGIT_NAMES[d].capitalize() for d in naming.DIGITS)
 CACHE_MODIFIER = "Muscle Skin Cache"
@@ -140,6 +140,7 @@ class MuscleBake:
 
         from .shape import hand_parts
 
+        refuse_rigged_mesh(arm, "a muscle bake")
         self.arm = arm
         self.scene = context.scene
         pairs = keyed_contractions(arm)

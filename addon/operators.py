@@ -7,7 +7,7 @@ import bpy
 
 from ..backend.errors import AnatomicHandError
 from .build import build_hand, set_pose_euler
-from .record import REFERENCE_PROP, hand_reference, hand_skeleton, is_hand
+from .record import RIGGED_MESH_PROP, REFERENCE_PROP, hand_reference, hand_skeleton, is_hand, is_rigged_mesh
 
 SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
 POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
@@ -50,6 +50,31 @@ def hand_armature(context):
     return ob if is_hand(ob) else None
 
 
+def why_not_a_hand(context, reference_topology=False, modes=("OBJECT", "POSE")):
+    """Why an operator on the active hand armature cannot run here, or ``None`` when it can. With
+    ``reference_topology`` a Rig Selected Mesh armature is refused too (its mesh is the artist's own)."""
+    ob = context.object
+    if ob is None:
+        return "Select a hand armature (Add > Anatomic Hand, or Rig Selected Mesh)"
+    if not is_hand(ob):
+        kind = "armature" if ob.type == "ARMATURE" else ob.type.lower().replace("_", " ")
+        return f"The active object ({ob.name}, {kind}) is not an Anatomic Hand armature"
+    if ob.mode not in modes:
+        return f"Switch {ob.name} to {' or '.join(m.capitalize() for m in modes)} mode"
+    if reference_topology and is_rigged_mesh(ob):
+        return (f"{ob.name} rigs an artist's mesh ({ob[RIGGED_MESH_PROP]}), not the reference hand: shape sliders and "
+                f"muscles need the reference's topology")
+    return None
+
+
+def poll_hand(cls, context, **kw) -> bool:
+    """``poll`` for operators on the active hand armature: says why not in the status bar (poll_message_set)."""
+    reason = why_not_a_hand(context, **kw)
+    if reason is not None:
+        cls.poll_message_set(reason)
+    return reason is None
+
+
 def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None):
     """Build the reference hand, or the hand of a reference folder (``reference --out``, ``warp --out``), into
     the scene (the operator and ``anatomic-hand blend`` both call this)."""
@@ -83,8 +108,9 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
     @reports_errors(ImportError, RuntimeError)
     def execute(self, context):
         with progress_bar(context) as step:
-            make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
-                      folder=bpy.path.abspath(self.folder) if self.folder else None)
+            arm = make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
+                            folder=bpy.path.abspath(self.folder) if self.folder else None)
+        arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         return {"FINISHED"}
 
 
@@ -99,7 +125,7 @@ class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return hand_armature(context) is not None
+        return poll_hand(cls, context)
 
     @reports_errors()
     def execute(self, context):
@@ -125,6 +151,16 @@ _classes = (ANATOMIC_HAND_OT_add_hand, ANATOMIC_HAND_OT_apply_pose)
 # ---------------------------------------------------------------------------------------------------------
 # Shape model
 # ---------------------------------------------------------------------------------------------------------
+def poll_shaped(cls, context) -> bool:
+    """``poll`` for the shape sliders' operators: a hand of the reference's topology with a model loaded."""
+    if not poll_hand(cls, context, reference_topology=True):
+        return False
+    if shaped_hand(context) is None:
+        cls.poll_message_set("Load a shape model onto the hand first (Shape Model > Built-in Model)")
+        return False
+    return True
+
+
 def shaped_hand(context):
     """The active Anatomic Hand armature if a shape model is loaded on it."""
     from .shape import SHAPE_PROP
@@ -149,7 +185,7 @@ class ANATOMIC_HAND_OT_add_shape_model(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return hand_armature(context) is not None
+        return poll_hand(cls, context, reference_topology=True)
 
     def invoke(self, context, event):
         if self.builtin:
@@ -176,7 +212,7 @@ class ANATOMIC_HAND_OT_reset_shape(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return shaped_hand(context) is not None
+        return poll_shaped(cls, context)
 
     def execute(self, context):
         from .shape import set_shape_values, sync_rig
@@ -199,7 +235,7 @@ class ANATOMIC_HAND_OT_random_shape(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return shaped_hand(context) is not None
+        return poll_shaped(cls, context)
 
     def execute(self, context):
         from ..backend import shape_model
@@ -223,7 +259,12 @@ class ANATOMIC_HAND_OT_fit_shape(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return shaped_hand(context) is not None and any(o.type == "MESH" for o in context.selected_objects)
+        if not poll_shaped(cls, context):
+            return False
+        if not any(o.type == "MESH" and o.parent is not context.object for o in context.selected_objects):
+            cls.poll_message_set("Select a registered mesh (registered.ply of a fit) together with the hand")
+            return False
+        return True
 
     @reports_errors()
     def execute(self, context):
@@ -259,7 +300,7 @@ class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return hand_armature(context) is not None
+        return poll_hand(cls, context, reference_topology=True)
 
     def _start(self, context):
         from .muscles import MuscleBake
@@ -329,7 +370,7 @@ class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return hand_armature(context) is not None
+        return poll_hand(cls, context, reference_topology=True)
 
     def execute(self, context):
         from ..backend import controls
@@ -499,7 +540,17 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return context.object is not None and context.object.type == "MESH"
+        ob = context.object
+        if ob is None or ob.type != "MESH":
+            cls.poll_message_set("Select the hand mesh to rig (a mesh object)")
+            return False
+        if ob.mode != "OBJECT":
+            cls.poll_message_set(f"Switch {ob.name} to Object mode")
+            return False
+        if is_hand(ob.parent) and not is_rigged_mesh(ob.parent):
+            cls.poll_message_set(f"{ob.name} is already the skin of {ob.parent.name}")
+            return False
+        return True
 
     @reports_errors()
     def execute(self, context):
@@ -547,7 +598,14 @@ class ANATOMIC_HAND_OT_paint_muscle(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         ob = context.object
-        return ob is not None and ob.type == "MESH" and is_hand(ob.parent)
+        if ob is None or ob.type != "MESH" or not is_hand(ob.parent):
+            cls.poll_message_set("Select the skin of an Anatomic Hand and its vertices to paint (Edit mode)")
+            return False
+        if is_rigged_mesh(ob.parent):
+            cls.poll_message_set(f"{ob.name} is an artist's mesh (Rig Selected Mesh): muscles need the reference's "
+                                 f"skin")
+            return False
+        return True
 
     @reports_errors()
     def execute(self, context):

@@ -1,10 +1,13 @@
 """Finger controls stored on the armature object; changing one writes the coupled joint rotations."""
+import logging
+
 import bpy
 
 from ..backend import naming
 from .build import set_pose_euler
-from .record import PROP_OWNER, hand_skeleton
+from .record import PROP_OWNER, hand_skeleton, is_hand
 
+log = logging.getLogger(__name__)
 DIGIT_PROPS = {d: f"curl_{naming.DIGIT_NAMES[d]}" for d in naming.DIGITS}
 
 
@@ -23,7 +26,11 @@ def apply_finger_controls(arm):
 
 
 def _update(self, context):
-    apply_finger_controls(self.id_data)
+    arm = self.id_data
+    if not is_hand(arm):          # the controls exist on every object; they pose only a hand armature
+        log.warning("%s is not an Anatomic Hand armature; its finger controls move nothing", arm.name)
+        return
+    apply_finger_controls(arm)
 
 
 class AnatomicHandControls(bpy.types.PropertyGroup):

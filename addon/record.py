@@ -6,6 +6,8 @@ sync and bake uses to find the reference a hand armature was built from.
 """
 from __future__ import annotations
 
+import functools
+
 # --- custom properties on the armature ---------------------------------------------------------------------
 PROP_OWNER = "anatomic_hand_side"             # marks an armature made by this add-on; its value is the side
 REFERENCE_PROP = "anatomic_hand_reference"    # folder of a personal hand's reference layout (warp --out)
@@ -15,6 +17,7 @@ GRIDS_PROP = "anatomic_hand_muscle_grids"     # the artist's painted muscles
 BAKE_PROP = "anatomic_hand_bake"              # the last muscle bake's report
 RIGGED_MESH_PROP = "anatomic_hand_rigged_mesh"   # the artist mesh a Rig Selected Mesh armature deforms
 WARP_REPORT_PROP = "anatomic_hand_warp"       # the photo warp's report (a personal hand)
+SKELETON_PROP = "anatomic_hand_skeleton"      # the hand's own skeleton (backend io.skeleton_record, JSON text)
 # --- on other objects -------------------------------------------------------------------------------------
 PHOTO_PROP = "anatomic_hand_photo"            # an image empty holding a photo to personalise from
 MARKER_PROP = "anatomic_hand_marker"          # a feature-point marker's name, on its empty
@@ -27,6 +30,22 @@ def is_hand(ob) -> bool:
     return ob is not None and ob.type == "ARMATURE" and PROP_OWNER in ob
 
 
+def is_rigged_mesh(arm) -> bool:
+    """Whether a hand armature rigs an artist's mesh (Rig Selected Mesh), whose topology is not the
+    reference's: the shape model and the muscles' mechanical skin do not apply to it."""
+    return RIGGED_MESH_PROP in arm
+
+
+def refuse_rigged_mesh(arm, what: str):
+    """Raise :class:`AnatomicHandError` for a Rig Selected Mesh armature: ``what`` needs the reference's
+    topology, and writing it onto the artist's mesh would destroy that mesh."""
+    from ..backend.errors import AnatomicHandError
+
+    if is_rigged_mesh(arm):
+        raise AnatomicHandError(f"{arm.name} rigs an artist's mesh ({arm[RIGGED_MESH_PROP]}): {what} needs a hand "
+                                f"built by Anatomic Hand (the reference's topology); nothing was changed")
+
+
 def hand_reference(arm):
     """``(reference, muscle grids or None)`` of a hand armature: the personal reference folder it was built
     from (a warped hand) if it has one, else the built-in reference of its side."""
@@ -36,5 +55,17 @@ def hand_reference(arm):
 
 
 def hand_skeleton(arm):
-    """The skeleton a hand armature's controls, presets and shape sync pose."""
-    return hand_reference(arm)[0].skeleton
+    """The skeleton a hand armature's controls, presets and shape sync pose: the one stored on the armature
+    when it was built (joint centres, frames and ranges of *this* rig: the built-in reference's, a personal
+    hand's, or the one fitted into an artist's mesh); for a hand from an older version, its reference's."""
+    text = arm.get(SKELETON_PROP)
+    if not text:
+        return hand_reference(arm)[0].skeleton
+    return _skeleton_from_record(text)
+
+
+@functools.lru_cache(maxsize=32)
+def _skeleton_from_record(text):
+    from ..backend import io
+
+    return io.read_skeleton_record(text)

@@ -7,26 +7,48 @@ backend (``framing``); this module only writes it into the scene and reads and w
 """
 from __future__ import annotations
 
+import math
+import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
-from mathutils import Matrix
+from mathutils import Euler, Matrix
 
 from ..backend.errors import AnatomicHandError
 
-SKIN_COLOUR = (0.80, 0.58, 0.48, 1.0)
+SKIN_COLOUR = (0.80, 0.50, 0.38, 1.0)        # a light skin tone (linear RGB)
 SCAN_COLOUR = (0.25, 0.45, 0.85, 1.0)
+# Subsurface scattering of skin: the diffuse mean free path per colour channel, mm (Jensen, Marschner, Levoy
+# and Hanrahan 2001, "A practical model for subsurface light transport", table 1, "Skin1": 3.67 / 1.37 /
+# 0.68 mm for red / green / blue); Blender takes it as the Subsurface Radius, times the Subsurface Scale
+# (mm to the scene's metres).
+SKIN_SCATTER_MM = (3.67, 1.37, 0.68)
+# The studio: Blender's bundled studio HDRI lights the hand softly from every side (the camera sees a plain
+# backdrop instead), and three sun lamps turn with the camera: a key from above the camera's left, a fill
+# from its right, a rim from behind. Energies (W/m2) and angular sizes (degrees, soft shadows) by eye.
+BACKDROP = (0.93, 0.93, 0.95, 1.0)
+HDRI = "studio.exr"
+HDRI_STRENGTH = 0.2
+LIGHTS = (("Key", 4.5, 20.0, (-0.55, -0.45, 0.0)),     # name, energy, angle, rotation in the camera (x, y, z)
+          ("Fill", 1.2, 40.0, (-0.15, 0.75, 0.0)),
+          ("Rim", 3.0, 15.0, (2.4, -0.6, 0.0)))
+LOOK = "AgX - Medium High Contrast"   # Blender's view transform look: a little more contrast than AgX's own
+LABEL_SIZE = 0.035                 # of the frame's larger extent
+LABEL_COLOUR = (0.12, 0.12, 0.13, 1.0)
 
 
 @dataclass
 class Settings:
-    samples: int = 16
-    resolution: tuple = (480, 640)
+    samples: int = 24
+    resolution: tuple = (1024, 1280)
     background: str = "studio"          # or "transparent"
     view: str = "palmar"
+    denoise: bool = True                # OpenImageDenoise (bundled with Blender): clean at a few samples
+    labels: bool = True                 # each picture's name written in its corner
 
 
 def setup_scene(scene, settings: Settings):
@@ -34,26 +56,54 @@ def setup_scene(scene, settings: Settings):
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = int(settings.samples)
-    scene.cycles.use_denoising = False
+    scene.cycles.use_denoising = bool(settings.denoise)
+    if settings.denoise:
+        scene.cycles.denoiser = "OPENIMAGEDENOISE"
+        scene.cycles.denoising_input_passes = "RGB_ALBEDO_NORMAL"
     scene.render.resolution_x, scene.render.resolution_y = map(int, settings.resolution)
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_mode = "RGBA"
     scene.render.film_transparent = settings.background == "transparent"
-    world = scene.world or bpy.data.worlds.new("Anatomic Hand studio")
-    scene.world = world
-    if world.node_tree is None:
-        world.use_nodes = True
-    bg = world.node_tree.nodes.get("Background")
-    if bg is not None:
-        bg.inputs[0].default_value = (0.92, 0.92, 0.94, 1.0)
-        bg.inputs[1].default_value = 0.6
+    scene.world = studio_world()
+    try:
+        scene.view_settings.look = LOOK
+    except TypeError:                                  # an older Blender without AgX's looks
+        pass
     if not any(ob.type == "LIGHT" for ob in scene.objects):
-        for name, energy, rot in (("Key", 3.5, (0.9, 0.2, 0.6)), ("Fill", 1.2, (1.2, -0.3, -2.4))):
+        for name, energy, angle, _ in LIGHTS:
             light = bpy.data.objects.new(f"Anatomic Hand {name}", bpy.data.lights.new(name, "SUN"))
             light.data.energy = energy
-            light.rotation_euler = rot
+            light.data.angle = math.radians(angle)
             scene.collection.objects.link(light)
+
+
+def studio_world():
+    """The world: the bundled studio HDRI as light, a plain backdrop where the camera looks."""
+    world = bpy.data.worlds.get("Anatomic Hand studio")
+    if world is not None:
+        return world
+    world = bpy.data.worlds.new("Anatomic Hand studio")
+    world.use_nodes = True
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputWorld")
+    backdrop = nodes.new("ShaderNodeBackground")
+    backdrop.inputs["Color"].default_value = BACKDROP
+    light = nodes.new("ShaderNodeBackground")
+    light.inputs["Strength"].default_value = HDRI_STRENGTH
+    hdri = Path(bpy.utils.system_resource("DATAFILES")) / "studiolights" / "world" / HDRI
+    if hdri.is_file():
+        env = nodes.new("ShaderNodeTexEnvironment")
+        env.image = bpy.data.images.load(str(hdri), check_existing=True)
+        links.new(env.outputs["Color"], light.inputs["Color"])
+    mix = nodes.new("ShaderNodeMixShader")
+    path = nodes.new("ShaderNodeLightPath")
+    links.new(path.outputs["Is Camera Ray"], mix.inputs["Fac"])
+    links.new(light.outputs["Background"], mix.inputs[1])
+    links.new(backdrop.outputs["Background"], mix.inputs[2])
+    links.new(mix.outputs["Shader"], out.inputs["Surface"])
+    return world
 
 
 def material(name, colour, ramp_attribute=None):
@@ -64,7 +114,12 @@ def material(name, colour, ramp_attribute=None):
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     bsdf = nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = colour
-    bsdf.inputs["Roughness"].default_value = 0.55
+    bsdf.inputs["Roughness"].default_value = 0.5
+    if colour[3] >= 1.0:                            # skin scatters light under its surface; a see-through scan not
+        bsdf.subsurface_method = "RANDOM_WALK"
+        bsdf.inputs["Subsurface Weight"].default_value = 1.0
+        bsdf.inputs["Subsurface Radius"].default_value = SKIN_SCATTER_MM
+        bsdf.inputs["Subsurface Scale"].default_value = 0.001
     if colour[3] < 1.0:
         bsdf.inputs["Alpha"].default_value = colour[3]
     if ramp_attribute:
@@ -123,7 +178,44 @@ def frame_camera(scene, points, settings: Settings, wrist=None, elbow=None):
     cam.data.ortho_scale = scale
     cam.data.clip_end = 100.0
     cam.matrix_world = Matrix(M.tolist())
+    for name, _, _, rotation in LIGHTS:               # the lamps turn with the view
+        light = scene.objects.get(f"Anatomic Hand {name}")
+        if light is not None:
+            light.matrix_world = cam.matrix_world @ Euler(rotation).to_matrix().to_4x4()
+    if settings.labels:
+        _place_label(scene, cam, aspect)
     return cam
+
+
+def _place_label(scene, cam, aspect):
+    """A text object in the frame's lower left corner, parented to the camera (its text set per picture)."""
+    label = scene.objects.get("Anatomic Hand label")
+    if label is None:
+        label = bpy.data.objects.new("Anatomic Hand label", bpy.data.curves.new("Anatomic Hand label", "FONT"))
+        scene.collection.objects.link(label)
+        mat = bpy.data.materials.new("Anatomic Hand label")
+        mat.use_nodes = True
+        nodes = mat.node_tree.nodes
+        nodes.clear()
+        emit = nodes.new("ShaderNodeEmission")
+        emit.inputs["Color"].default_value = LABEL_COLOUR
+        mat.node_tree.links.new(emit.outputs["Emission"], nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
+        label.data.materials.append(mat)
+    s = cam.data.ortho_scale
+    half_w, half_h = (0.5 * s, 0.5 * s / aspect) if aspect >= 1 else (0.5 * s * aspect, 0.5 * s)
+    label.parent = cam
+    label.matrix_parent_inverse = Matrix.Identity(4)
+    label.data.size = LABEL_SIZE * s
+    label.location = (-half_w + 0.6 * label.data.size, -half_h + 0.6 * label.data.size, -0.1)
+    label.rotation_euler = (0.0, 0.0, 0.0)
+    label.visible_shadow = False
+
+
+def set_label(scene, text):
+    """Write ``text`` into the picture's label (when the scene has one)."""
+    label = scene.objects.get("Anatomic Hand label")
+    if label is not None:
+        label.data.body = text
 
 
 def render_still(scene, path: Path):
@@ -165,6 +257,43 @@ def write_png(path, image):
         bpy.data.images.remove(img)
 
 
+def write_video(pictures, path, fps=24):
+    """The pictures (PNG paths, in order) as an H.264 MP4 at ``fps``, through Blender's FFmpeg: a scratch
+    scene whose sequencer holds them as one image strip, rendered as an animation, then removed."""
+    if not pictures:
+        raise AnatomicHandError("no pictures to make a video of")
+    scene = bpy.data.scenes.new("Anatomic Hand video")
+    try:
+        seq = scene.sequence_editor_create()
+        strips = seq.strips if hasattr(seq, "strips") else seq.sequences      # Blender 5 renamed them
+        strip = strips.new_image("pictures", str(pictures[0]), 1, 1)
+        for p in pictures[1:]:
+            strip.elements.append(Path(p).name)
+        scene.frame_start, scene.frame_end = 1, len(pictures)
+        scene.render.fps = int(fps)
+        first = read_png(pictures[0])
+        h, w = first.shape[:2]
+        scene.render.resolution_x, scene.render.resolution_y = w - w % 2, h - h % 2   # H.264 needs even sizes
+        scene.render.resolution_percentage = 100
+        settings = scene.render.image_settings
+        if hasattr(settings, "media_type"):            # Blender 5: images and videos are separate media types
+            settings.media_type = "VIDEO"
+        settings.file_format = "FFMPEG"
+        scene.render.ffmpeg.format = "MPEG4"
+        scene.render.ffmpeg.codec = "H264"
+        scene.render.ffmpeg.constant_rate_factor = "HIGH"
+        with tempfile.TemporaryDirectory(dir=Path(path).parent, prefix=".video.") as scratch:
+            # Blender names a movie itself (it may add the frame range): render into a scratch folder
+            scene.render.filepath = str(Path(scratch) / "video")
+            bpy.ops.render.render(animation=True, scene=scene.name)
+            made = sorted(Path(scratch).glob("video*"))
+            if len(made) != 1 or made[0].stat().st_size == 0:
+                raise AnatomicHandError(f"Blender's FFmpeg wrote no video ({', '.join(m.name for m in made)})")
+            os.replace(made[0], path)
+    finally:
+        bpy.data.scenes.remove(scene)
+
+
 def run_batch(jobs, out: Path, scene, columns=None) -> dict:
     """Render ``jobs`` (``(name, prepare)``: ``prepare()`` sets the scene up for that picture) into ``out``;
     failures are recorded and the batch goes on. Writes ``contact_sheet.png`` and ``render_report.json``."""
@@ -177,6 +306,7 @@ def run_batch(jobs, out: Path, scene, columns=None) -> dict:
         path = out / f"{name}.png"
         try:
             prepare()
+            set_label(scene, framing.label(name))
             with io.atomic_path(path) as tmp:
                 render_still(scene, tmp)
             done.append(path)

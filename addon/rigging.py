@@ -36,13 +36,13 @@ def mesh_points_mm(context, ob):
 
 def apply_rig(context, ob, rigged, vertices_mm):
     """Build the armature of a backend rigging result and bind the mesh object to it; returns the armature."""
-    from ..backend import rig
+    from ..backend import io, rig
 
     bones, groups = rig.mesh_rig_plan(rigged.skeleton, rigged.weights, vertices_mm)
     side = rigged.side
     plan = rig.RigPlan(side=side, armature_name=naming.full_name(naming.ARMATURE, side),
                        skin_name=ob.name, skin_vertices=None, skin_faces=None, bones=tuple(bones),
-                       vertex_groups=groups)
+                       vertex_groups=groups, skeleton_record=io.skeleton_record(rigged.skeleton))
     collection = ob.users_collection[0] if ob.users_collection else context.scene.collection
     if context.object is not None and context.object.mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")
@@ -79,6 +79,7 @@ def rig_selected(context, ob, side="auto", landmarks=None):
     if ob is None or ob.type != "MESH":
         raise AnatomicHandError("select the hand mesh to rig")
     v, f = mesh_points_mm(context, ob)
+    rigging.check_scene_size(v, context.scene.unit_settings.scale_length)
     rigged = rigging.rig_mesh(v, f, landmarks, side=side)
     return apply_rig(context, ob, rigged, v), rigged
 

@@ -18,7 +18,7 @@ from mathutils import Matrix
 
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
-from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton
+from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton, refuse_rigged_mesh
 
 
 
@@ -73,6 +73,7 @@ def add_shape_model(context, arm, model_path=None, model=None):
     from ..backend import builtin, io, rig
     from ..backend.anatomy.reference import reference
 
+    refuse_rigged_mesh(arm, "a shape model")
     side = arm[PROP_OWNER]
     if model is None:
         model = io.read_model(model_path) if model_path else builtin.model(side)

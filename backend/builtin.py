@@ -8,6 +8,7 @@ from .anatomy.reference import reference
 
 POPULATION = 50     # subjects of the synthetic population behind the built-in model
 SEED = 2026
+CACHE_NAME = "model-right"      # its entry in the disk cache and in the shipped data (:mod:`.cache`)
 
 
 def model(side="right") -> shape_model.ShapeModel:
@@ -21,4 +22,26 @@ def model(side="right") -> shape_model.ShapeModel:
         return shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
                                  sources=[f"synthetic subject {k}" for k in range(len(shapes))])
 
-    return cache.cached(f"model-{side}", build, io.read_model, io.write_model)
+    return cache.cached(CACHE_NAME, build, io.read_model, io.write_model)
+
+
+def ship(folder) -> list:
+    """Write this code's reference hand and built-in model into ``folder`` as cache entries (what the
+    extension zip and the wheel carry in ``backend/data``, :data:`.cache.SHIPPED`); returns their paths.
+    The writers write under a temporary name and rename, so a half-written entry is never shipped."""
+    from pathlib import Path
+
+    from .anatomy import reference as R
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.npz"):             # entries of other code versions would never be read
+        if not old.name.endswith(f"-{cache.code_key()}.npz"):
+            old.unlink()
+    out = []
+    for name, value, write in ((R.CACHE_NAME, R.reference("right"), R.write_entry),
+                               (CACHE_NAME, model("right"), io.write_model)):
+        path = cache.entry(folder, name)
+        write(path, value)
+        out.append(path)
+    return out

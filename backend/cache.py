@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1]       # the extension / pip package's root
+# Entries the extension zip and the wheel carry, made at build time (``make extension``, ``pip wheel``;
+# :func:`..builtin.ship`), so that nothing deterministic is built on a user's first use. Read only.
+SHIPPED = PACKAGE / "backend" / "data"
 
 
 def folder() -> Path | None:
@@ -43,18 +46,25 @@ def code_key() -> str:
     return h.hexdigest()[:16]
 
 
+def entry(place: Path, name: str) -> Path:
+    """The file of entry ``name`` for this code in the folder ``place``."""
+    return place / f"{name}-{code_key()}.npz"
+
+
 def cached(name: str, build, read, write):
-    """``read(path)`` of the entry ``name`` for this code, or ``build()`` it and ``write(path, value)``; a
-    reader's exception (a damaged or foreign file) means a rebuild."""
+    """``read(path)`` of the entry ``name`` for this code, shipped with the package or in the cache folder, or
+    ``build()`` it and ``write(path, value)`` into the cache folder; a reader's exception (a damaged or
+    foreign file) means a rebuild."""
     place = folder()
     if place is None:
         return build()
-    path = place / f"{name}-{code_key()}.npz"
-    if path.is_file():
-        try:
-            return read(path)
-        except Exception:  # noqa: BLE001 - whatever a damaged entry raises, it is rebuilt, never trusted
-            pass
+    for path in (entry(SHIPPED, name), entry(place, name)):
+        if path.is_file():
+            try:
+                return read(path)
+            except Exception:  # noqa: BLE001 - whatever a damaged entry raises, it is rebuilt, never trusted
+                pass
+    path = entry(place, name)
     value = build()
     try:
         write(path, value)

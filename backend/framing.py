@@ -45,6 +45,37 @@ def camera_for(points_m, view="palmar", aspect=0.75, margin=1.08, wrist_m=None, 
     return M, float(scale)
 
 
+def turntable_angles(count: int) -> np.ndarray:
+    """``count`` angles (radians) of one turn, evenly spaced, the first at 0."""
+    return np.arange(int(count)) * (2.0 * np.pi / int(count))
+
+
+def turned(points_m, centre, angles) -> np.ndarray:
+    """The points turned about the vertical (Blender's z) through ``centre`` by each angle, all together: what a
+    turntable's camera must frame."""
+    p = np.asarray(points_m, float) - centre
+    out = []
+    for a in angles:
+        c, s = np.cos(a), np.sin(a)
+        out.append(p @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + centre)
+    return np.concatenate(out)
+
+
+def label(name: str) -> str:
+    """The words written on a picture of a batch, from its file name: ``mode01_-3.0sd`` -> ``Shape 01, -3.0 SD``,
+    ``random_003`` -> ``random hand 3``, ``frame_0012`` -> ``frame 12``; other names with their underscores as
+    spaces."""
+    import re
+
+    m = re.fullmatch(r"mode(\d+)_([-+]?\d+(?:\.\d+)?)sd", name)
+    if m:
+        return f"Shape {int(m.group(1)):02d}, {float(m.group(2)):+.1f} SD"
+    m = re.fullmatch(r"(random|frame|turn)_(\d+)", name)
+    if m:
+        return f"{ {'random': 'random hand', 'frame': 'frame', 'turn': 'turn'}[m.group(1)]} {int(m.group(2))}"
+    return name.replace("_", " ")
+
+
 def sheet_layout(count, columns=None):
     """Columns and rows of a contact sheet for ``count`` pictures."""
     cols = columns or int(np.ceil(np.sqrt(count * 1.5)))

@@ -405,3 +405,59 @@ def read_muscle_grids(path, n_vertices, bone_names):
     if not isinstance(muscles, dict) or not muscles:
         raise AnatomicHandError(f"{path}: expected {{'muscles': {{id: {{'grid': [[vertex ids]], ...}}}}}}")
     return tuple(grid_from_dict(k, v, n_vertices, bone_names) for k, v in muscles.items())
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The skeleton record a Blender hand carries
+# ---------------------------------------------------------------------------------------------------------
+SKELETON_RECORD = "anatomic-hand skeleton record 1"
+
+
+def skeleton_record(skel) -> str:
+    """Every field of a :class:`~.skeleton.Skeleton` as JSON text, at full precision (floats round-trip
+    exactly): what each hand armature stores in the .blend, so that its controls pose *its* skeleton (the
+    built-in reference's, a personal hand's, or the one fitted into an artist's mesh) with nothing else."""
+    import dataclasses
+
+    doc = {"format": SKELETON_RECORD}
+    for f in dataclasses.fields(skel):
+        v = getattr(skel, f.name)
+        if isinstance(v, np.ndarray):
+            doc[f.name] = {"dtype": v.dtype.str, "shape": list(v.shape), "data": v.ravel().tolist()}
+        else:
+            doc[f.name] = list(v) if isinstance(v, tuple) else v
+    return json.dumps(doc)
+
+
+def read_skeleton_record(text):
+    """Inverse of :func:`skeleton_record`, checked (a record edited by hand is refused, not half used)."""
+    import dataclasses
+
+    from .errors import SkeletonError
+    from .skeleton import Skeleton
+
+    try:
+        doc = json.loads(text)
+        if doc.get("format") != SKELETON_RECORD:
+            raise ValueError("unknown format")
+        values = {}
+        for f in dataclasses.fields(Skeleton):
+            v = doc[f.name]
+            if isinstance(v, dict):
+                arr = np.array(v["data"], dtype=np.dtype(v["dtype"])).reshape(v["shape"])
+                if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+                    raise ValueError(f"{f.name} is not finite")
+                values[f.name] = arr
+            else:
+                values[f.name] = tuple(str(x) for x in v) if isinstance(v, list) else str(v)
+        skel = Skeleton(**values)
+        B, D = len(skel.base_names), len(skel.dof_labels)
+        ok = (skel.parents.shape == (B,) and skel.heads.shape == skel.tails.shape == (B, 3)
+              and skel.frames.shape == (B, 3, 3) and skel.deform.shape == (B,) and skel.dof_bone.shape == (D,)
+              and skel.dof_axis.shape == (D, 3) and skel.dof_min.shape == skel.dof_max.shape == (D,)
+              and (skel.dof_min <= skel.dof_max).all() and len(skel.dof_sources) == D)
+        if not ok:
+            raise ValueError("inconsistent arrays")
+    except (ValueError, TypeError, KeyError, AttributeError) as e:
+        raise SkeletonError(f"the hand's stored skeleton is damaged ({e}); add the hand again") from None
+    return skel

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import naming
+from . import io, naming
 from .anatomy.reference import Reference
 from .skeleton import Skeleton
 from .kinematics import Pose
@@ -90,6 +90,7 @@ class RigPlan:
     vertex_groups: dict               # bone name -> (vertex ids, weights)
     bone_meshes: dict = field(default_factory=dict)   # bone name -> (vertices m, faces)
     landmarks: dict = field(default_factory=dict)     # landmark name -> (position m, bone name)
+    skeleton_record: str = ""         # the hand's own skeleton (:func:`..io.skeleton_record`), kept on the armature
 
 
 def channels(skel: Skeleton, b: int):
@@ -206,7 +207,7 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
         side=ref.side, armature_name=naming.full_name(naming.ARMATURE, ref.side),
         skin_name=naming.full_name(naming.SKIN, ref.side), skin_vertices=to_blender(ref.skin_vertices),
         skin_faces=ref.skin_faces, bones=tuple(bones), vertex_groups=groups, bone_meshes=bone_meshes,
-        landmarks=landmarks)
+        landmarks=landmarks, skeleton_record=io.skeleton_record(ref.skeleton))
 
 
 def _vertex_groups(ref: Reference, twist_names) -> dict:

@@ -195,6 +195,25 @@ def auto_scale(vertices) -> float:
     return float(10.0 ** np.round(np.log10(PLAUSIBLE_ARM_MM / extent)))
 
 
+def check_scene_size(vertices_mm, unit_scale: float):
+    """Refuse a mesh that is no plausible hand at the scene's unit scale, naming the size measured and the
+    unit scale (or object scale) that would make it one: a hand modelled in other units than the scene's
+    is the usual cause, and the fit would fail later with a less helpful message."""
+    from .errors import UnitsError
+    from .io import PLAUSIBLE_EXTENT_MM
+
+    extent = float(np.ptp(np.asarray(vertices_mm, float), axis=0).max())
+    lo, hi = PLAUSIBLE_EXTENT_MM
+    if lo <= extent <= hi:
+        return
+    if extent <= 0:
+        raise UnitsError("the mesh has zero size")
+    k = auto_scale(vertices_mm)
+    raise UnitsError(f"the mesh measures {extent:.4g} mm across at this scene's unit scale ({unit_scale:g}), and a "
+                     f"hand measures {lo:.0f}-{hi:.0f} mm: set the scene's Unit Scale to {unit_scale * k:g}, or "
+                     f"scale the object by {k:g} and apply the scale")
+
+
 def skeleton_document(skel: Skeleton, factor=1.0, units="mm") -> dict:
     """``skeleton.json`` (the reference's schema) with positions divided by ``factor`` (mm per mesh unit)."""
     d = replace(skel, heads=skel.heads / factor, tails=skel.tails / factor).to_dict()

@@ -103,3 +103,54 @@ def test_rigging_keeps_the_mesh_in_its_place(rigged_scene, makehuman):
     world_mm = rig.from_blender(rig.transform_points(co.reshape(-1, 3), m1.tolist()) * scale)
     assert ob.parent is not None and np.abs(m1 - m0).max() < 1e-6
     assert np.abs(world_mm - v).max() < 1e-3
+
+
+def test_a_rigged_mesh_refuses_what_needs_the_reference_topology(rigged_scene):
+    """Shape sliders and muscles need the reference's topology: on a Rig Selected Mesh armature they are
+    refused with the reason, and the artist's mesh is left as it was (issue 18: Built-in Model used to write
+    the reference's vertices into it)."""
+    from anatomic_hand.addon import shape
+    from anatomic_hand.backend.errors import AnatomicHandError
+
+    arm, ob = rigged_scene["arm"], rigged_scene["ob"]
+    bpy.context.view_layer.objects.active = arm
+    co0 = mesh_state(ob)[1]
+    for op, kwargs in (("add_shape_model", {"builtin": True}), ("muscle_preset", {"pose": "FIST"}),
+                       ("bake_muscles", {})):
+        with pytest.raises(RuntimeError, match="rigs an artist's mesh"):
+            getattr(bpy.ops.anatomic_hand, op)(**kwargs)
+    with pytest.raises(AnatomicHandError, match="nothing was changed"):      # a script calling past the poll
+        shape.add_shape_model(bpy.context, arm)
+    assert np.array_equal(mesh_state(ob)[1], co0) and ob.data.shape_keys is None
+
+
+def test_controls_pose_the_rigs_own_skeleton(rigged_scene):
+    """The armature carries the skeleton fitted into the artist's mesh, and the presets and curl sliders pose
+    that skeleton, inside that rig's own Limit Rotation ranges (they used the built-in hand's, so 9 bones of
+    Fist were clamped and the index curl was dead from 0.82 to 1)."""
+    from anatomic_hand.addon.record import hand_skeleton
+
+    arm, rigged = rigged_scene["arm"], rigged_scene["rigged"]
+    bpy.context.view_layer.objects.active = arm
+    skel = hand_skeleton(arm)
+    assert skel.names == rigged.skeleton.names and np.array_equal(skel.heads, rigged.skeleton.heads)
+    assert np.array_equal(skel.frames, rigged.skeleton.frames)
+    assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
+    outside = []
+    for pb in arm.pose.bones:
+        for c in pb.constraints:
+            if c.type != "LIMIT_ROTATION":
+                continue
+            for k, axis in enumerate("xyz"):
+                lo, hi = getattr(c, f"min_{axis}"), getattr(c, f"max_{axis}")
+                if getattr(c, f"use_limit_{axis}") and not lo - 1e-6 <= pb.rotation_euler[k] <= hi + 1e-6:
+                    outside.append((pb.name, axis))
+    assert outside == []
+    pb = arm.pose.bones[naming.full_name(naming.middle(2), "right")]
+    seen = []
+    for curl in (0.82, 0.91, 1.0):
+        arm.anatomic_hand.curl_index = curl
+        bpy.context.view_layer.update()
+        seen.append(np.array(pb.matrix))          # after the constraints: what the viewport shows
+    # the whole slider range moves the finger (no constraint clamps its end)
+    assert np.abs(seen[1] - seen[0]).max() > 1e-3 and np.abs(seen[2] - seen[1]).max() > 1e-3

@@ -19,10 +19,18 @@ zip_path = sys.argv[-1]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default", enable_on_install=True)
 enabled = [a for a in bpy.context.preferences.addons.keys() if a.endswith("anatomic_hand")]
+import time
+t0 = time.perf_counter()
 bpy.ops.anatomic_hand.add_hand(side="left", with_bones=True, with_landmarks=False)
+t_add = time.perf_counter() - t0
 arm = bpy.data.objects.get("AnatomicHand.L")
 skin = bpy.data.objects.get("HandSkin.L")
+t0 = time.perf_counter()
+model = bpy.ops.anatomic_hand.add_shape_model(builtin=True)
+t_model = time.perf_counter() - t0
+print(f"first Add {t_add:.2f} s, first Built-in Model {t_model:.2f} s (shipped data)")
 print("RESULT " + json.dumps({
+    "model": sorted(model), "keys": len(skin.data.shape_keys.key_blocks) if skin and skin.data.shape_keys else 0,
     "enabled": enabled,
     "bones": sorted(b.name for b in arm.data.bones) if arm else [],
     "groups": len(skin.vertex_groups) if skin else 0,
@@ -55,12 +63,39 @@ def test_zip_holds_the_package_and_no_dev_files(linux_zip):
     assert not any("win_amd64" in n or "macosx" in n for n in names)
 
 
+def test_zip_ships_the_reference_and_the_built_in_model(linux_zip, tmp_path):
+    """The deterministic data travels in the zip (backend/data), for the zip's own code, and equals what the
+    generator makes."""
+    import zipfile
+
+    import numpy as np
+
+    from anatomic_hand.backend import builtin, cache, io
+    from anatomic_hand.backend.anatomy import reference as R
+
+    z = zipfile.ZipFile(linux_zip)
+    key = cache.code_key()
+    ref_entry, model_entry = (f"backend/data/{name}-{key}.npz" for name in (R.CACHE_NAME, builtin.CACHE_NAME))
+    assert sorted(n for n in z.namelist() if n.startswith("backend/data/")) == sorted([ref_entry, model_entry])
+    z.extractall(tmp_path, members=[ref_entry, model_entry])
+    shipped = R.read_entry(tmp_path / ref_entry)
+    fresh = R.build_reference("right")                         # the generator, now, without any cache
+    for name in ("skin_vertices", "skin_faces", "low_vertices", "low_faces", "embedding_faces",
+                 "embedding_coords", "masses_kg"):
+        assert np.array_equal(getattr(shipped, name), getattr(fresh, name)), name
+    assert (shipped.weights != fresh.weights).nnz == 0 and shipped.landmarks.keys() == fresh.landmarks.keys()
+    model, mine = io.read_model(tmp_path / model_entry), builtin.model("right")
+    assert np.array_equal(model.mean, mine.mean) and np.array_equal(model.modes, mine.modes)
+
+
 def test_install_in_fresh_blender_and_run_the_operator(linux_zip, tmp_path):
     from anatomic_hand.backend.anatomy.reference import reference
 
     script = tmp_path / "install.py"
     script.write_text(INSTALL)
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    cache_dir = tmp_path / "empty_cache"
+    cache_dir.mkdir()
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"), ANATOMIC_HAND_CACHE=str(cache_dir))
     r = subprocess.run([sys.executable, str(script), str(linux_zip)], capture_output=True, text=True, env=env,
                        cwd=tmp_path, timeout=600)
     line = [x for x in r.stdout.splitlines() if x.startswith("RESULT ")]
@@ -69,5 +104,9 @@ def test_install_in_fresh_blender_and_run_the_operator(linux_zip, tmp_path):
     assert res["enabled"] == ["bl_ext.user_default.anatomic_hand"]
     assert set(reference("left").skeleton.names) <= set(res["bones"])
     assert res["groups"] > 20 and res["modifier"] and res["bone_meshes"] == 30
+    assert res["model"] == ["FINISHED"] and res["keys"] > 10
+    # the first Add and the first Built-in Model read the shipped data: nothing was built into the cache
+    assert list(cache_dir.iterdir()) == []
+    print(next(x for x in r.stdout.splitlines() if x.startswith("first Add")))
     site = tmp_path / "user" / "extensions" / ".local" / "lib" / "python3.11" / "site-packages"
     assert (site / "scipy").is_dir() and (site / "trimesh").is_dir() and (site / "fast_simplification").is_dir()

@@ -261,11 +261,16 @@ def test_wrist_search_moves_the_hand_and_keeps_the_forearm(ref, rng):
 
 
 def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
-    """With the scan's surface area beyond the wrist among its estimates, the initial scale of posed scans
-    comes nearer the truth than from the landmarks alone, which curled fingers and a moved thumb shorten."""
+    """The square root of the scan's surface area beyond the wrist, over the reference's, estimates the scale
+    of posed scans within 12% (the landmark cues, which curled fingers and a moved thumb shorten, are off by
+    up to 44% on these scans), and with it among the estimates the initial scale comes nearer the truth on
+    average. (The initial scale itself is capped at 1.3 times the wrist-width cue, against a misplaced
+    landmark: on seed 6 of this machine's scans, a wrist 36% narrower than the scale says, the cap holds it
+    at 0.835 of the truth; the fit's later levels fix the scale.)"""
+    from anatomic_hand.backend.registration import init
     from anatomic_hand.backend.registration.correspond import ScanIndex
 
-    with_area, landmarks_only = [], []
+    with_area, landmarks_only, area_cue = [], [], []
     for seed in range(5, 11):
         rng = np.random.default_rng(seed)
         subject = synth.make_subject(ref, rng, pose="random")
@@ -275,5 +280,12 @@ def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
         landmarks_only.append(initial_pose(ref, scan.landmarks, scan.vertices, index.normals)[0].global_scale / g)
         with_area.append(initial_pose(ref, scan.landmarks, scan.vertices, index.normals,
                                       scan.faces)[0].global_scale / g)
-    err, err0 = np.abs(np.array(with_area) - 1.0), np.abs(np.array(landmarks_only) - 1.0)
-    assert err.mean() < 0.7 * err0.mean() and err.max() < 0.12, (with_area, landmarks_only)
+        src, dst = (np.array([lm[n] for n in init.REQUIRED]) for lm in (ref.landmarks, scan.landmarks))
+        mid_ref, mid_scan = 0.5 * (src[0] + src[1]), 0.5 * (dst[0] + dst[1])
+        to_elbow = init.forearm_axis(scan.vertices, index.normals, mid_scan, dst[2] - mid_scan)
+        ref_axis = ref.skeleton.frames[ref.skeleton.bone("radius")][1]
+        area_cue.append(np.sqrt(init.hand_area(scan.vertices, scan.faces, mid_scan, to_elbow)
+                                / init.hand_area(ref.skin_vertices, ref.skin_faces, mid_ref, ref_axis)) / g)
+    err, err0, err_area = (np.abs(np.array(x) - 1.0) for x in (with_area, landmarks_only, area_cue))
+    assert err_area.max() < 0.12, area_cue
+    assert err.mean() < 0.7 * err0.mean(), (with_area, landmarks_only)

@@ -128,3 +128,37 @@ def test_bad_render_input(tmp_path):
     assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
     r = cli("render", "model", "builtin", "--out", tmp_path / "y", "--resolution", "big")
     assert r.returncode == 2 and "--resolution" in r.stderr
+
+
+def test_the_default_render_frames_the_hand_and_labels_it(tmp_path, ref):
+    """The defaults (denoiser on, studio light, skin with subsurface scattering, labels), at a small size: the
+    hand fills at least 80% of the frame's height, the label is written in the corner."""
+    from anatomic_hand.addon.render import read_png
+    from anatomic_hand.backend import io, shape_model, synth
+
+    m = shape_model.build(synth.population(ref, 5, 3), ref.skin_faces, ref.skeleton.names, quality=False)
+    io.write_model(tmp_path / "m.npz", m)
+    for name, extra in (("plain", ["--no-labels"]), ("labelled", [])):
+        r = cli("render", "random", tmp_path / "m.npz", "--count", 1, "--out", tmp_path / name, "--samples", 4,
+                "--resolution", "96x120", "--background", "transparent", *extra)
+        assert r.returncode == 0, r.stderr[-2000:]
+    plain = read_png(tmp_path / "plain" / "random_000.png")
+    rows = np.flatnonzero(plain[..., 3].max(axis=1) > 0)
+    assert (rows[-1] - rows[0] + 1) / plain.shape[0] >= 0.8
+    labelled = read_png(tmp_path / "labelled" / "random_000.png")
+    corner = (slice(100, 120), slice(0, 14))                # the lower left corner holds the label only
+    assert plain[corner][..., 3].max() == 0 and labelled[corner][..., 3].max() > 0
+
+
+def test_a_turntable_becomes_a_video(tmp_path, ref):
+    from anatomic_hand.backend import io
+
+    io.write_ply(tmp_path / "hand.ply", ref.skin_vertices, ref.skin_faces)
+    r = cli("render", "turntable", tmp_path / "hand.ply", "--count", 4, "--out", tmp_path / "t", "--samples", 1,
+            "--resolution", "64x80", "--no-denoise", "--video", tmp_path / "turn.mp4", "--fps", 4)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rep = json.loads((tmp_path / "t" / "render_report.json").read_text())
+    assert rep["pictures"] == [f"turn_{k:03d}.png" for k in range(4)]
+    data = (tmp_path / "turn.mp4").read_bytes()
+    assert len(data) > 1000 and data[4:8] == b"ftyp"           # an MP4 container
+    assert not list(tmp_path.glob(".video.*"))                  # no scratch folder left behind

@@ -4,7 +4,9 @@ usage: python tools/extension.py [--platforms linux-x64 ...] [--output-dir dist]
 
 Blender's builder (``blender_ext.py``, shipped in the bpy module's scripts) packs one zip per platform.
 The source tree is staged in a temporary folder with a manifest limited to the requested platforms and
-their wheels, so a single platform can be built without downloading every other platform's wheels.
+their wheels, so a single platform can be built without downloading every other platform's wheels, and
+with the data the package ships (``backend/data``: the reference hand and the built-in model, see
+backend/cache.py).
 """
 from __future__ import annotations
 
@@ -47,6 +49,9 @@ def stage(platforms, dest: Path):
         return [n for n in names if n in SKIP or n.endswith(".egg-info") or n.endswith(".zip")]
 
     shutil.copytree(ROOT, dest, ignore=ignore)
+    from anatomic_hand.backend import builtin
+
+    builtin.ship(dest / "backend" / "data")     # nothing deterministic is built on a user's first use
     needed = sorted({n for n in wheels.listed() for p in platforms if wheel_for(n, p)})
     missing = [n for n in needed if not (wheels.WHEELS_DIR / n).is_file()]
     if missing:

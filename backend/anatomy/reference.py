@@ -249,7 +249,8 @@ def build_reference(side: str = "right") -> Reference:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _save(path: Path, ref: Reference):
+def write_entry(path: Path, ref: Reference):
+    """The reference as one cache entry (:mod:`..cache`): every array, the skeleton rebuilt on reading."""
     from .. import io
 
     arrays = {
@@ -267,7 +268,8 @@ def _save(path: Path, ref: Reference):
     io.write_npz(path, **arrays)
 
 
-def _load(path: Path) -> Reference:
+def read_entry(path: Path) -> Reference:
+    """Inverse of :func:`write_entry`."""
     from .. import io
 
     z = np.load(path, allow_pickle=False)
@@ -285,6 +287,9 @@ def _load(path: Path) -> Reference:
     )
 
 
+CACHE_NAME = "reference"        # its entry in the disk cache and in the shipped data (:mod:`..cache`)
+
+
 @functools.lru_cache(maxsize=2)
 def reference(side: str = "right") -> Reference:
     """The reference hand, memoised and kept in the disk cache (:mod:`..cache`; ``ANATOMIC_HAND_CACHE=off``
@@ -292,5 +297,5 @@ def reference(side: str = "right") -> Reference:
     from .. import cache
 
     naming.check_side(side)
-    right = cache.cached("reference", lambda: build_reference("right"), _load, _save)
+    right = cache.cached(CACHE_NAME, lambda: build_reference("right"), read_entry, write_entry)
     return right if side == "right" else right.mirrored()
