@@ -23,8 +23,9 @@ class BuildPyWithData(build_py):
             return
         lib = Path(self.build_lib).resolve()
         env = dict(os.environ, PYTHONPATH=str(lib))      # the package as the wheel will hold it: same code key
-        subprocess.run([sys.executable, str(Path(__file__).parent / "tools" / "ship_data.py"),
-                        str(lib / "anatomic_hand" / "backend" / "data")], check=True, env=env)
+        ship = "import sys; from anatomic_hand.backend import builtin; builtin.ship(sys.argv[1])"
+        subprocess.run([sys.executable, "-c", ship, str(lib / "anatomic_hand" / "backend" / "data")], check=True,
+                       env=env)
 
 
 setup(cmdclass={"build_py": BuildPyWithData})

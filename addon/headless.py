@@ -2,6 +2,7 @@
 as the add-on's operators."""
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -274,7 +275,7 @@ def _scan_jobs(bpy, args, settings):
     jobs = []
     for view in ("palmar", "dorsal"):
         def prepare(view=view):
-            R.frame_camera(scene, points, R.Settings(settings.samples, settings.resolution, settings.background, view))
+            R.frame_camera(scene, points, dataclasses.replace(settings, view=view))
         jobs.append((f"registered_over_scan_{view}", prepare))
     return jobs
 
@@ -306,18 +307,25 @@ def _turntable_jobs(bpy, args, settings):
         scene.collection.objects.link(ob)
         R.set_material(ob, R.material("Anatomic Hand skin", R.SKIN_COLOUR))
         meshes = [ob]
-    points = R.evaluated_points(meshes)
+    centre, angles, framed = framing.turntable(R.evaluated_points(meshes), args.count)
     pivot = bpy.data.objects.new("Anatomic Hand turntable", None)
     scene.collection.objects.link(pivot)
-    pivot.location = tuple(points.mean(axis=0))
+    pivot.location = tuple(centre)
+    # what turns: the top of each mesh's parent chain, and of the armatures that deform it (a rigged hand's
+    # skin hangs off its armature, its bone meshes off bones)
+    tops = set()
     for ob in meshes:
-        if ob.parent is None:
-            world = ob.matrix_world.copy()
-            ob.parent = pivot
-            ob.matrix_parent_inverse = pivot.matrix_world.inverted()
-            ob.matrix_world = world
-    angles = framing.turntable_angles(args.count)
-    R.frame_camera(scene, framing.turned(points, points.mean(axis=0), angles), settings)
+        owners = [ob] + [m.object for m in ob.modifiers if m.type == "ARMATURE" and m.object is not None]
+        for o in owners:
+            while o.parent is not None:
+                o = o.parent
+            tops.add(o)
+    for ob in tops:
+        world = ob.matrix_world.copy()
+        ob.parent = pivot
+        ob.matrix_parent_inverse = pivot.matrix_world.inverted()
+        ob.matrix_world = world
+    R.frame_camera(scene, framed, settings)
 
     def turn(a):
         pivot.rotation_euler = (0.0, 0.0, a)
@@ -447,26 +455,93 @@ def demo_blend(out: Path):
         partial.unlink(missing_ok=True)
 
 
-def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):
-    """Renders of the demo (random hands and the first mode of the model, the baked fist) and one contact
-    sheet of them all."""
-    from argparse import Namespace
+def _render(argv):
+    """``anatomic-hand render ARGV...`` through the command's own parser (the demo's renders)."""
+    from ..backend import cli as backend_cli
 
+    parser = backend_cli.build_parser()
+    add_commands(parser.subcommands)
+    cmd_render(parser.parse_args(["render", *map(str, argv)]))
+
+
+def demo_renders(out: Path, samples=8, resolution="300x400", overwrite=False):
+    """Renders of the demo (the first two modes of the model, random hands, the baked fist) with one contact
+    sheet of them all, then the README's picture (:func:`demo_picture`)."""
     from ..backend import framing, io
     from . import render as R
 
-    common = dict(samples=samples, resolution=resolution, background="studio", view="palmar", columns=None,
-                  side="right", seed=3, sd=[-3.0, 3.0], step=6, frames=None, scan=None, units="mm",
-                  overwrite=overwrite)
+    common = ["--samples", samples, "--resolution", resolution, "--seed", 3] + (["--overwrite"] if overwrite else [])
     pictures_done = []
-    for what, source, sub, extra in (("model", str(out / "model.npz"), "modes", {"modes": 2, "count": 0}),
-                                     ("random", str(out / "model.npz"), "random", {"modes": 6, "count": 4}),
-                                     ("animation", str(out / "fist_keys.json"), "fist", {"modes": 0, "count": 0})):
-        cmd_render(Namespace(what=what, source=source, out=str(out / "renders" / sub), **common, **extra))
+    for sub, argv in (("modes", ["model", out / "model.npz", "--modes", 2, "--sd", -3.0, 3.0]),
+                      ("random", ["random", out / "model.npz", "--modes", 6, "--count", 4]),
+                      ("fist", ["animation", out / "fist_keys.json", "--step", 6])):
+        _render(argv + ["--out", out / "renders" / sub] + common)
         rep = io.read_json(out / "renders" / sub / "render_report.json", "render report")
         pictures_done += [out / "renders" / sub / p for p in rep["pictures"]]
     sheet = framing.tile([R.read_png(p) for p in pictures_done], columns=6)
     with outputs.output_file(out / "renders" / "contact_sheet.png", ".png", "demo", overwrite=True) as tmp:
+        R.write_png(tmp, sheet)
+    demo_picture(out)
+
+
+PICTURE_SIZE = (512, 640)      # each of the README picture's five
+PICTURE_SAMPLES = 24
+
+
+def demo_picture(out: Path):
+    """``renders/readme.png``, the README's picture (``docs/hand_gallery.png`` is a copy): the reference
+    hand, its Fist preset, the built-in model's first two modes at +3 SD and the demo's personal hand, at the
+    render command's quality."""
+    bpy = _bpy()
+    from ..backend import builtin, controls, framing, rig
+    from . import render as R
+    from .build import set_pose_euler
+    from .operators import make_hand
+    from .record import hand_skeleton
+    from .shape import add_shape_model, hand_parts, set_shape_values, sync_rig
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = R.Settings(samples=PICTURE_SAMPLES, resolution=PICTURE_SIZE)
+    scene = bpy.context.scene
+    R.setup_scene(scene, settings)
+    kept = {ob.name for ob in scene.objects}           # the lamps
+
+    shared = {}           # one scale for all five, the largest hand's (the first mode is mostly size)
+
+    def hand(folder=None, pose=None, mode=None):
+        def prepare():
+            for ob in [o for o in scene.objects if o.name not in kept and o.type != "CAMERA"
+                       and o.name != "Anatomic Hand label"]:
+                bpy.data.objects.remove(ob)
+            arm = make_hand(bpy.context, "right", with_bones=False, with_landmarks=False, folder=folder)
+            if mode is not None:
+                add_shape_model(bpy.context, arm, model=builtin.model("right"))
+                z = [0.0] * (mode + 1)
+                z[mode] = 3.0
+                set_shape_values(arm, z)
+                sync_rig(bpy.context, arm)
+            if pose is not None:
+                skel = hand_skeleton(arm)
+                set_pose_euler(arm, rig.euler_from_angles(skel, controls.pose_angles(skel, pose)))
+            skin = hand_parts(arm)[0]
+            R.set_material(skin, R.material("Anatomic Hand skin", R.SKIN_COLOUR))
+            bpy.context.view_layer.update()
+            cam = R.frame_camera(scene, R.evaluated_points([skin]), settings, *_hand_frame(arm),
+                                 ortho_scale=shared.get("scale"))
+            shared.setdefault("scale", cam.data.ortho_scale)
+        return prepare
+
+    hand(mode=0)()                # sets the shared scale: the first mode at +3 SD is the largest hand
+    jobs = [("reference_hand", hand()), ("fist_preset", hand(pose="fist")), ("mode01_+3.0sd", hand(mode=0)),
+            ("mode02_+3.0sd", hand(mode=1)), ("personal_hand", hand(folder=out / "personal_hand"))]
+    folder = out / "renders" / "readme"
+    with outputs.output_folder(folder, "render", overwrite=True) as tmp:
+        rep = R.run_batch(jobs, tmp, scene, columns=len(jobs))
+    if rep["failures"]:
+        raise AnatomicHandError(f"the README picture's {rep['failures'][0]['picture']} failed: "
+                                f"{rep['failures'][0]['reason']}")
+    sheet = framing.tile([R.read_png(folder / p) for p in rep["pictures"]], columns=len(jobs))
+    with outputs.output_file(out / "renders" / "readme.png", ".png", "demo", overwrite=True) as tmp:
         R.write_png(tmp, sheet)
 
 

@@ -15,8 +15,9 @@ POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest"
 
 def reports_errors(*errors):
     """Decorate an operator's ``execute``: an :class:`AnatomicHandError` (or one of ``errors``) raised in it
-    becomes an ERROR report in the status bar and ``{'CANCELLED'}``, with the undo step discarded by Blender.
-    Anything else is a bug and propagates."""
+    becomes an ERROR report in the status bar and ``{'CANCELLED'}``. Blender does not undo what the operator
+    changed before the error, so operators check their input before they change the scene. Anything else is
+    a bug and propagates."""
     caught = (AnatomicHandError,) + errors
 
     def decorate(execute):
@@ -185,7 +186,13 @@ class ANATOMIC_HAND_OT_add_shape_model(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return poll_hand(cls, context, reference_topology=True)
+        if not poll_hand(cls, context, reference_topology=True):
+            return False
+        if context.object.get(REFERENCE_PROP):
+            cls.poll_message_set(f"{context.object.name} is a personal hand: shape sliders would replace its own "
+                                 f"shape by the model's mean hand")
+            return False
+        return True
 
     def invoke(self, context, event):
         if self.builtin:
@@ -214,6 +221,7 @@ class ANATOMIC_HAND_OT_reset_shape(bpy.types.Operator):
     def poll(cls, context):
         return poll_shaped(cls, context)
 
+    @reports_errors()
     def execute(self, context):
         from .shape import set_shape_values, sync_rig
 
@@ -237,6 +245,7 @@ class ANATOMIC_HAND_OT_random_shape(bpy.types.Operator):
     def poll(cls, context):
         return poll_shaped(cls, context)
 
+    @reports_errors()
     def execute(self, context):
         from ..backend import shape_model
         from .shape import SHAPE_PROP, set_shape_values, sync_rig
@@ -372,6 +381,7 @@ class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
     def poll(cls, context):
         return poll_hand(cls, context, reference_topology=True)
 
+    @reports_errors()
     def execute(self, context):
         from ..backend import controls
         from ..backend.muscles import pseudo, solve
@@ -435,7 +445,13 @@ class ANATOMIC_HAND_OT_click_points(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_photo(context) is not None and context.area is not None and context.area.type == "VIEW_3D"
+        if active_photo(context) is None:
+            cls.poll_message_set("Select the photo (Load Hand Photo first)")
+            return False
+        if context.area is None or context.area.type != "VIEW_3D":
+            cls.poll_message_set("Run it in a 3D Viewport")
+            return False
+        return True
 
     def invoke(self, context, event):
         self.photo = active_photo(context)
@@ -509,7 +525,10 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return active_photo(context) is not None
+        if active_photo(context) is None:
+            cls.poll_message_set("Select the photo with its clicked points (Load Hand Photo, Click Feature Points)")
+            return False
+        return True
 
     @reports_errors()
     def execute(self, context):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..backend import naming
 from ..backend.anatomy.tables import FEATURE_POINTS
 from ..backend.errors import AnatomicHandError
 from .record import MARKER_PROP, PHOTO_PROP, REFERENCE_PROP, WARP_REPORT_PROP
@@ -63,7 +64,7 @@ def place_marker(photo, name, local_xy):
         raise AnatomicHandError(f"{name} is neither a feature point nor a ruler mark")
     ob = markers(photo).get(name)
     if ob is None:
-        ob = bpy.data.objects.new(f"fp_{name}", None)
+        ob = bpy.data.objects.new(naming.photo_marker(name), None)
         ob.empty_display_type = "SPHERE"
         ob.empty_display_size = MARKER_SIZE
         ob[MARKER_PROP] = name

@@ -4,6 +4,7 @@ import logging
 import bpy
 
 from ..backend import naming
+from ..backend.errors import AnatomicHandError
 from .build import set_pose_euler
 from .record import PROP_OWNER, hand_skeleton, is_hand
 
@@ -30,7 +31,10 @@ def _update(self, context):
     if not is_hand(arm):          # the controls exist on every object; they pose only a hand armature
         log.warning("%s is not an Anatomic Hand armature; its finger controls move nothing", arm.name)
         return
-    apply_finger_controls(arm)
+    try:
+        apply_finger_controls(arm)
+    except AnatomicHandError as e:     # an update callback cannot report: say it in the console, change nothing
+        log.warning("Anatomic Hand: %s", e)
 
 
 class AnatomicHandControls(bpy.types.PropertyGroup):

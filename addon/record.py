@@ -1,8 +1,8 @@
 """What the add-on stores on the Blender data it makes, and the one way to read a hand back.
 
 Every custom property the add-on writes has its key here, so that a reader of a .blend (or a script) finds
-them in one list. :func:`hand_reference` is the one resolver every control, preset, muscle operator, shape
-sync and bake uses to find the reference a hand armature was built from.
+them in one list. :func:`hand_skeleton` is the skeleton every control, preset and shape sync poses (the one
+stored on the armature); :func:`hand_reference` the reference the muscle operators and the bake simulate.
 """
 from __future__ import annotations
 
@@ -44,6 +44,16 @@ def refuse_rigged_mesh(arm, what: str):
     if is_rigged_mesh(arm):
         raise AnatomicHandError(f"{arm.name} rigs an artist's mesh ({arm[RIGGED_MESH_PROP]}): {what} needs a hand "
                                 f"built by Anatomic Hand (the reference's topology); nothing was changed")
+
+
+def refuse_personal_shape(arm):
+    """Raise :class:`AnatomicHandError` for a personal hand (built from a reference folder): the shape
+    model's sliders start from the model's mean hand, which would replace the hand's own shape."""
+    from ..backend.errors import AnatomicHandError
+
+    if arm.get(REFERENCE_PROP):
+        raise AnatomicHandError(f"{arm.name} is a personal hand: shape sliders would replace its own shape by the "
+                                f"model's mean hand; add the built-in hand (Add > Anatomic Hand) for the sliders")
 
 
 def hand_reference(arm):

@@ -163,12 +163,14 @@ def evaluated_points(objects):
     return np.concatenate(out)
 
 
-def frame_camera(scene, points, settings: Settings, wrist=None, elbow=None):
-    """Place (or create) the scene camera so that the points fill the picture."""
+def frame_camera(scene, points, settings: Settings, wrist=None, elbow=None, ortho_scale=None):
+    """Place (or create) the scene camera so that the points fill the picture (or, with ``ortho_scale``,
+    centre them at that scale, so that several pictures share one)."""
     from ..backend import framing
 
     aspect = settings.resolution[0] / settings.resolution[1]
     M, scale = framing.camera_for(points, settings.view, aspect=aspect, wrist_m=wrist, elbow_m=elbow)
+    scale = scale if ortho_scale is None else float(ortho_scale)
     cam = scene.camera
     if cam is None:
         cam = bpy.data.objects.new("Anatomic Hand camera", bpy.data.cameras.new("Anatomic Hand camera"))
@@ -201,12 +203,13 @@ def _place_label(scene, cam, aspect):
         emit.inputs["Color"].default_value = LABEL_COLOUR
         mat.node_tree.links.new(emit.outputs["Emission"], nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
         label.data.materials.append(mat)
-    s = cam.data.ortho_scale
-    half_w, half_h = (0.5 * s, 0.5 * s / aspect) if aspect >= 1 else (0.5 * s * aspect, 0.5 * s)
+    from ..backend import framing
+
+    size, x, y = framing.label_placement(cam.data.ortho_scale, aspect, LABEL_SIZE)
     label.parent = cam
     label.matrix_parent_inverse = Matrix.Identity(4)
-    label.data.size = LABEL_SIZE * s
-    label.location = (-half_w + 0.6 * label.data.size, -half_h + 0.6 * label.data.size, -0.1)
+    label.data.size = size
+    label.location = (x, y, -0.1)
     label.rotation_euler = (0.0, 0.0, 0.0)
     label.visible_shadow = False
 

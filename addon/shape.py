@@ -18,7 +18,7 @@ from mathutils import Matrix
 
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
-from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton, refuse_rigged_mesh
+from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton, refuse_personal_shape, refuse_rigged_mesh
 
 
 
@@ -74,6 +74,7 @@ def add_shape_model(context, arm, model_path=None, model=None):
     from ..backend.anatomy.reference import reference
 
     refuse_rigged_mesh(arm, "a shape model")
+    refuse_personal_shape(arm)
     side = arm[PROP_OWNER]
     if model is None:
         model = io.read_model(model_path) if model_path else builtin.model(side)

@@ -35,9 +35,10 @@ def ship(folder) -> list:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    for old in folder.glob("*.npz"):             # entries of other code versions would never be read
-        if not old.name.endswith(f"-{cache.code_key()}.npz"):
-            old.unlink()
+    for name in (R.CACHE_NAME, CACHE_NAME):      # its entries of other code versions would never be read
+        for old in folder.glob(f"{name}-*.npz"):
+            if old != cache.entry(folder, name):
+                old.unlink()
     out = []
     for name, value, write in ((R.CACHE_NAME, R.reference("right"), R.write_entry),
                                (CACHE_NAME, model("right"), io.write_model)):

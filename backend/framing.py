@@ -45,6 +45,24 @@ def camera_for(points_m, view="palmar", aspect=0.75, margin=1.08, wrist_m=None, 
     return M, float(scale)
 
 
+def label_placement(ortho_scale: float, aspect: float, size=0.035) -> tuple:
+    """Where a picture's label goes, in the camera's coordinates (metres): ``(text size, x, y)`` of a text
+    ``size`` of the frame's larger extent, in the lower left corner with a margin of 0.6 of its size."""
+    half_w, half_h = (0.5 * ortho_scale, 0.5 * ortho_scale / aspect) if aspect >= 1 else (
+        0.5 * ortho_scale * aspect, 0.5 * ortho_scale)
+    text = size * ortho_scale
+    return float(text), float(-half_w + 0.6 * text), float(-half_h + 0.6 * text)
+
+
+def turntable(points_m, count: int) -> tuple:
+    """A turntable of ``count`` pictures about the vertical through the points' centre: ``(centre (3,),
+    angles (count,), every turned point (count n, 3))`` (the last is what the camera frames)."""
+    p = np.asarray(points_m, float)
+    centre = p.mean(axis=0)
+    angles = turntable_angles(count)
+    return centre, angles, turned(p, centre, angles)
+
+
 def turntable_angles(count: int) -> np.ndarray:
     """``count`` angles (radians) of one turn, evenly spaced, the first at 0."""
     return np.arange(int(count)) * (2.0 * np.pi / int(count))

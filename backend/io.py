@@ -455,7 +455,9 @@ def read_skeleton_record(text):
         ok = (skel.parents.shape == (B,) and skel.heads.shape == skel.tails.shape == (B, 3)
               and skel.frames.shape == (B, 3, 3) and skel.deform.shape == (B,) and skel.dof_bone.shape == (D,)
               and skel.dof_axis.shape == (D, 3) and skel.dof_min.shape == skel.dof_max.shape == (D,)
-              and (skel.dof_min <= skel.dof_max).all() and len(skel.dof_sources) == D)
+              and (skel.dof_min <= skel.dof_max).all() and len(skel.dof_sources) == D
+              and all(-1 <= p < b for b, p in enumerate(skel.parents.tolist()))       # parents first
+              and ((0 <= skel.dof_bone) & (skel.dof_bone < B)).all())
         if not ok:
             raise ValueError("inconsistent arrays")
     except (ValueError, TypeError, KeyError, AttributeError) as e:

@@ -143,6 +143,11 @@ def landmark_of_empty(name: str) -> str | None:
     return base[len(_LANDMARK):] if base.startswith(_LANDMARK) else None
 
 
+def photo_marker(name: str) -> str:
+    """Name of the empty marking a clicked feature point or ruler mark on a photo: ``"fp_tip2"``."""
+    return "fp_" + name
+
+
 def shape_key(k: int) -> str:
     """Name of the shape key of shape-model mode k (0-based): ``"Shape 01"``."""
     return f"Shape {k + 1:02d}"

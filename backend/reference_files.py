@@ -22,7 +22,8 @@ REQUIRED = ("skin.ply", "skin_low.ply", "embedding.npz", "skeleton.json", "landm
             "weights.npz")
 
 
-_READ: dict = {}       # resolved folder -> (the files' sizes and mtimes, (reference, grids))
+_READ: dict = {}       # resolved folder -> (its files' sizes and mtimes, (reference, grids)), the newest last
+_READ_MOST = 4         # folders kept read (a reference holds tens of MB)
 
 
 def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
@@ -35,12 +36,15 @@ def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
     if folder is None:
         return reference(side or "right"), None
     path = Path(folder).resolve()
-    stamp = tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns)
-                  for f in sorted(path.glob("*")) if f.is_file()) if path.is_dir() else ()
-    known = _READ.get(path)
+    stamp = tuple((str(f.relative_to(path)), f.stat().st_size, f.stat().st_mtime_ns)
+                  for f in sorted(path.rglob("*")) if f.is_file()) if path.is_dir() else ()
+    known = _READ.pop(path, None)
     if known is None or known[0] != stamp:
         ref, grids = read_reference(folder)
-        known = _READ[path] = (stamp, (ref, grids or None))
+        known = (stamp, (ref, grids or None))
+    _READ[path] = known
+    while len(_READ) > _READ_MOST:
+        _READ.pop(next(iter(_READ)))
     ref, grids = known[1]
     if side is not None and side != ref.side:
         raise AnatomicHandError(f"{folder} holds a {ref.side} hand, not a {side} one: ask for {ref.side} or leave "

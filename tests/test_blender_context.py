@@ -133,3 +133,14 @@ def test_a_mesh_of_the_wrong_size_is_told_the_scale_to_use(makehuman, times):
     with pytest.raises(RuntimeError, match=told):
         bpy.ops.anatomic_hand.rig_selected(side="right")
     same(before, scene_state())
+
+
+def test_a_personal_hand_refuses_shape_sliders(ref_left, tmp_path):
+    from anatomic_hand.addon.operators import make_hand
+    from anatomic_hand.backend.reference_files import write_reference
+
+    write_reference(ref_left, tmp_path / "personal")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm = make_hand(bpy.context, folder=str(tmp_path / "personal"), with_bones=False, with_landmarks=False)
+    bpy.context.view_layer.objects.active = arm
+    refused("add_shape_model", {"builtin": True}, "is a personal hand: shape sliders would replace its own shape")

@@ -162,3 +162,16 @@ def test_a_turntable_becomes_a_video(tmp_path, ref):
     data = (tmp_path / "turn.mp4").read_bytes()
     assert len(data) > 1000 and data[4:8] == b"ftyp"           # an MP4 container
     assert not list(tmp_path.glob(".video.*"))                  # no scratch folder left behind
+
+
+def test_a_turntable_of_a_blend_turns_the_rigged_hand(tmp_path):
+    """In a .blend the skin hangs off its armature: the armature turns, and the skin with it."""
+    from anatomic_hand.addon.render import read_png
+
+    r = cli("blend", "--out", tmp_path / "h.blend", "--no-bones")
+    assert r.returncode == 0, r.stderr[-2000:]
+    r = cli("render", "turntable", tmp_path / "h.blend", "--count", 4, "--out", tmp_path / "t", "--samples", 1,
+            "--resolution", "48x60", "--no-denoise", "--no-labels", "--background", "transparent")
+    assert r.returncode == 0, r.stderr[-2000:]
+    a, b = (read_png(tmp_path / "t" / f"turn_{k:03d}.png")[..., 3] > 0 for k in (0, 1))
+    assert a.any() and b.any() and b.sum() < 0.8 * a.sum()         # a quarter turn later: seen from the side

@@ -110,7 +110,7 @@ def reference_bones(skel: Skeleton) -> dict[str, tuple[np.ndarray, np.ndarray]]:
             end = p1 - TUFT_MM * y if k == len(names) - 1 else p1 + rh * y
             out[name] = long_bone(start, end, hint, rb, rs, rh)
     for name, (centre, semi) in layout.CARPALS.items():
-        out[name] = ellipsoid_mesh(centre, skel.frames[skel.bone("metacarpal3")], semi)
+        out[name] = ellipsoid_mesh(centre, skel.frames[skel.bone(naming.HAND_ROOT)], semi)
     # forearm: radius wide at the wrist, ulna wide at the elbow
     out["radius"] = long_bone(layout.RADIUS_DISTAL + np.array([0, 4.0, 0]), layout.RADIUS_HEAD + np.array([0, 6.0, 0]),
                               volar, 11.0, 6.5, 9.0, flat=0.7)

@@ -267,9 +267,9 @@ PRIOR_MM = 0.25
 
 def scale_prior_sd(group: str) -> float:
     """Prior standard deviation of a scaling group's factor (relative)."""
-    if group.endswith(":perp") or group.startswith(naming.FOREARM):
-        return 0.10
     part = group.split(":")[0]
+    if group == naming.across(part) or part == naming.FOREARM:
+        return 0.10
     return 0.05 if part.rstrip("0123456789") in ("proximal", "middle", "distal") else 0.06
 
 
