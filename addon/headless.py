@@ -311,6 +311,7 @@ def _turntable_jobs(bpy, args, settings):
     pivot = bpy.data.objects.new("Anatomic Hand turntable", None)
     scene.collection.objects.link(pivot)
     pivot.location = tuple(centre)
+    bpy.context.view_layer.update()        # the parent inverses below must see the moved pivot, not the stale one
     # what turns: the top of each mesh's parent chain, and of the armatures that deform it (a rigged hand's
     # skin hangs off its armature, its bone meshes off bones)
     tops = set()
