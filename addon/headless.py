@@ -215,10 +215,10 @@ def _animation_jobs(bpy, args, settings):
     return [(f"frame_{f:04d}", (lambda f=f: scene.frame_set(f))) for f in frames]
 
 
-def _blend_jobs(bpy, args, settings):
+def _open_blend(bpy, path: Path, settings):
+    """Open a .blend for rendering: ``(its scene, set up for ``settings``, and its visible meshes)``."""
     from . import render as R
 
-    path = Path(args.source)
     if not path.is_file():
         raise AnatomicHandError(f"{path} does not exist")
     try:
@@ -227,8 +227,15 @@ def _blend_jobs(bpy, args, settings):
         raise AnatomicHandError(f"cannot open {path}: {e}") from None
     scene = bpy.context.scene
     R.setup_scene(scene, settings)
+    return scene, [ob for ob in scene.objects if ob.type == "MESH" and ob.visible_get()]
+
+
+def _blend_jobs(bpy, args, settings):
+    from . import render as R
+
+    path = Path(args.source)
+    scene, meshes = _open_blend(bpy, path, settings)
     if scene.camera is None:
-        meshes = [ob for ob in scene.objects if ob.type == "MESH" and ob.visible_get()]
         if not meshes:
             raise AnatomicHandError(f"{path} has no camera and no visible mesh to frame")
         R.frame_camera(scene, R.evaluated_points(meshes), settings)
@@ -288,17 +295,9 @@ def _turntable_jobs(bpy, args, settings):
     from .build import _new_mesh
 
     path = Path(args.source)
-    if not path.is_file():
-        raise AnatomicHandError(f"{path} does not exist")
     scene = bpy.context.scene
     if path.suffix == ".blend":
-        try:
-            bpy.ops.wm.open_mainfile(filepath=str(path))
-        except RuntimeError as e:
-            raise AnatomicHandError(f"cannot open {path}: {e}") from None
-        scene = bpy.context.scene
-        R.setup_scene(scene, settings)
-        meshes = [ob for ob in scene.objects if ob.type == "MESH" and ob.visible_get()]
+        scene, meshes = _open_blend(bpy, path, settings)
         if not meshes:
             raise AnatomicHandError(f"{path} has no visible mesh to turn")
     else:
