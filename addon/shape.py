@@ -1,7 +1,7 @@
 """Shape-model sliders on the rigged hand: one shape key per mode (one standard deviation, slider -3 ... +3)
 on the skin and, driven by it, on every bone mesh; the armature's rest skeleton follows the slider values.
 
-How the rig follows the shape: the model gives each shape its own joint centres (backend ``rig.shaped_bone_plans``).
+How the rig follows the shape: the model gives each shape its own joint centres (backend ``rig.shaped_rest_bones``).
 :func:`sync_rig` rewrites the armature's rest bones for the current slider values (Edit mode, then back) and
 re-seats the bone meshes and landmarks. In the interface a depsgraph handler notices a slider change and
 runs it from a timer; headless scripts (no event loop, so no timers) call :func:`sync_rig` themselves, as
@@ -126,7 +126,10 @@ def sync_rig(context, arm, force=False) -> bool:
     """Give the armature the rest skeleton of the current slider values; True when it changed anything.
 
     Switches the armature into Edit mode and back (restoring the active object and its mode); may not be
-    called while the armature is being edited.
+    called while the armature is being edited. Leaving Edit mode makes Blender rebuild the scene's relations
+    and evaluate it again, which is most of the time this takes; the bones are written with one
+    ``foreach_set`` per attribute, and the bone meshes and landmarks are seated before leaving, so that one
+    evaluation covers them too.
     """
     from ..backend import rig
 
@@ -140,9 +143,14 @@ def sync_rig(context, arm, force=False) -> bool:
         return False
     skel = hand_skeleton(arm)
     K = len(data["key_names"])
-    plans = rig.shaped_bone_plans(skel, _arrays(data, "skeleton_mean", (-1, 18)),
-                                  _arrays(data, "skeleton_modes", (K, -1, 18)), z)
-    by_name = {bp.name: bp for bp in plans}
+    rest = rig.shaped_rest_bones(skel, _arrays(data, "skeleton_mean", (-1, 18)),
+                                 _arrays(data, "skeleton_modes", (K, -1, 18)), z)
+    index = {name: i for i, name in enumerate(rest.names)}
+    _, bone_obs, lm_obs = hand_parts(arm)
+    names = list(data["landmark_names"])
+    landmarks = rig.shaped_points(_arrays(data, "landmark_basis", (len(names), 3)),
+                                  _arrays(data, "landmark_deltas", (len(names), K, 3)).transpose(1, 0, 2),
+                                  z) if names else []
     view_layer = context.view_layer
     previous, previous_mode = view_layer.objects.active, arm.mode
     if previous is not None and previous is not arm and previous.mode != "OBJECT":
@@ -150,30 +158,43 @@ def sync_rig(context, arm, force=False) -> bool:
     view_layer.objects.active = arm
     bpy.ops.object.mode_set(mode="EDIT")
     try:
-        for eb in arm.data.edit_bones:
-            bp = by_name.get(eb.name)
-            if bp is not None:
-                eb.head, eb.tail = bp.head, bp.tail
-                eb.matrix = Matrix([list(r) for r in bp.matrix])
+        _write_rest(arm.data.edit_bones, rest, index)
+        for name, ob in bone_obs.items():
+            if name in index:
+                ob.matrix_parent_inverse = Matrix(rest.tail_inverses[index[name]])
+        for n, p in zip(names, landmarks):
+            ob = lm_obs[n]
+            ob.matrix_parent_inverse = Matrix(rest.tail_inverses[index[ob.parent_bone]])
+            ob.location = tuple(p)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
-    _, bone_obs, lm_obs = hand_parts(arm)
-    for name, ob in bone_obs.items():
-        if name in by_name:
-            ob.matrix_parent_inverse = Matrix([list(r) for r in by_name[name].tail_inverse])
-    names = list(data["landmark_names"])
-    if names:
-        pos = rig.shaped_points(_arrays(data, "landmark_basis", (len(names), 3)),
-                                _arrays(data, "landmark_deltas", (len(names), K, 3)).transpose(1, 0, 2), z)
-        for n, p in zip(names, pos):
-            ob = lm_obs[n]
-            ob.matrix_parent_inverse = Matrix([list(r) for r in by_name[ob.parent_bone].tail_inverse])
-            ob.location = tuple(p)
     data["applied"] = z
     view_layer.objects.active = previous if previous is not None else arm
     if previous is arm and previous_mode != "OBJECT":
         bpy.ops.object.mode_set(mode=previous_mode)
     return True
+
+
+def _write_rest(edit_bones, rest, index):
+    """Set head, tail and rest matrix of every edit bone that ``rest`` names (the others keep theirs), in that
+    order: the matrix keeps the length from head to tail and sets the roll. Edit mode."""
+    import numpy as np
+
+    n = len(edit_bones)
+    heads, tails = np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)
+    matrices = np.empty((n, 4, 4), np.float32)            # Blender's flat layout: column after column
+    edit_bones.foreach_get("head", heads.ravel())
+    edit_bones.foreach_get("tail", tails.ravel())
+    edit_bones.foreach_get("matrix", matrices.ravel())
+    ours = [(k, index[eb.name]) for k, eb in enumerate(edit_bones) if eb.name in index]
+    if not ours:
+        return
+    k, i = (np.array(c) for c in zip(*ours))
+    heads[k], tails[k] = rest.heads[i], rest.tails[i]
+    matrices[k] = rest.matrices[i].transpose(0, 2, 1)
+    edit_bones.foreach_set("head", heads.ravel())
+    edit_bones.foreach_set("tail", tails.ravel())
+    edit_bones.foreach_set("matrix", matrices.ravel())
 
 
 def shaped_armatures(scene):

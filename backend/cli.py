@@ -547,13 +547,31 @@ def cmd_solve_contractions(args):
     from .muscles import pseudo, solve
     from .reference_files import resolve_reference
 
-    if args.preset and args.pose:
-        raise AnatomicHandError("give a POSE.json or --preset, not both")
-    if not args.preset and not args.pose:
-        raise AnatomicHandError("give a POSE.json or --preset rest|fist|point|pinch|spread")
+    given = [what for what, value in (("a POSE.json", args.pose), ("--preset", args.preset),
+                                      ("--random", args.random)) if value]
+    if len(given) > 1:
+        raise AnatomicHandError(f"give one of a POSE.json, --preset or --random, not {' and '.join(given)}")
+    if not given:
+        raise AnatomicHandError("give a POSE.json, --preset rest|fist|point|pinch|spread, or --random N")
     outputs.check_file(args.out, ".json", "solve-contractions", args.overwrite, inputs=(args.pose,))
     ref, _ = resolve_reference(args.reference, args.side)
     skel = ref.skeleton
+    system = pseudo.build_system(skel, ref.masses_kg)
+    if args.random:
+        targets = solve.random_targets(ref, system, args.random, seed=args.seed, kind=args.poses)
+        doc = {"poses_kind": args.poses, "seed": args.seed,
+               "presets": {name: solve.solution_record(system, solve.solve(system, controls.pose_angles(skel, name)))
+                           for name in controls.POSES},
+               "random": solve.reach_report(system, targets)}
+        with outputs.output_file(args.out, ".json", "solve-contractions", args.overwrite) as tmp:
+            io.write_json(tmp, {"written_by": io.written_by("solve-contractions"), **doc})
+        r = doc["random"]
+        print(f"{r['count']} random poses ({args.poses}) written to {args.out}: mean error "
+              f"{r['mean_of_means_deg']:.2f} deg, worst pose's mean {r['worst_mean_deg']:.2f}, largest "
+              f"{r['worst_deg']:.1f} deg; {r['within_3_and_8']} of {r['count']} within 3 deg on average and 8 at "
+              "worst; presets: "
+              + ", ".join(f"{n} {v['mean_error_deg']:.1f}/{v['max_error_deg']:.1f}" for n, v in doc["presets"].items()))
+        return
     if args.preset:
         angles = controls.pose_angles(skel, args.preset)
     else:
@@ -567,17 +585,20 @@ def cmd_solve_contractions(args):
             where["angles_deg"].fail(f"unknown DOFs {unknown[:3]}; names look like {skel.dof_names[11]}")
         angles = np.radians([schema.number(given.get(n, 0.0), where["angles_deg"][n], -360, 360)
                              for n in skel.dof_names])
-    system = pseudo.build_system(skel, ref.masses_kg)
     sol = solve.solve(system, angles)
     doc = {"muscles": {m: round(float(c), 6) for m, c in zip(system.ids, sol.contraction) if c > 1e-4},
            "settled_angles_deg": {n: round(float(np.degrees(a)), 4) for n, a in zip(skel.dof_names, sol.settled)},
            "max_error_deg": sol.settled_error_deg, "mean_error_deg": sol.mean_error_deg,
+           "out_of_reach": solve.solution_record(system, sol)["out_of_reach"],
            "unreachable_dofs": list(sol.unreachable), "effort": float((sol.contraction ** 2).sum())}
     with outputs.output_file(args.out, ".json", "solve-contractions", args.overwrite) as tmp:
         io.write_json(tmp, {"written_by": io.written_by("solve-contractions"), **doc})
+    far = sol.out_of_reach
     print(f"contractions of {len(doc['muscles'])} muscles written to {args.out}: the hand settles within "
           f"{sol.mean_error_deg:.1f} deg of the target on average (largest {sol.settled_error_deg:.1f} deg)"
-          + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else ""))
+          + (f"; no muscle moves {', '.join(sol.unreachable)}" if sol.unreachable else "")
+          + (f"; {len(far)} joints stay more than {solve.REACH_TOLERANCE_DEG:g} deg off, e.g. {far[0][0]} "
+             f"({far[0][1]:.1f} deg: {far[0][2]}); the file lists them all" if far else ""))
 
 
 def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=0.0, overwrite=False):
@@ -850,6 +871,12 @@ def build_parser():
     sc = sub.add_parser("solve-contractions", help="minimal-effort contractions that hold a target pose")
     sc.add_argument("pose", nargs="?", help="pose JSON {'angles_deg': {'<bone>:<dof>': degrees}}")
     sc.add_argument("--preset", choices=("rest", "fist", "point", "pinch", "spread"), default=None)
+    sc.add_argument("--random", type=count(1, 10000), default=None, metavar="N",
+                    help="solve N random poses (and every preset) and write a report of how near each settles")
+    sc.add_argument("--poses", choices=("controls", "joints"), default="controls",
+                    help="with --random: poses of the rig's curl, spread and wrist controls (default), or every "
+                         "joint drawn on its own")
+    sc.add_argument("--seed", type=count(0, 2 ** 31), default=0, help="with --random: the random seed")
     add_out(sc, "file", "contractions JSON to write")
     add_reference(sc)
     add_side(sc, default=None, help="right or left (default: the reference's, right for the built-in one)")

@@ -5,6 +5,8 @@ signed distance functions negative inside.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -195,8 +197,22 @@ def subdivide_triangles(vertices, faces):
     return nv, np.concatenate([np.stack(t, 1) for t in ((a, m01, m20), (b, m12, m01), (c, m20, m12), (m01, m12, m20))])
 
 
+def face_normal_rows(verts, faces) -> np.ndarray:
+    """Unnormalised face normals as coordinate rows ``(3, m)``: np.cross's products, on long contiguous rows
+    instead of rows of three."""
+    rows = np.ascontiguousarray(np.asarray(verts, float).T)
+    faces = np.asarray(faces)
+    a = np.take(rows, faces[:, 0], axis=1)
+    e1 = np.take(rows, faces[:, 1], axis=1)
+    e1 -= a
+    e2 = np.take(rows, faces[:, 2], axis=1)
+    e2 -= a
+    return np.stack([e1[j] * e2[k] - e1[k] * e2[j] for j, k in ((1, 2), (2, 0), (0, 1))])
+
+
 def face_normals(verts, faces, normalise=True):
-    n = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
+    """Face normals ``(m, 3)``, of length twice the triangle's area unless ``normalise``."""
+    n = np.ascontiguousarray(face_normal_rows(verts, faces).T)
     if normalise:
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     return n
@@ -206,22 +222,28 @@ def face_areas(verts, faces):
     return 0.5 * np.linalg.norm(face_normals(verts, faces, normalise=False), axis=1)
 
 
+def _sum_at_corners(faces, values, n):
+    """``out[i] = sum of values[f]`` over the faces f with i as a corner, ``values (F,)`` or ``(F, k)``; adds in
+    the order of ``np.add.at`` corner by corner (so the sums are the same to the bit), with ``np.bincount``."""
+    corners = np.asarray(faces).T.ravel()                   # every face's first corner, then second, third
+    values = np.asarray(values, float)
+    if values.ndim == 1:
+        return np.bincount(corners, np.tile(values, 3), minlength=n)
+    return np.stack([np.bincount(corners, np.tile(values[:, c], 3), minlength=n) for c in range(values.shape[1])],
+                    axis=1)
+
+
 def vertex_normals(verts, faces):
     """Area-weighted vertex normals (unit; zero for unreferenced vertices)."""
-    fn = face_normals(verts, faces, normalise=False)
-    vn = np.zeros_like(verts)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
+    corners = np.asarray(faces).T.ravel()
+    vn = np.stack([np.bincount(corners, np.tile(row, 3), minlength=len(verts))
+                   for row in face_normal_rows(verts, faces)], axis=1)       # as _sum_at_corners
     return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
 def vertex_areas(verts, faces):
     """Lumped (barycentric) area per vertex."""
-    a = face_areas(verts, faces) / 3.0
-    out = np.zeros(len(verts))
-    for k in range(3):
-        np.add.at(out, faces[:, k], a)
-    return out
+    return _sum_at_corners(faces, face_areas(verts, faces) / 3.0, len(verts))
 
 
 def adjacency(faces, n):
@@ -495,6 +517,32 @@ def unembed(verts, faces, fid, coords):
     b = np.column_stack([1 - coords[:, 0] - coords[:, 1], coords[:, 0], coords[:, 1]])
     q = verts[tri] + coords[:, 2, None, None] * vn[tri]
     return np.einsum("ni,nij->nj", b, q)
+
+
+@dataclass(frozen=True, eq=False)
+class Embedding:
+    """Points embedded in a triangle mesh by :func:`embed`, as a matrix: ``blend (k, n)`` sparse holds each
+    point's barycentric weights on its triangle's corners and ``height (k,)`` its offset along the
+    interpolated normal, so that :meth:`positions` is :func:`unembed` with two sparse products, for meshes
+    deformed again and again (an animation's frames)."""
+
+    faces: np.ndarray
+    blend: sp.csr_matrix
+    height: np.ndarray
+
+    @classmethod
+    def of(cls, n_vertices, faces, fid, coords) -> "Embedding":
+        faces = np.asarray(faces, np.int64)
+        coords = np.asarray(coords, float)
+        b = np.column_stack([1 - coords[:, 0] - coords[:, 1], coords[:, 0], coords[:, 1]])
+        k = len(coords)
+        blend = sp.csr_matrix((b.ravel(), (np.repeat(np.arange(k), 3), faces[fid].ravel())), shape=(k, n_vertices))
+        return cls(faces=faces, blend=blend, height=coords[:, 2].copy())
+
+    def positions(self, verts) -> np.ndarray:
+        """``sum_k b_k (v_k + h n_k)`` of every point on the mesh with vertices ``verts (n, 3)``."""
+        verts = np.asarray(verts, float)
+        return self.blend @ verts + self.height[:, None] * (self.blend @ vertex_normals(verts, self.faces))
 
 
 def polygonise(sdf, lo, hi, spacing, offset=(0.0, 0.0, 0.0), relax_iterations=4):

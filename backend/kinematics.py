@@ -81,8 +81,9 @@ def joint_rotations(skel: Skeleton, angles) -> np.ndarray:
         raise ValueError(f"expected {skel.n_dofs} joint angles, got shape {angles.shape}")
     per_dof = axis_angle(skel.dof_axis, angles)
     J = np.tile(np.eye(3), (skel.n_bones, 1, 1))
-    for i, b in enumerate(skel.dof_bone):  # DOFs of a bone are contiguous and in sequence order
-        J[b] = J[b] @ per_dof[i]
+    for dofs in skel.dof_ranks:  # every bone's first DOF, then its second ...: the product in sequence order
+        b = skel.dof_bone[dofs]
+        J[b] = J[b] @ per_dof[dofs]
     return J
 
 
@@ -96,9 +97,13 @@ def forward(skel: Skeleton, pose: Pose) -> PoseState:
     N = neutral_rotations(skel)
     J = joint_rotations(skel, pose.angles)
     root_R = rotvec_to_matrix(pose.root_rotation)
+    parents = skel.parents
+    levels = skel.depth_levels          # a level at a time: its parents are done
     Q = np.empty((B, 3, 3))
-    for b, p in enumerate(skel.parents):
-        Q[b] = (root_R @ N[b] if p < 0 else Q[p] @ N[b]) @ J[b]
+    roots = levels[0]
+    Q[roots] = (root_R @ N[roots]) @ J[roots]
+    for bs in levels[1:]:
+        Q[bs] = (Q[parents[bs]] @ N[bs]) @ J[bs]
     T = Q @ np.transpose(Q_rest, (0, 2, 1))
     D = np.zeros((B, 3, 3))
     D[:, 0, 0] = D[:, 2, 2] = scales[:, 0]
@@ -106,8 +111,10 @@ def forward(skel: Skeleton, pose: Pose) -> PoseState:
     F = pose.global_scale * (Q @ D @ np.transpose(Q_rest, (0, 2, 1)))
     h_rest = skel.heads
     heads = np.empty((B, 3))
-    for b, p in enumerate(skel.parents):
-        heads[b] = h_rest[b] + pose.root_translation if p < 0 else heads[p] + F[p] @ (h_rest[b] - h_rest[p])
+    heads[roots] = h_rest[roots] + pose.root_translation
+    for bs in levels[1:]:
+        ps = parents[bs]
+        heads[bs] = heads[ps] + (F[ps] @ (h_rest[bs] - h_rest[ps])[:, :, None])[:, :, 0]
     offsets = heads - np.einsum("bij,bj->bi", F, h_rest)
     return PoseState(frames=Q, rotations=T, linear=F, heads=heads, offsets=offsets)
 
@@ -243,15 +250,14 @@ def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:
     """
     N = neutral_rotations(skel)
     root_R = rotvec_to_matrix(pose.root_rotation)
-    axes = np.zeros((skel.n_dofs, 3))
-    angles = np.asarray(pose.angles, float)
-    for b in np.unique(skel.dof_bone):
-        p = skel.parents[b]
-        M = (root_R if p < 0 else state.frames[p]) @ N[b]
-        for i in skel.dofs_of(b):
-            axes[i] = M @ skel.dof_axis[i]
-            M = M @ axis_angle(skel.dof_axis[i], angles[i])
-    return axes
+    bones = skel.dof_bone
+    parents = skel.parents[bones]
+    parent_frames = np.where((parents < 0)[:, None, None], root_R, state.frames[np.maximum(parents, 0)])
+    M = parent_frames @ N[bones]                 # the first DOF of a bone turns about M a
+    per_dof = axis_angle(skel.dof_axis, np.asarray(pose.angles, float))
+    for dofs in skel.dof_ranks[1:]:              # a later one about the axis turned by the earlier ones
+        M[dofs] = M[dofs - 1] @ per_dof[dofs - 1]
+    return (M @ skel.dof_axis[:, :, None])[:, :, 0]
 
 
 def descendants(skel: Skeleton) -> np.ndarray:

@@ -144,47 +144,77 @@ def _limits(skel, b, ch):
     return tuple(limits)
 
 
-def _tail_inverse(matrix, head, tail):
-    M = np.array(matrix, float)
-    M[:3, 3] = tail
-    return tuple(map(tuple, np.linalg.inv(M)))
+@dataclass(frozen=True, eq=False)
+class RestBones:
+    """Rest bones in Blender armature space (metres), the skeleton's in its order and then the forearm twist
+    bones: ``names``, ``heads``/``tails (N, 3)``, ``matrices (N, 4, 4)`` (columns: bone X, Y, Z, head) and
+    ``tail_inverses (N, 4, 4)``, the inverse of each rest matrix moved to the bone's tail (the parent inverse
+    of an object parented to the bone); ``twist_names`` from the radius through the twist bones to the ulna."""
+
+    names: tuple
+    heads: np.ndarray
+    tails: np.ndarray
+    matrices: np.ndarray
+    tail_inverses: np.ndarray
+    twist_names: tuple
+
+
+def rest_bones(skel: Skeleton, side: str) -> RestBones:
+    """The rest bones of a skeleton with the forearm twist chain (paper 1 eq. 6): twist bones along the ulna's
+    kinematic bone (the pronation axis), children of the radius (:func:`bone_plans` gives them their
+    channels and constraints)."""
+    names = list(skel.names)
+    heads = [to_blender(skel.heads[b]) for b in range(skel.n_bones)]
+    tails = [to_blender(skel.tails[b]) for b in range(skel.n_bones)]
+    matrices = [blender_rest_matrix(skel, b) for b in range(skel.n_bones)]
+    u, r = skel.bone(naming.ULNA), skel.bone(naming.RADIUS)
+    head, tail = skel.heads[u], skel.tails[u]
+    step = (tail - head) / TWIST_SEGMENTS
+    twist_names = [names[r]]
+    for k in range(1, TWIST_SEGMENTS):
+        name = naming.full_name(f"forearm_twist{k}", side)
+        M = matrices[u].copy()
+        M[:3, 3] = to_blender(head + k * step)
+        names.append(name)
+        heads.append(to_blender(head + k * step))
+        tails.append(to_blender(head + (k + 0.5) * step))
+        matrices.append(M)
+        twist_names.append(name)
+    twist_names.append(names[u])
+    matrices, tails = np.array(matrices), np.array(tails)
+    at_tail = matrices.copy()
+    at_tail[:, :3, 3] = tails
+    return RestBones(names=tuple(names), heads=np.array(heads), tails=tails, matrices=matrices,
+                     tail_inverses=np.linalg.inv(at_tail), twist_names=tuple(twist_names))
 
 
 def bone_plans(skel: Skeleton, side: str) -> tuple[list, list]:
     """Bone plans of a skeleton, parents first, with the forearm twist chain; returns ``(plans, twist chain
     names from the radius to the ulna)``."""
+    rest = rest_bones(skel, side)
     names = skel.names
+    u, r = skel.bone(naming.ULNA), skel.bone(naming.RADIUS)
+
+    def rest_of(i):
+        return dict(head=tuple(rest.heads[i]), tail=tuple(rest.tails[i]), matrix=tuple(map(tuple, rest.matrices[i])),
+                    tail_inverse=tuple(map(tuple, rest.tail_inverses[i])))
+
     bones = []
     for b in range(skel.n_bones):
         ch = channels(skel, b)
         p = skel.parents[b]
         bones.append(BonePlan(
             name=names[b], parent=names[p] if p >= 0 else None,
-            head=tuple(to_blender(skel.heads[b])), tail=tuple(to_blender(skel.tails[b])),
-            matrix=tuple(map(tuple, blender_rest_matrix(skel, b))),
             collection=naming.collection_of(skel.base_names[b]), deform=bool(skel.deform[b]),
-            channels=ch, limits=_limits(skel, b, ch),
-            tail_inverse=_tail_inverse(blender_rest_matrix(skel, b), None, to_blender(skel.tails[b]))))
-    # forearm twist (paper 1 eq. 6): twist bones along the ulna's kinematic bone (the pronation axis),
-    # children of the radius, each copying the ulna's local rotation with influence t
-    u, r = skel.bone(naming.ULNA), skel.bone(naming.RADIUS)
-    ulna_plan = bones[u]
-    head, tail = skel.heads[u], skel.tails[u]
-    step = (tail - head) / TWIST_SEGMENTS
-    twist_names = [names[r]]
+            channels=ch, limits=_limits(skel, b, ch), **rest_of(b)))
+    # the twist bones copy the ulna's local rotation with influence t
     for k in range(1, TWIST_SEGMENTS):
-        name = naming.full_name(f"forearm_twist{k}", side)
-        M = np.array(ulna_plan.matrix)
-        M[:3, 3] = to_blender(head + k * step)
+        i = skel.n_bones + k - 1
         bones.append(BonePlan(
-            name=name, parent=names[r], head=tuple(to_blender(head + k * step)),
-            tail=tuple(to_blender(head + (k + 0.5) * step)), matrix=tuple(map(tuple, M)),
-            collection="Arm", deform=True, channels=(), limits=(None, None, None),
-            copy_rotation_from=names[u], copy_rotation_influence=k / TWIST_SEGMENTS,
-            tail_inverse=_tail_inverse(M, None, to_blender(head + (k + 0.5) * step))))
-        twist_names.append(name)
-    twist_names.append(names[u])
-    return bones, twist_names
+            name=rest.names[i], parent=names[r], collection="Arm", deform=True, channels=(),
+            limits=(None, None, None), copy_rotation_from=names[u], copy_rotation_influence=k / TWIST_SEGMENTS,
+            **rest_of(i)))
+    return bones, list(rest.twist_names)
 
 
 def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
@@ -328,6 +358,11 @@ def shaped_skeleton(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> Skeleto
 def shaped_bone_plans(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> list:
     """Bone plans (heads, tails, rest matrices, twist chain) for the shape with coefficients ``z``."""
     return bone_plans(shaped_skeleton(skel, skeleton_mean, skeleton_modes, z), skel.side)[0]
+
+
+def shaped_rest_bones(skel: Skeleton, skeleton_mean, skeleton_modes, z) -> RestBones:
+    """:func:`rest_bones` of the shape with coefficients ``z``: all a slider change moves (the add-on's sync)."""
+    return rest_bones(shaped_skeleton(skel, skeleton_mean, skeleton_modes, z), skel.side)
 
 
 def shaped_points(basis, deltas, z) -> np.ndarray:

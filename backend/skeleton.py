@@ -64,6 +64,24 @@ class Skeleton:
         return N
 
     @cached_property
+    def depth_levels(self) -> tuple[np.ndarray, ...]:
+        """Bone indices by depth in the tree (the roots, their children, ...): every bone of a level has its
+        parent in an earlier one, so forward kinematics can treat a level at once."""
+        depth = np.zeros(self.n_bones, np.int64)
+        for b, p in enumerate(self.parents):
+            depth[b] = 0 if p < 0 else depth[p] + 1
+        return tuple(np.flatnonzero(depth == d) for d in range(depth.max() + 1))
+
+    @cached_property
+    def dof_ranks(self) -> tuple[np.ndarray, ...]:
+        """DOF indices by their place in their bone's sequence (every bone's first DOF, then every second ...)."""
+        rank = np.zeros(self.n_dofs, np.int64)
+        for i in range(1, self.n_dofs):
+            if self.dof_bone[i] == self.dof_bone[i - 1]:
+                rank[i] = rank[i - 1] + 1
+        return tuple(np.flatnonzero(rank == r) for r in range(rank.max() + 1)) if self.n_dofs else ()
+
+    @cached_property
     def scale_groups(self) -> dict[str, tuple[np.ndarray, int]]:
         """Scaling parameters (paper 1 sec. 2.1): name -> (bone indices, component 0 = s_perp, 1 = s_par).
 

@@ -13,6 +13,7 @@ rest shape, so ``M_i`` depends on the vertex index only and inverse skinning is 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -36,6 +37,80 @@ class SkinBinding:
     other: sp.csr_matrix = None
     forearm_idx: np.ndarray = None
     forearm_w: np.ndarray = None
+    rest: np.ndarray = None     # (n, 3) a copy of the rest vertices bound (the key of :attr:`bound_plan`)
+
+    @cached_property
+    def blend_layout(self) -> "BlendLayout":
+        """Sparsity of the blend matrix of :func:`pose_vertices` (it depends on the weights only)."""
+        return _blend_layout(self)
+
+    @cached_property
+    def bound_plan(self) -> "PosePlan":
+        """:func:`pose_plan` of the bound rest vertices, built on first use (posing them again and again is
+        the common case: a fit, an animation, the add-on's controls)."""
+        return pose_plan(self, self.rest)
+
+
+@dataclass(frozen=True, eq=False)
+class BlendLayout:
+    """Where the entries of the blend matrix go: ``indptr``/``indices`` of the CSR ``(n, 4 B + f)`` matrix,
+    ``other_slots (K, 4)`` the positions of the four entries of each entry of ``binding.other`` (in its CSR
+    order), ``forearm_slots (f,)`` the position of each forearm vertex's entry, ``other_rows (K,)`` the vertex
+    of each entry of ``binding.other``."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    other_slots: np.ndarray
+    forearm_slots: np.ndarray
+    other_rows: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class PosePlan:
+    """What :func:`pose_vertices` needs of a set of rest vertices: the ``blend`` matrix and the forearm
+    vertices' rest offsets from the pivot as coordinate rows ``forearm_rows (3, f)``."""
+
+    blend: sp.csr_matrix
+    forearm_rows: np.ndarray
+
+
+def _blend_layout(binding: SkinBinding) -> BlendLayout:
+    o = binding.other
+    n, B = o.shape
+    f = len(binding.forearm_idx)
+    per_row = np.diff(o.indptr)
+    is_forearm = np.zeros(n, np.int64)
+    is_forearm[binding.forearm_idx] = 1
+    indptr = np.concatenate([[0], np.cumsum(4 * per_row + is_forearm)])
+    other_rows = np.repeat(np.arange(n), per_row)
+    within = np.arange(o.nnz) - o.indptr[other_rows]                    # rank of each entry in its row
+    other_slots = (indptr[other_rows] + 4 * within)[:, None] + np.arange(4)
+    forearm_slots = indptr[binding.forearm_idx + 1] - 1                   # last in its row
+    index_type = np.int32 if 4 * B + f < 2 ** 31 and indptr[-1] < 2 ** 31 else np.int64
+    indices = np.empty(indptr[-1], index_type)
+    indices[other_slots] = 4 * o.indices[:, None] + np.arange(4)
+    indices[forearm_slots] = 4 * B + np.arange(f)
+    return BlendLayout(indptr.astype(index_type), indices, other_slots, forearm_slots, other_rows)
+
+
+def pose_plan(binding: SkinBinding, rest_vertices) -> PosePlan:
+    """The blend matrix of :func:`pose_vertices` for rest vertices ``(n, 3)``.
+
+    Row i holds ``w_ib [v_i, 1]`` at columns ``4 b + (0 .. 3)`` for every bone b other than the forearm's, and
+    the forearm share of vertex i at column ``4 B + j`` when it is the j-th forearm vertex; the matrix times
+    the stacked bone maps and twisted forearm positions is the posed skin.
+    """
+    v = np.asarray(rest_vertices, float)
+    lay = binding.blend_layout
+    o = binding.other
+    data = np.empty(len(lay.indices))
+    w = o.data[:, None]
+    data[lay.other_slots[:, :3]] = w * np.take(v, lay.other_rows, axis=0)
+    data[lay.other_slots[:, 3]] = o.data
+    data[lay.forearm_slots] = binding.forearm_w
+    blend = sp.csr_matrix((data, lay.indices, lay.indptr), shape=(len(v), 4 * o.shape[1] + len(binding.forearm_idx)))
+    rows = np.ascontiguousarray((np.take(v, binding.forearm_idx, axis=0) - binding.pivot).T)
+    return PosePlan(blend, rows)
 
 
 def twist_parameter(skel: Skeleton, rest_vertices) -> np.ndarray:
@@ -59,7 +134,7 @@ def bind(skel: Skeleton, rest_vertices, weights) -> SkinBinding:
     other.eliminate_zeros()
     idx = np.flatnonzero(forearm > 0)
     return SkinBinding(w, twist_parameter(skel, rest_vertices), r, u, skel.heads[u].copy(),
-                       other, idx, forearm[idx])
+                       other, idx, forearm[idx], np.array(rest_vertices, float))
 
 
 def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
@@ -75,40 +150,72 @@ def blended_transforms(state: PoseState, binding: SkinBinding) -> np.ndarray:
     return M
 
 
-def _twist(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
-    """The linear part of the twisted map (eq. 6) applied to ``w (len(binding.forearm_idx), 3)``, one vector
-    per forearm vertex: the radius' rotation followed by ``t`` of the pronation (SLERP from the radius' to
-    the ulna's rotation), scaling blended linearly between the two bones."""
+def _twist_rows(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
+    """The linear part of the twisted map (eq. 6) applied to coordinate rows ``w (3, f)``, one vector per
+    forearm vertex: the radius' rotation followed by ``t`` of the pronation (SLERP from the radius' to the
+    ulna's rotation), scaling blended linearly between the two bones.
+
+    With ``K`` the cross-product matrix of the pronation axis ``a``, the rotation by ``t angle`` is
+    ``R_t = I + sin(t angle) K + (1 - cos(t angle)) K^2`` (Rodrigues) and the map is
+    ``((1 - t) S_r + t S_u) R_t = S_r R_t + t (S_u - S_r) R_t``. Rows ``(3, f)`` rather than ``(f, 3)``, so
+    that every per-vertex product runs over long contiguous rows.
+    """
     r, u = binding.radius, binding.ulna
-    t = binding.twist_t[binding.forearm_idx]
+    t = np.take(binding.twist_t, binding.forearm_idx)
     R_r, R_u = state.rotations[r], state.rotations[u]
     rel = matrix_to_rotvec(R_r.T @ R_u)
     angle = np.linalg.norm(rel)
     a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-    c, s = np.cos(t * angle)[:, None], np.sin(t * angle)[:, None]
-    y = w * c + np.cross(a, w) * s + np.outer(w @ a, a) * (1.0 - c)      # Rot(a, t angle) w
     Sr = state.linear[r]                                                   # = S_r R_r
     Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
-    return (1 - t)[:, None] * (y @ Sr.T) + t[:, None] * (y @ Su.T)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    phi = t * angle
+    one_minus_cos = np.cos(phi)
+    np.subtract(1.0, one_minus_cos, out=one_minus_cos)
+    Kw = K @ w
+    y = K @ Kw                                                             # R_t w, built in place
+    y *= one_minus_cos
+    Kw *= np.sin(phi)
+    y += Kw
+    y += w
+    out = Sr @ y
+    y = (Su - Sr) @ y
+    y *= t
+    out += y
+    return out
+
+
+def _twist(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
+    """:func:`_twist_rows` for vectors ``w (len(binding.forearm_idx), 3)``."""
+    return _twist_rows(state, binding, np.asarray(w, float).T).T
 
 
 def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
     """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map."""
-    return _twist(state, binding, v_rest[binding.forearm_idx] - binding.pivot) + state.heads[binding.ulna]
+    rest = np.take(v_rest, binding.forearm_idx, axis=0) - binding.pivot
+    return _twist(state, binding, rest) + state.heads[binding.ulna]
 
 
 def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:
     """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist).
 
-    Same maps as :func:`blended_transforms`, applied to vectors rather than built as per-vertex matrices.
+    Same maps as :func:`blended_transforms`, applied to vectors rather than built as per-vertex matrices:
+    ``sum_b w_ib (F_b v_i + t_b) = sum_(b, c) (w_ib [v_i, 1]_c) [F_b | t_b]_(:, c)``, so the posed skin is one
+    sparse product, :func:`pose_plan`'s blend matrix times the ``(4 B, 3)`` stacked bone maps and the twisted
+    forearm positions. The plan of the bound rest vertices is kept on the binding; other rest vertices get
+    theirs built for the call.
     """
     v = np.asarray(rest_vertices, float)
-    A = state.affine()
-    M = (binding.other @ A.reshape(-1, 12)).reshape(-1, 3, 4)
-    out = np.einsum("nij,nj->ni", M[:, :, :3], v) + M[:, :, 3]
+    bound = binding.rest is not None and v.shape == binding.rest.shape and np.array_equal(v, binding.rest)
+    plan = binding.bound_plan if bound else pose_plan(binding, v)
+    B4 = 4 * binding.other.shape[1]
+    stacked = np.empty((plan.blend.shape[1], 3))
+    stacked[:B4] = state.affine().transpose(0, 2, 1).reshape(-1, 3)       # row 4 b + c: column c of [F_b | t_b]
     if len(binding.forearm_idx):
-        out[binding.forearm_idx] += binding.forearm_w[:, None] * _twisted(state, binding, v)
-    return out
+        twisted = _twist_rows(state, binding, plan.forearm_rows)
+        twisted += state.heads[binding.ulna][:, None]
+        stacked[B4:] = twisted.T
+    return plan.blend @ stacked
 
 
 def unpose_vertices(state: PoseState, binding: SkinBinding, posed_vertices) -> np.ndarray:
@@ -125,7 +232,7 @@ def subset(binding: SkinBinding, idx) -> SkinBinding:
     forearm = np.asarray(w[:, [binding.radius, binding.ulna]].sum(axis=1)).ravel()
     keep = np.flatnonzero(forearm > 0)
     return SkinBinding(w.tocsr(), binding.twist_t[idx], binding.radius, binding.ulna, binding.pivot,
-                       other.tocsr(), keep, forearm[keep])
+                       other.tocsr(), keep, forearm[keep], None if binding.rest is None else binding.rest[idx])
 
 
 def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):

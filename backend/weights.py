@@ -57,31 +57,65 @@ def segment_distances(points, heads, tails):
     return np.linalg.norm(points[:, None, :] - closest, axis=2), closest
 
 
+def _bone_distances(points, normals, heads, tails):
+    """Distances ``(n, B)`` from points to bone segments (as :func:`segment_distances`) and the dot products
+    ``(n, B)`` of each point's normal with the vector from the bone's closest point to the point (positive:
+    the bone lies behind the surface); bone by bone on coordinate rows, so no ``(n, B, 3)`` array is made."""
+    p = np.ascontiguousarray(np.asarray(points, float).T)                      # (3, n)
+    nrm = np.ascontiguousarray(np.asarray(normals, float).T)
+    n, B = p.shape[1], len(heads)
+    dist, dot = np.empty((B, n)), np.empty((B, n))
+    r, t = np.empty_like(p), np.empty(n)
+    for b in range(B):
+        ab = tails[b] - heads[b]
+        np.subtract(p, heads[b][:, None], out=r)
+        np.dot(ab, r, out=t)
+        t /= max(float(ab @ ab), 1e-300)
+        np.clip(t, 0.0, 1.0, out=t)
+        r -= ab[:, None] * t                                # point minus its closest point on the bone
+        np.sqrt(np.einsum("in,in->n", r, r), out=dist[b])
+        np.einsum("in,in->n", r, nrm, out=dot[b])
+    return np.ascontiguousarray(dist.T), np.ascontiguousarray(dot.T)
+
+
 def cotangent_laplacian(v, f):
     """Symmetric positive semi-definite Laplacian with clamped cotangent weights, and lumped areas."""
     n = len(v)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    areas2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    corner = [np.take(v, f[:, k], axis=0) for k in range(3)]
+    areas2 = np.linalg.norm(np.cross(corner[1] - corner[0], corner[2] - corner[0]), axis=1)
     safe = np.maximum(areas2, 1e-300)
     rows, cols, vals = [], [], []
     for (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # angle at k, opposite edge (i, j)
-        pi, pj, pk = v[f[:, i]], v[f[:, j]], v[f[:, k]]
+        pi, pj, pk = corner[i], corner[j], corner[k]
         cot = np.einsum("ij,ij->i", pi - pk, pj - pk) / safe
         w = 0.5 * np.maximum(cot, 0.0)
         rows += [f[:, i], f[:, j]]
         cols += [f[:, j], f[:, i]]
         vals += [w, w]
     W = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
-    # a tiny graph-Laplacian term keeps pieces connected where every cotangent is zero (needle triangles)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    G = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    G = ((G + G.T) > 0).astype(float)
+    # a tiny graph-Laplacian term keeps pieces connected where every cotangent is zero (needle triangles):
+    # W holds an entry (explicit zeros too) for both directions of every edge, the pattern of that term
+    G = W.copy()
+    G.data[:] = 1.0
     W = W + 1e-6 * G
     L = sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W
-    mass = np.zeros(n)
-    for k in range(3):
-        np.add.at(mass, f[:, k], areas2 / 6.0)
+    # lumped areas, added corner by corner as np.add.at would
+    mass = np.bincount(f.T.ravel(), np.tile(areas2 / 6.0, 3), minlength=n)
     return L.tocsr(), mass
+
+
+def _weld(key):
+    """``(rep, inverse)`` of the distinct rows of an integer ``key (n, 3)``, as ``np.unique(key, axis=0,
+    return_index=True, return_inverse=True)`` gives them (rows in lexicographic order, each represented by its
+    first occurrence), by a stable lexicographic sort of the columns."""
+    order = np.lexsort(key.T[::-1])
+    sorted_key = key[order]
+    new = np.ones(len(key), bool)
+    new[1:] = (sorted_key[1:] != sorted_key[:-1]).any(axis=1)
+    group = np.cumsum(new) - 1
+    inverse = np.empty(len(key), np.int64)
+    inverse[order] = group
+    return order[new], inverse
 
 
 def _falloff(x, start, end):
@@ -183,9 +217,7 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     active = np.flatnonzero(near)
 
     # weld duplicates, drop degenerate triangles
-    key = np.round((v - lo) / (WELD_RELATIVE * size)).astype(np.int64)
-    _, rep, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.ravel()
+    rep, inverse = _weld(np.round((v - lo) / (WELD_RELATIVE * size)).astype(np.int64))
     wv = v[rep]
     wf = inverse[f]
     ok = (wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2])
@@ -194,11 +226,10 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     wf = wf[ok]
     n = len(wv)
 
-    dist, closest = segment_distances(wv, heads[active], tails[active])
-    dist = np.maximum(dist, 1e-9 * size)
     normals = vertex_normals(wv, wf)
-    cosang = np.einsum("nbi,ni->nb", wv[:, None, :] - closest, normals) / dist
-    visible = cosang >= VISIBILITY_COS
+    dist, dot = _bone_distances(wv, normals, heads[active], tails[active])
+    dist = np.maximum(dist, 1e-9 * size)
+    visible = dot / dist >= VISIBILITY_COS
 
     def nearest(mask):
         d = np.where(mask, dist, np.inf)
@@ -227,34 +258,37 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     W = np.zeros((n, len(active)))
     solve_rows = np.flatnonzero(in_face)
     A = (L + sp.diags(MH))[solve_rows][:, solve_rows].tocsc()
-    lu = splu(A)
+    # A is symmetric positive definite: SuperLU's symmetric mode (a minimum-degree ordering of A + A^T, the
+    # diagonal as pivots) fills in a fraction of what the default column ordering does
+    lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     rhs = MH[solve_rows, None] * P[solve_rows]
     cols = np.flatnonzero(np.abs(rhs).sum(axis=0) > 0)
     if len(cols):
-        W[np.ix_(solve_rows, cols)] = lu.solve(np.ascontiguousarray(rhs[:, cols]))
+        W[np.ix_(solve_rows, cols)] = lu.solve(np.asfortranarray(rhs[:, cols]))      # SuperLU solves columns
     loose = ~in_face
     if loose.any():  # isolated vertices: nearest bone regardless of visibility
         blind = blind or nearest(np.ones_like(visible))
         W[loose] = blind[1][loose]
-    W = np.clip(W, 0.0, None)
     # locality (soft, so weights stay continuous): a bone keeps its heat where it is nearly as near as the
-    # nearest bone, and the nearest bone's parent and children a little farther out
-    d_ref = dist.min(axis=1, keepdims=True)
-    ratio = dist / d_ref
-    factor = _falloff(ratio, NEAR_FACTOR, NEAR_FACTOR + 1.0)
+    # nearest bone, and the nearest bone's parent and children a little farther out; every other entry of
+    # the factor is 0, so it is evaluated only where the ratio of distances is below the largest cut-off
+    ratio = dist / dist.min(axis=1, keepdims=True)
+    cut = NEAR_FACTOR + 1.0 if parents is None else max(NEAR_FACTOR + 1.0, ADJACENT_FACTOR + 1.5)
+    row, col = np.nonzero(ratio < cut)
+    r = ratio[row, col]
+    factor = _falloff(r, NEAR_FACTOR, NEAR_FACTOR + 1.0)
     if parents is not None:
         adj = tree_adjacency(parents, deform)[np.ix_(active, active)]
         nearest_bone = np.argmin(dist, axis=1)
-        factor = np.maximum(factor, adj[nearest_bone] * _falloff(ratio, ADJACENT_FACTOR, ADJACENT_FACTOR + 1.5))
-    W = W * factor
-    W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)
-    W[W < prune_below] = 0.0
-    W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)
-    W = _bind_islands(wv, wf, label, W, size)
-
-    full = np.zeros((n, B))
-    full[:, active] = W
-    return sp.csr_matrix(full[inverse])
+        factor = np.maximum(factor, adj[nearest_bone[row], col] * _falloff(r, ADJACENT_FACTOR, ADJACENT_FACTOR + 1.5))
+    local = np.zeros_like(W)
+    local[row, col] = np.maximum(W[row, col], 0.0) * factor
+    local /= np.maximum(local.sum(axis=1, keepdims=True), 1e-300)
+    local[local < prune_below] = 0.0
+    local /= np.maximum(local.sum(axis=1, keepdims=True), 1e-300)
+    local = sp.csr_matrix(_bind_islands(wv, wf, label, local, size))
+    # back to every input vertex (duplicates share their weld's row) and every bone
+    return sp.csr_matrix((local.data, active[local.indices], local.indptr), shape=(n, B))[inverse]
 
 
 def separate_digits(weights, skel) -> sp.csr_matrix:

@@ -115,3 +115,31 @@ def test_matrix_to_rotvec_matches_scipy_at_every_angle(rng):
     one = np.array([matrix_to_rotvec(m) for m in R])
     assert np.abs(one - expected).max() < 1e-9
     assert np.abs(matrix_to_rotvec(R) - expected).max() < 1e-9
+
+
+def test_forward_matches_a_bone_by_bone_walk(skel, rng):
+    """Forward kinematics and the DOF axes, a tree level at a time, equal the plain walk over the parents
+    array (paper 1 eq. 1-4) to the bit."""
+    from anatomic_hand.backend.rotations import axis_angle, rotvec_to_matrix
+
+    for _ in range(5):
+        pose = K.Pose(angles=rng.uniform(skel.dof_min, skel.dof_max), root_rotation=rng.normal(size=3) * 0.5,
+                      root_translation=rng.normal(size=3) * 10, scales=rng.uniform(0.85, 1.15, (skel.n_bones, 2)),
+                      global_scale=1.05)
+        st = K.forward(skel, pose)
+        N, root_R = skel.neutral_rotations, rotvec_to_matrix(pose.root_rotation)
+        Q = np.empty((skel.n_bones, 3, 3))
+        heads = np.empty((skel.n_bones, 3))
+        axes = np.empty((skel.n_dofs, 3))
+        for b, p in enumerate(skel.parents):
+            M = (root_R if p < 0 else Q[p]) @ N[b]
+            J = np.eye(3)
+            for i in skel.dofs_of(b):
+                axes[i] = M @ J @ skel.dof_axis[i]
+                J = J @ axis_angle(skel.dof_axis[i], pose.angles[i])
+            Q[b] = M @ J
+            heads[b] = (skel.heads[b] + pose.root_translation if p < 0
+                        else heads[p] + st.linear[p] @ (skel.heads[b] - skel.heads[p]))
+        assert np.array_equal(st.frames, Q)
+        assert np.array_equal(st.heads, heads)
+        assert np.abs(K.dof_world_axes(skel, pose, st) - axes).max() < 1e-15

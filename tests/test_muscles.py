@@ -195,6 +195,92 @@ def test_solved_contractions_reach_a_reachable_pose(system):
     assert np.degrees(np.abs(st.angles - sol.settled)[system.driven]).mean() < 2.0
 
 
+def test_fibres_stay_in_the_working_part_of_their_curve_with_shares_like_the_measured_ones(ref, system):
+    # over the whole box of every joint's range at once, each fibre keeps at least WORKING_FORCE of its
+    # peak active force (paper 2's own shares of 1 leave the deep flexor silent in a fist)
+    lo, hi = pseudo.working_ratios()
+    short, long_ = pseudo.excursions(ref.skeleton, system.excursion)
+    assert np.all(1 - short / system.l0 >= lo - 1e-9) and np.all(1 + long_ / system.l0 <= hi + 1e-9)
+    paper = pseudo.build_system(ref.skeleton, ref.masses_kg, shares=False)
+    k = paper.index("flexor_digitorum_profundus_index")
+    assert 1 - pseudo.excursions(ref.skeleton, paper.excursion)[0][k] / paper.l0[k] < table.FIBRE_MIN
+    # the rule's shares beside those measured (sarcomere range / optimal length, against lever x range / l0)
+    for muscle, (a, b, range_deg, lever_mm, _) in table.MEASURED_SARCOMERES.items():
+        i = system.index(muscle)
+        fibre = abs(b - a) / table.OPTIMAL_SARCOMERE_UM * 1.1                       # in l0 (optimum 1.1 l0)
+        measured = fibre / (lever_mm * np.radians(range_deg) / (system.l0[i] * 1000))
+        assert abs(system.share[i] - measured) < 0.1, (muscle, system.share[i], measured)
+
+
+def test_every_preset_is_held_and_the_fist_closes(ref, system):
+    skel = ref.skeleton
+    for name in controls.POSES:
+        target = controls.pose_angles(skel, name)
+        sol = solve.solve(system, target)
+        assert sol.mean_error_deg <= 3.0 and sol.settled_error_deg <= 8.0, (name, sol.out_of_reach)
+        lo, hi = pseudo.joint_limits(system, sol.settled)
+        assert np.all(sol.settled >= lo - 1e-9) and np.all(sol.settled <= hi + 1e-9)
+        if name == "fist":   # DIPs bent (paper 2's shares keep them straight) and the wrist neutral
+            for d in naming.FINGERS:
+                assert np.degrees(sol.settled[skel.dof(naming.distal(d), "flexion")]) > 45
+            for label in ("flexion", "ulnar_deviation"):
+                assert abs(np.degrees(sol.settled[skel.dof(naming.metacarpal(3), label)])) < 3.0
+
+
+def test_random_poses_of_the_rig_controls_are_held(ref, system):
+    report = solve.reach_report(system, solve.random_targets(ref, system, 6, seed=3, kind="controls"))
+    assert report["mean_of_means_deg"] <= 3.0
+    assert report["within_3_and_8"] >= 3
+    for pose in report["poses"]:                        # what stays out of reach says why
+        assert all(o["why"] and o["error_deg"] > solve.REACH_TOLERANCE_DEG for o in pose["out_of_reach"])
+
+
+def test_what_no_muscle_can_hold_is_reported_with_the_reason(ref, system):
+    skel = ref.skeleton
+    target = controls.pose_angles(skel, "rest")
+    target[skel.dof(naming.distal(2), "flexion")] = np.radians(60)     # a DIP bent with its PIP straight
+    sol = solve.solve(system, target)
+    far = {n: why for n, _, why in sol.out_of_reach}
+    assert "follows" in far[naming.full_name(naming.distal(2), "right") + ":flexion"]
+    # a bent finger cannot swing sideways: its MCP's sideways range narrows with flexion
+    k_side, k_flex = skel.dof(naming.proximal(3), "ulnar_deviation"), skel.dof(naming.proximal(3), "flexion")
+    bent = np.zeros(skel.n_dofs)
+    bent[k_flex] = skel.dof_max[k_flex]
+    lo, hi = pseudo.joint_limits(system, bent)
+    assert np.isclose(hi[k_side], 0.1 * skel.dof_max[k_side]) and np.isclose(lo[k_side], 0.1 * skel.dof_min[k_side])
+
+
+def test_the_muscle_driven_fist_closes_on_every_hand(ref):
+    """Solved fist contractions, settled: every fingertip within 5 mm of the palm's skin and no digit more than
+    1 mm inside another, on the reference, the +-3 SD shapes of modes 1-2 and a personal hand from a photo
+    (their masses and lengths differ); Pinch held as closely."""
+    import dataclasses
+
+    from anatomic_hand.backend import builtin, cli, contact, kinematics, skinning, warp
+
+    m = builtin.model("right")
+    hands = [(ref.skeleton, ref.skin_vertices, ref.weights)]
+    for k in (0, 1):
+        for sd in (-3.0, 3.0):
+            z = np.zeros(m.n_modes)
+            z[k] = sd
+            heads, tails, _ = m.skeleton(z)
+            hands.append((dataclasses.replace(ref.skeleton, heads=heads, tails=tails), m.instance(z), ref.weights))
+    personal = warp.from_photo(warp.parse_points(cli.demo_photo_points(ref))).reference
+    hands.append((personal.skeleton, personal.skin_vertices, personal.weights))
+    for skel, rest, weights in hands:
+        system = pseudo.build_system(skel, ref.masses_kg)
+        settled = {}
+        for name in ("fist", "pinch"):
+            sol = solve.solve(system, controls.pose_angles(skel, name))
+            assert sol.mean_error_deg <= 3.0 and sol.settled_error_deg <= 8.0, (name, sol.out_of_reach)
+            settled[name] = sol.settled
+        state = kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=settled["fist"]))
+        c = contact.measure(contact.parts(skel, rest, ref.skin_faces, weights),
+                            skinning.pose_vertices(state, skinning.bind(skel, rest, weights), rest))
+        assert max(c.tip_palm.values()) <= 5.0 and c.deepest <= 1.0, (c.tip_palm, c.deepest)
+
+
 def test_presets_solve_to_contractions(ref, system, tmp_path):
     skel = ref.skeleton
     sol = solve.solve(system, controls.pose_angles(skel, "fist"))
@@ -206,3 +292,123 @@ def test_presets_solve_to_contractions(ref, system, tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "c.json").read_text())
     assert doc["muscles"] and all(0 <= v <= 1 for v in doc["muscles"].values())
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "solve-contractions", "--random", "2", "--out",
+                        str(tmp_path / "reach.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "reach.json").read_text())
+    assert doc["random"]["count"] == 2 and set(doc["presets"]) == set(controls.POSES)
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "solve-contractions", "--preset", "fist",
+                        "--random", "2", "--out", str(tmp_path / "both.json")], capture_output=True, text=True)
+    assert r.returncode == 2 and "not --preset and --random" in r.stderr and not (tmp_path / "both.json").exists()
+
+
+@pytest.mark.parametrize("damping", [skin.MIN_DAMPING, 0.7, 1.0, 1.6])
+def test_attachment_flow_is_the_exact_motion(mech, damping):
+    """Every node's motion on its damped attachment spring over a substep is exp(h A) of the 2x2 system, for
+    under-, critically and over-damped springs."""
+    from scipy.linalg import expm
+
+    springs = skin.build(mech.vertices, mech.faces, damping=damping)
+    h = 1 / 24 / 7
+    flow = skin.attachment_flow(springs, h)
+    for i in (0, 100, len(springs.mass) - 1):
+        k, c, m = springs.k_attach[i], springs.c[i], springs.mass[i]
+        E = expm(h * np.array([[0.0, 1.0], [-k / m, -c / m]]))
+        assert np.allclose([f[i] for f in flow], E.ravel(), rtol=1e-9, atol=1e-12)
+
+
+def test_the_skin_integrator_converges_to_the_plain_one(mech):
+    """The skin's integrator (exact attachment motion, edge forces held over a substep) and the plain explicit
+    one (``forces``, with a hundred times the substeps) agree on a skin pulled through three frames."""
+    springs = skin.build(mech.vertices, mech.faces)
+    dt = 1 / 24
+    rest = mech.vertices * 0.001
+    rng = np.random.default_rng(3)
+    anchors = [rest]
+    for _ in range(3):                        # anchors jerked by up to 3 mm a frame, bones twisting the skin
+        anchors.append(anchors[-1] + rng.normal(0, 0.001, 3) + 0.002 * np.sin(rest * 40 + rng.normal(size=3)))
+    fast = plain = skin.SkinState(rest.copy(), np.zeros_like(rest))
+    n_plain = 100 * springs.substeps(dt)
+    for a0, a1 in zip(anchors[:-1], anchors[1:]):
+        fast = skin.advance(springs, fast, a0, a1, dt)
+        x, v = plain.x.copy(), plain.v.copy()
+        h = dt / n_plain
+        for s in range(n_plain):
+            a = (s + 0.5) / n_plain
+            v += h * skin.forces(springs, x, v, (1 - a) * a0 + a * a1) / springs.mass[:, None]
+            x += h * v
+        plain = skin.SkinState(x, v)
+    moved = np.abs(anchors[-1] - rest).max()
+    assert np.abs(fast.x - plain.x).max() < 0.02 * moved
+
+
+@pytest.mark.parametrize("attach_hz,edge_hz", [(a, e) for a in skin.ATTACH_RANGE_HZ
+                                               for e in (skin.EDGE_RANGE_HZ[0], skin.EDGE_RANGE_HZ[1] * a)])
+@pytest.mark.parametrize("damping", [skin.MIN_DAMPING, skin.DAMPING])
+def test_the_skin_substep_contracts_every_mode(attach_hz, edge_hz, damping):
+    """Linearised about the rest (every edge at its full stiffness in every direction, which bounds every
+    pose), one substep of the skin's integrator at the step it takes shrinks every mode, over the tested
+    stiffness range and down to the smallest damping allowed; below that damping the skin is refused."""
+    import scipy.sparse as sparse
+
+    from shapes import torus
+
+    v, f = torus([0, 0, 0], [0, 0, 1], 40.0, 12.0, 20, 10)
+    springs = skin.build(v, f, attach_hz, edge_hz, damping=damping)
+    plan = skin.frame_plan(springs, 1 / 24)
+    n, e = len(v), springs.edges
+    K = sparse.csr_matrix((np.r_[springs.k_edge, springs.k_edge], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                          shape=(n, n)).toarray()
+    K = np.diag(K.sum(axis=1)) - K                             # the edges' stiffness matrix (per coordinate)
+    G = K / springs.k_attach[:, None]                          # f / k = -G u: the shift of the equilibrium
+    a11, a12, a21, a22 = (c[:, None] for c in plan.flow)
+    eye = np.eye(n)
+    step = np.block([[a11 * eye - (1 - a11) * G, a12 * eye], [a21 * (eye + G), a22 * eye]])
+    assert np.abs(np.linalg.eigvals(step)).max() < 0.9
+    with pytest.raises(AnatomicHandError):
+        skin.build(v, f, attach_hz, edge_hz, damping=0.5 * skin.MIN_DAMPING)
+
+
+def test_simulator_keys_and_inertias(ref, system):
+    """The animation's contractions, evaluated once for every substep, are the keys' values there; the
+    composite inertias equal the tensor form of the parallel-axis theorem."""
+    k = fist_keys(system, 12)
+    sim = animate.Simulator(ref, k, frames=5, mech=animate.MechanicalSkin(*_small_mech(ref)))
+    for j in range(1, 5):
+        f = sim.frame_numbers[j]
+        sub = f - 1 + np.arange(1, sim.n_pseudo + 1) / sim.n_pseudo
+        assert np.array_equal(sim.substep_contractions[j - 1], k.evaluate(system.ids, sub))
+    from anatomic_hand.backend import kinematics
+
+    skel = ref.skeleton
+    rng = np.random.default_rng(0)
+    pose = kinematics.Pose.rest(skel).with_(angles=rng.uniform(skel.dof_min, skel.dof_max))
+    st = kinematics.forward(skel, pose)
+    m, r = system.mass, system.radius
+    heads, tails = st.heads * 0.001, kinematics.tails(skel, st) * 0.001
+    centre, length = 0.5 * (heads + tails), np.linalg.norm(tails - heads, axis=1)
+    axes = kinematics.dof_world_axes(skel, pose, st)
+    J = np.zeros(skel.n_dofs)
+    for d in range(skel.n_dofs):
+        tensor = np.zeros((3, 3))
+        for b in np.flatnonzero(system.subtree[d]):
+            y = st.frames[b][:, 1]
+            own = m[b] * (3 * r[b] ** 2 + length[b] ** 2) / 12 * np.eye(3) + (
+                0.5 * m[b] * r[b] ** 2 - m[b] * (3 * r[b] ** 2 + length[b] ** 2) / 12) * np.outer(y, y)
+            q = centre[b] - heads[skel.dof_bone[d]]
+            tensor += own + m[b] * (q @ q * np.eye(3) - np.outer(q, q))
+        J[d] = max(axes[d] @ tensor @ axes[d], 1e-9)
+    assert np.allclose(pseudo.inertias(system, pose, st), J, rtol=1e-10, atol=0)
+
+
+def _small_mech(ref):
+    return ref.low_vertices, ref.low_faces, animate.transfer_weights(ref, ref.low_vertices)
+
+
+def test_the_embedding_matrix_carries_the_high_res_skin(ref, rng):
+    """The animation's sparse embedding puts the high-res skin where Reference.high_from_low does."""
+    from anatomic_hand.backend import geometry
+
+    e = geometry.Embedding.of(len(ref.low_vertices), ref.low_faces, ref.embedding_faces, ref.embedding_coords)
+    low = ref.low_vertices + rng.normal(0, 2.0, ref.low_vertices.shape)
+    assert np.abs(e.positions(low) - ref.high_from_low(low)).max() < 1e-9

@@ -1,5 +1,5 @@
 """Rig an artist's own hand mesh (the shared MakeHuman hand, without landmarks): joint centres, weights that
-keep fingers apart, any scale, a loose ring, a left hand, and clear refusals of non-hands."""
+keep fingers apart, any scale, a left hand wearing a loose ring, and clear refusals of non-hands."""
 import json
 import subprocess
 import sys
@@ -87,24 +87,21 @@ def test_any_scale_and_the_mesh_units_in_the_files(makehuman, rigged, tmp_path):
     assert W.shape[0] == len(v) and bones == list(rigged.skeleton.names)
 
 
-def test_a_loose_ring_follows_its_finger(makehuman, rigged):
+def test_a_left_hand_is_found_and_a_loose_ring_follows_its_finger(makehuman, rigged):
+    """One fit for both (a fit takes minutes): the MakeHuman hand mirrored into a left hand, wearing a ring
+    (a loose shell) on its ring finger."""
     v, f, *_ = makehuman
-    assert rigged.side == "right"
+    mirror = np.array([-1.0, 1.0, 1.0])
     skel = rigged.skeleton
     b = skel.bone("proximal4")
-    centre = 0.5 * (skel.heads[b] + skel.tails[b])
-    rv, rf = torus(centre, skel.tails[b] - skel.heads[b], 11.0, 1.5)
-    ringed = rigging.rig_mesh(np.concatenate([v, rv]), np.concatenate([f, rf + len(v)]), side="right")
+    centre = 0.5 * (skel.heads[b] + skel.tails[b]) * mirror
+    rv, rf = torus(centre, (skel.tails[b] - skel.heads[b]) * mirror, 11.0, 1.5)
+    ringed = rigging.rig_mesh(np.concatenate([v * mirror, rv]), np.concatenate([f[:, ::-1], rf + len(v)]))
+    assert ringed.side == "left" and ringed.skeleton.names[0].endswith(".L")
     W = ringed.weights.tocsr()[len(v):]
     assert np.asarray(W.sum(axis=1)).ravel().min() > 0.999
     ring_bones = {naming.split_name(ringed.skeleton.names[k])[0] for k in np.asarray(W.argmax(axis=1)).ravel()}
     assert ring_bones <= {"proximal4", "metacarpal4", "middle4"}, ring_bones
-
-
-def test_a_left_hand_is_found(makehuman):
-    v, f, *_ = makehuman
-    rigged = rigging.rig_mesh(v * [-1, 1, 1], f[:, ::-1])
-    assert rigged.side == "left" and rigged.skeleton.names[0].endswith(".L")
 
 
 @pytest.mark.parametrize("shape", ["cube", "sphere"])

@@ -67,3 +67,47 @@ def test_forearm_twist_spreads_along_the_forearm(ref):
     # the hand itself does not move: the radius carries it
     hand = v[:, 1] < -30
     assert np.abs(posed[hand] - v[hand]).max() < 1e-9
+
+
+def reference_pose_vertices(state, binding, rest_vertices):
+    """Eq. 5 and 6 written out plainly, vertex maps built one by one: the blend of the other bones' affine maps,
+    plus the forearm share under Rot(a, t angle) (SLERP between the radius and the ulna) and the scaling
+    blended linearly, about the pivot."""
+    from anatomic_hand.backend.rotations import axis_angle, matrix_to_rotvec
+
+    v = np.asarray(rest_vertices, float)
+    A = state.affine()
+    W = binding.other.toarray()
+    out = np.zeros_like(v)
+    for i in range(len(v)):
+        M = np.tensordot(W[i], A, axes=1)
+        out[i] = M[:, :3] @ v[i] + M[:, 3]
+    r, u = binding.radius, binding.ulna
+    R_r, R_u = state.rotations[r], state.rotations[u]
+    rel = matrix_to_rotvec(R_r.T @ R_u)
+    angle = np.linalg.norm(rel)
+    a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
+    S_r, S_u = state.linear[r], state.linear[u] @ R_u.T @ R_r
+    for j, i in enumerate(binding.forearm_idx):
+        t = binding.twist_t[i]
+        y = axis_angle(a, t * angle) @ (v[i] - binding.pivot)
+        out[i] += binding.forearm_w[j] * (((1 - t) * S_r + t * S_u) @ y + state.heads[u])
+    return out
+
+
+def test_pose_matches_the_plain_formula(ref, rng):
+    """The sparse-product posing gives the plain formula's vertices (to 1e-9 mm) for random in-range poses, on
+    the bound rest vertices, on other rest vertices, and on a subset."""
+    skel, b = ref.skeleton, ref.binding
+    keep = rng.choice(len(ref.skin_vertices), 2000, replace=False)
+    sub, sub_rest = skinning.subset(b, keep), ref.skin_vertices[keep]
+    other_rest = sub_rest * 1.02 + 0.5
+    for _ in range(4):
+        st = K.forward(skel, random_pose(skel, rng))
+        for binding, rest in ((sub, sub_rest), (sub, other_rest)):
+            got = skinning.pose_vertices(st, binding, rest)
+            assert np.abs(got - reference_pose_vertices(st, binding, rest)).max() < 1e-9
+        # the whole skin: the bound rest (cached plan) and the same vertices in a fresh array agree
+        whole = skinning.pose_vertices(st, b, ref.skin_vertices)
+        assert np.array_equal(whole, skinning.pose_vertices(st, b, ref.skin_vertices.copy()))
+        assert np.abs(whole[keep] - reference_pose_vertices(st, sub, sub_rest)).max() < 1e-9

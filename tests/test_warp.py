@@ -135,6 +135,15 @@ def test_contradicting_and_missing_points_are_reported(subject_warp):
     off["points"]["pip4"] = [x + 160.0, y]                                   # 40 mm off, beside the finger
     with pytest.raises(AnatomicHandError, match="pip4 lies"):
         warp.from_photo(warp.parse_points(off))
+    # a click on the wrong finger, in the wrong gap, a swapped pair: named as such
+    p = doc["points"]
+    for changes, message in (({"dip3": p["dip4"]}, "dip3 lies on the ring finger"),
+                             ({"web34": p["web45"]}, "web34 lies between the ring finger and the little finger"),
+                             ({"pip2": p["pip3"], "pip3": p["pip2"]}, "pip2 and pip3 look swapped")):
+        bad = json.loads(json.dumps(doc))
+        bad["points"].update(changes)
+        with pytest.raises(AnatomicHandError, match=message):
+            warp.from_photo(warp.parse_points(bad))
     few = {**doc, "points": dict(list(doc["points"].items())[:15])}
     with pytest.raises(AnatomicHandError, match="at least 16"):
         warp.parse_points(few)

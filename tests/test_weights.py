@@ -158,3 +158,29 @@ def test_weights_command(makehuman, tmp_path):
     junk.write_text("not a mesh")
     r = subprocess.run(cmd[:4] + [str(junk)] + cmd[5:-1] + [str(out2)], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and not out2.exists()
+
+
+def test_fast_helpers_equal_their_plain_definitions(makehuman, rng):
+    """The mesh and weight helpers written for speed give what their plain definitions give: face normals
+    (np.cross), corner sums (np.add.at), the weld (np.unique), the distances and visibility (closest points)."""
+    from anatomic_hand.backend import geometry, weights
+
+    v, f, names, heads, tails = makehuman
+    soup = np.concatenate([f, rng.integers(0, len(v), (50, 3))])       # with degenerate triangles too
+    a, b, c = v[soup[:, 0]], v[soup[:, 1]], v[soup[:, 2]]
+    n = np.cross(b - a, c - a)
+    assert np.array_equal(geometry.face_normals(v, soup, normalise=False), n)
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, soup[:, k], n)
+    assert np.array_equal(geometry.vertex_normals(v, soup), vn / np.maximum(np.linalg.norm(vn, axis=1,
+                                                                                            keepdims=True), 1e-300))
+    key = rng.integers(0, 4, (500, 3))
+    _, rep, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    got_rep, got_inverse = weights._weld(key)
+    assert np.array_equal(got_rep, rep) and np.array_equal(got_inverse, inverse.ravel())
+    normals = geometry.vertex_normals(v, f)
+    dist, dot = weights._bone_distances(v, normals, heads, tails)
+    d_ref, closest = weights.segment_distances(v, heads, tails)
+    assert np.abs(dist - d_ref).max() < 1e-12
+    assert np.abs(dot - np.einsum("nbi,ni->nb", v[:, None, :] - closest, normals)).max() < 1e-12

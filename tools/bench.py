@@ -1,11 +1,15 @@
 """Benchmarks (`make bench`): prints figures, asserts nothing about speed.
 
 * reference hand build (cold, no cache) - target under 10 s
-* one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 2 ms
-* the muscle animation's frames per second at 1,500 nodes / 4,500 springs (target >= 60) and at 4 and 16
-  times the nodes
+* one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 1 ms
+* the muscle animation's frames per second at 1,500 nodes / 4,500 springs (target >= 200) and at 4 and 16
+  times the nodes (target >= 30 at 16 times), and a 250-frame bake on the reference hand (target < 2 s)
 * heat-diffusion weights on the MakeHuman hand subdivided once (10,997 vertices), against Blender's own
-  automatic weights on the same mesh when bpy is installed (ratio printed)
+  automatic weights on the same mesh when bpy is installed (ratio printed, target <= 0.1), and on the hand
+  subdivided to over 200,000 vertices (target under 3 s and 2 GB, in a process of its own for its peak memory)
+* the rest-skeleton rebuild of the add-on after a shape slider moves, in bpy (target under 50 ms)
+
+Timings are best-of-N wall times of this machine: compare figures only from one machine and one run.
 """
 from __future__ import annotations
 
@@ -51,16 +55,20 @@ def bench_pose():
         skinning.pose_vertices(K.forward(skel, pose), binding, ref.skin_vertices)
 
     t = best_of(one, repeat=50)
-    print(f"pose high-res skin ({len(ref.skin_vertices)} v):     {t * 1e3:7.2f} ms  (target <= 2 ms)")
+    print(f"pose high-res skin ({len(ref.skin_vertices)} v):     {t * 1e3:7.2f} ms  (target <= 1 ms)")
 
 
-def makehuman_subdivided():
+def makehuman_subdivided(large=False):
+    """The MakeHuman hand subdivided once (10,997 vertices), or with ``large`` to over 200,000 (twice into
+    quads, then once at the edge midpoints: 263,209 vertices)."""
     from anatomic_hand.backend import io
-    from anatomic_hand.backend.geometry import subdivide_to_quads
+    from anatomic_hand.backend.geometry import subdivide_to_quads, subdivide_triangles
 
     v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
     names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
     sv, sf = subdivide_to_quads(v, f)
+    if large:
+        sv, sf = subdivide_triangles(*subdivide_to_quads(sv, sf))
     return sv, sf, names, parents, heads, tails
 
 
@@ -74,6 +82,35 @@ def bench_weights():
     t = best_of(lambda: heat_weights(sv, sf, heads, tails, parents=parents), repeat=3)
     print(f"heat weights, MakeHuman x1 subdiv ({len(sv)} v, {len(names)} bones): {t:6.3f} s")
     return t
+
+
+def large_weights_run():
+    """Heat weights on the large MakeHuman hand; prints ``vertices seconds``: :func:`bench_large_weights` runs
+    it in a process of its own, whose peak memory is then all this solve's."""
+    from anatomic_hand.backend.weights import heat_weights
+
+    sv, sf, names, parents, heads, tails = makehuman_subdivided(large=True)
+    t0 = time.perf_counter()
+    heat_weights(sv, sf, heads, tails, parents=parents)
+    print(len(sv), time.perf_counter() - t0)
+
+
+def bench_large_weights():
+    import resource
+    import subprocess
+
+    if not MAKEHUMAN.is_dir():
+        print("weights, large mesh: skipped (shared MakeHuman hand not found)")
+        return
+    best, n = None, 0
+    for _ in range(2):
+        out = subprocess.run([sys.executable, __file__, "--large-weights"], capture_output=True, text=True,
+                             check=True).stdout.split()
+        n, t = int(out[0]), float(out[1])
+        best = t if best is None else min(best, t)
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024      # the largest child's peak
+    print(f"heat weights, MakeHuman subdivided to {n} v: {best:6.2f} s, peak memory {peak_mb:5.0f} MB  "
+          f"(targets < 3 s, < 2 GB)")
 
 
 def bench_blender_weights():
@@ -156,17 +193,72 @@ def bench_muscles():
             print(f"muscle animation, {what}: {1 / per:7.1f} frames/s ({per * 1000:6.2f} ms/frame"
                   + (f", {per / base:4.1f} x the 1,500-node frame)" if not with_high else ")"))
         v, f = geometry.subdivide_triangles(v, f)       # 4 x the nodes for the next round
+    # a bake: the whole Simulator run on the reference hand (mechanical and high-res skin), set-up included
+    frames = 250
+    best = None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        sim = animate.Simulator(ref, k, frames=frames)
+        for _ in sim:
+            pass
+        t = time.perf_counter() - t0
+        best = t if best is None else min(best, t)
+    print(f"muscle bake, {frames} frames with the 13,792-vertex skin: {best:6.2f} s  (target < 2 s)")
+
+
+def bench_blender_shape():
+    """The add-on's rest-skeleton rebuild (``addon.shape.sync_rig``) after one shape slider moves: factory
+    settings, the built-in hand with bone meshes and landmarks, the built-in shape model through the add-on's
+    operator; timed from after Blender has evaluated the slider (as the add-on's handler finds it) to the
+    evaluated new rest."""
+    try:
+        import bpy
+    except ImportError:
+        print("blender shape slider rebuild: skipped (bpy not installed)")
+        return None
+    from anatomic_hand import addon
+    from anatomic_hand.addon import shape
+    from anatomic_hand.backend import naming
+
+    addon.register()
+    try:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.anatomic_hand.add_hand(side="right", with_bones=True, with_landmarks=True)
+        arm = bpy.data.objects[naming.full_name("AnatomicHand", "right")]
+        bpy.context.view_layer.objects.active = arm
+        bpy.ops.anatomic_hand.add_shape_model(builtin=True)
+        times = []
+        for k in range(12):
+            values = shape.shape_values(arm)
+            values[k % 3] += 0.5 if k % 2 == 0 else -0.5
+            shape.set_shape_values(arm, values)
+            bpy.context.view_layer.update()
+            t0 = time.perf_counter()
+            shape.sync_rig(bpy.context, arm)
+            bpy.context.view_layer.update()
+            times.append(time.perf_counter() - t0)
+    finally:
+        addon.unregister()
+    median = sorted(times)[len(times) // 2]
+    print(f"blender rest-skeleton rebuild after a slider: best {min(times) * 1e3:6.1f} ms, "
+          f"median {median * 1e3:6.1f} ms  (target < 50 ms)")
+    return min(times)
 
 
 def main():
     os.environ.setdefault("ANATOMIC_HAND_CACHE", str(ROOT / ".venv" / "cache"))
+    if "--large-weights" in sys.argv:
+        large_weights_run()
+        return 0
     bench_reference()
     bench_pose()
     bench_muscles()
     ours = bench_weights()
     theirs = bench_blender_weights() if MAKEHUMAN.is_dir() else None
     if ours and theirs:
-        print(f"ours / blender time ratio:         {ours / theirs:7.2f}  (target <= 1)")
+        print(f"ours / blender time ratio:         {ours / theirs:7.2f}  (target <= 0.1)")
+    bench_large_weights()
+    bench_blender_shape()
     return 0
 
 

@@ -184,26 +184,13 @@ def place_landmarks(skel, verts, faces):
     return {k: out[k] for k in tables.LANDMARKS}
 
 
-def place_feature_points(skel, shape, verts, faces, landmarks):
-    """The 26 photo feature points of paper 2 sec. 5.1 on the rest skin."""
-    ix = skel.bone
-    fp = {k: landmarks[k] for k in tables.FEATURE_POINTS if k in landmarks}
-    dist_joint = {1: skel.heads[ix(naming.distal(1))]}
-    base_joint = {d: skel.heads[ix(naming.proximal(d))] for d in naming.DIGITS}
-    for d in (2, 3, 4, 5):
-        dist_joint[d] = skel.heads[ix(naming.middle(d))]
-    for a, b in ((1, 2), (2, 3), (3, 4), (4, 5)):
-        origin = 0.5 * (dist_joint[a] + dist_joint[b])
-        target = 0.5 * (base_joint[a] + base_joint[b])
-        if shape(origin[None])[0] <= 0:
-            raise RuntimeError(f"{naming.web(a)}: the gap between the digits is not open at rest")
-        hit = geometry.first_hit(origin, target - origin, verts, faces)
-        if hit is None:
-            raise RuntimeError(f"{naming.web(a)}: no skin between the digits")
-        fp[naming.web(a)] = hit
-    u = ix(naming.ULNA)
-    fp["ulna_head"] = geometry.first_hit(skel.heads[u], -skel.frames[u][2] - 0.5 * skel.frames[u][0], verts, faces)
-    return {k: fp[k] for k in tables.FEATURE_POINTS}
+def place_feature_points(skel, verts, faces):
+    """The 26 photo feature points of paper 2 sec. 5.1 on the rest skin, where a person clicks them in a
+    photograph of the back of the hand (:mod:`..photo`: the skin's silhouette in the dorsal view, its
+    gaps between digits and its knuckles), each where the camera's ray through the click meets the skin."""
+    from .. import photo
+
+    return photo.feature_points(verts, faces, photo.skeleton_joints(skel))
 
 
 def segment_masses(skel: Skeleton, shape: SkinShape, spacing=3.0) -> np.ndarray:
@@ -234,7 +221,7 @@ def build_reference(side: str = "right") -> Reference:
     weights = heat_weights(verts, faces, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents)
     landmarks = place_landmarks(skel, verts, faces)
     lm_vid = {k: int(np.argmin(np.linalg.norm(verts - p, axis=1))) for k, p in landmarks.items()}
-    features = place_feature_points(skel, shape, verts, faces, landmarks)
+    features = place_feature_points(skel, verts, faces)
     ref = Reference(
         side="right", skeleton=skel, skin_vertices=verts, skin_faces=faces, low_vertices=low_v,
         low_faces=low_f, embedding_faces=emb_f, embedding_coords=emb_c, bones=bones, weights=weights,

@@ -26,7 +26,8 @@ SOURCES = {
     "eaton": "C. Eaton, Electronic Textbook of Hand Surgery, normal active range of motion (via shared/ANATOMY.md)",
     "aaos": "American Academy of Orthopaedic Surgeons, Joint Motion: Method of Measuring and Recording (1965)",
     "myohand": "OpenSim MoBL-ARMS hand / MyoHand model, joint-centre segment lengths and MCP abduction limits",
-    "albrecht2003": "Albrecht, Haber, Seidel 2003, sec. 3: CMC2/3 fixed, CMC4/5 two DOFs with a very small range",
+    "albrecht2003": "Albrecht, Haber, Seidel 2003, sec. 3: CMC2/3 fixed, CMC4/5 two DOFs with a very small range; "
+                    "the thumb CMC's rotation depends on its flexion / extension",
     "elshennawy2001": "El-Shennawy et al. 2001, J Hand Surg Am 26:1030-1035 (4th/5th CMC mobility) - "
                       "order of magnitude only",
     "estimate": "modelling estimate, no single published figure; chosen small and stated here so it can be replaced",
@@ -35,6 +36,9 @@ SOURCES = {
     "winter2009": "D. A. Winter, Biomechanics and Motor Control of Human Movement, 4th ed. (2009), Table 4.1 "
                   "(after Dempster 1955): segment densities hand 1.16, forearm 1.13, upper arm 1.07 g/cm^3",
     "design": "this project's reference-hand layout (a modelling choice, checked against the size table by tests)",
+    "kapandji": "I. A. Kapandji, The Physiology of the Joints, vol. 1 (upper limb): the finger MCP joints' "
+                "collateral ligaments are slack in extension and taut in flexion, so that lateral movement is "
+                "free with the finger straight and all but impossible in full flexion",
 }
 
 
@@ -69,6 +73,11 @@ FINGER_MCP = (
     _dof("ulnar_deviation", X, -20, 20, "myohand"),  # ab/adduction about +/-15..20 (ANATOMY.md)
     _dof("axial_rotation", Y, -10, 10, "estimate"),  # the small coupled roll of paper 2 sec. 3
 )
+# The finger MCP's ab/adduction range narrows as the joint flexes (kapandji): the share of the range above
+# that is left at full flexion, and linear in between (both estimates; the qualitative fact is kapandji's).
+# Applied where the joints are moved by forces (the muscle model), which has no ligaments of its own.
+MCP_LATERAL_SHARE_AT_FULL_FLEXION = 0.1
+MCP_LATERAL_SOURCE = ("kapandji", "estimate")
 FINGER_PIP = (_dof("flexion", Z, 0, 100, "eaton"),)
 FINGER_DIP = (_dof("flexion", Z, 0, 80, "eaton"),)        # AAOS gives 90
 THUMB_CMC = (
@@ -76,6 +85,13 @@ THUMB_CMC = (
     _dof("ulnar_deviation", X, -45, 10, "eaton"),  # palmar abduction 45 (toward -x of the thumb frame)
     _dof("axial_rotation", Y, -15, 15, "estimate"),  # opposition roll; paper 2 models CMC1 with 3 DOFs
 )
+# The thumb CMC's roll is not free: it follows palmar abduction, the conjunct rotation of the saddle joint
+# whose two axes are not perpendicular (paper 2 sec. 3, "dependencies between the flexion / extension and
+# rotation axes"; kapandji: the thumb pronates as it moves into opposition). Roll = -THUMB_CONJUNCT_ROLL x
+# ulnar_deviation (palmar abduction is negative): the whole roll range over the whole palmar abduction, 15 of
+# 45 degrees (estimate).
+THUMB_CONJUNCT_ROLL = 15.0 / 45.0
+THUMB_CONJUNCT_SOURCE = ("albrecht2003", "kapandji", "estimate")
 THUMB_MCP = (_dof("flexion", Z, -10, 55, "eaton"),)        # extension 10 / flexion 55
 THUMB_IP = (_dof("flexion", Z, -15, 80, "eaton"),)         # hyperextension 15 / flexion 80
 RING_CMC = (

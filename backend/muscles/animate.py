@@ -84,6 +84,9 @@ class Simulator:
         self.system = pseudo.build_system(self.skel, ref.masses_kg)
         self.mech = mech or mechanical_skin(ref)
         self.is_reference_mesh = mech is None
+        # the high-res skin rides on the mechanical one (Reference.high_from_low), as sparse products
+        self.embedding = (geometry.Embedding.of(len(ref.low_vertices), ref.low_faces, ref.embedding_faces,
+                                                ref.embedding_coords) if self.is_reference_mesh else None)
         self.binding = skinning.bind(self.skel, self.mech.vertices, self.mech.weights)
         grids = grids if grids else geometric.reference_grids(self.skel, self.mech.vertices,
                                                                           self.mech.faces)
@@ -95,7 +98,14 @@ class Simulator:
         last = max(keys.last_frame, first)
         self.frame_numbers = np.arange(first, last + 1) if frames is None else np.arange(first, first + int(frames))
         self.dt = 1.0 / keys.fps
+        self.skin_plan = spring_skin.frame_plan(self.springs, self.dt)
         self.n_pseudo = max(1, int(np.ceil(PSEUDO_SUBSTEPS_PER_SECOND * self.dt)))
+        # the contractions at every pseudo-muscle substep, evaluated once (the spline is built per call):
+        # frame k > 0 takes the substeps from frame k - 1 to frame k, the first frame its own value
+        sub = (self.frame_numbers[1:, None] - 1.0) + np.arange(1, self.n_pseudo + 1) / self.n_pseudo
+        ids = self.system.ids
+        self.first_contraction = keys.evaluate(ids, [float(self.frame_numbers[0])])[0]
+        self.substep_contractions = keys.evaluate(ids, sub.ravel()).reshape(len(sub), self.n_pseudo, len(ids))
         self.state = pseudo.PseudoState.rest(self.skel)
         self._k = 0                     # the next frame to simulate
         self.skin_state = None
@@ -125,12 +135,10 @@ class Simulator:
             raise StopIteration
         self._k = k + 1
         f = float(self.frame_numbers[k])
-        ids = self.system.ids
         if k == 0:
-            c_now = self.keys.evaluate(ids, [f])[0]
+            c_now = self.first_contraction
         else:
-            sub = f - 1 + (np.arange(1, self.n_pseudo + 1) / self.n_pseudo)
-            cs = self.keys.evaluate(ids, sub)
+            cs = self.substep_contractions[k - 1]
             h = self.dt / self.n_pseudo
             J = pseudo.frame_inertias(self.system, self.state.angles)
             for c in cs:
@@ -143,17 +151,19 @@ class Simulator:
         if self.skin_state is None:
             self.skin_state = spring_skin.SkinState(anchors.copy(), np.zeros_like(anchors))
         else:
-            self.skin_state = spring_skin.advance(self.springs, self.skin_state, self.anchors, anchors, self.dt)
+            self.skin_state = spring_skin.advance(self.springs, self.skin_state, self.anchors, anchors, self.dt,
+                                                  self.skin_plan)
         self.anchors = anchors
         low = self.skin_state.x * 1000.0
         strain = spring_skin.max_strain(self.springs, self.skin_state.x)
-        n_ref = geometry.face_normals(anchors, self.mech.faces)
-        n_now = geometry.face_normals(self.skin_state.x, self.mech.faces)
-        inverted = int((np.einsum("ij,ij->i", n_now, n_ref) < 0).sum())
+        # a triangle is inverted when it faces against its skinned self (unit length changes no sign)
+        n_ref = geometry.face_normal_rows(anchors, self.mech.faces)
+        n_now = geometry.face_normal_rows(self.skin_state.x, self.mech.faces)
+        inverted = int((np.einsum("ij,ij->j", n_now, n_ref) < 0).sum())
         self.max_strain = max(self.max_strain, strain)
         self.max_anchor_strain = max(self.max_anchor_strain, spring_skin.max_strain(self.springs, anchors))
         self.max_inverted = max(self.max_inverted, inverted)
-        high = self.ref.high_from_low(low) if self.is_reference_mesh else None
+        high = self.embedding.positions(low) if self.is_reference_mesh else None
         return Frame(frame=f, angles=self.state.angles.copy(), contraction=c_now, low=low, high=high, strain=strain,
                      inverted=inverted)
 

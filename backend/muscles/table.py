@@ -18,13 +18,36 @@ Sources:
   (Lieber et al. 1992) at 6.7%, 100% corresponds to about 2,000 N. An estimate stated so it can be replaced:
   only ratios of forces shape the motion's end state, the scale sets its speed.
 
+Fibre excursion (not in paper 2): paper 2 updates a fibre's length by the full arc length ``r dphi`` of each
+joint it crosses, as if the fibre took the whole excursion of its muscle-tendon unit. With the table's lever
+arms and fibre lengths that cannot hold a fist: the deep flexor shortens by 55 mm over its joints' flexion
+ranges, 0.83 of its 66 mm fibre, and falls silent (0.6 l0) long before the DIPs bend. Measured fibres take
+much less: the flexor carpi ulnaris' sarcomeres go from 2.84 to 4.16 um between full wrist flexion and
+extension (Friden & Lieber 1998), 0.54 l0 where ``r dphi`` predicts 1.11 l0, a share of 0.48; the extensor carpi
+radialis brevis' from 2.93 to 3.58 um over 90 degrees (Cromie et al. 2013), a share of 0.79. Tendon and
+aponeurosis stretch and the fibres' rotation in pennate muscles take the rest. So each fibre here takes a
+share ``g`` of its unit's excursion, ``l = l0 - g sum_k s_k r_k phi_k``, the largest share (at most 1, the paper's
+value) that keeps the fibre over the whole range of motion of every joint it crosses, at once, inside the
+working part of its curve: at least WORKING_FORCE of the peak active force, the least Lieber et al. (1994)
+measured for the ECRB anywhere in the wrist's range. ``l0`` stays the paper's resting length (the fibre length
+in the neutral pose, with no passive tension), so a relaxed hand rests where it did. The rule gives 0.44 for
+the flexor carpi ulnaris and 0.87 for the ECRB, beside the measured 0.48 and 0.79 (checked in the tests).
+
 DOF mapping to this project's skeleton (signs: + = the DOF's positive direction, see anatomy/tables.py):
 wrist flex./ext. -> metacarpal3 flexion +/-; wrist add. (ulnar) / abd. (radial) -> ulnar_deviation +/-;
 finger MCP/PIP/DIP flex./ext. -> flexion +/-; MCP ab/adduction is relative to the middle finger (index
 adduction = ulnar +, ring and little adduction = radial -; "radial"/"ulnar" as printed; the middle finger's
 plain "add."/"abd." taken as radial/ulnar, an estimate); thumb CMC ext. (radial abduction) -> metacarpal1
-flexion -, add. -> ulnar_deviation +, abd. (palmar) -> ulnar_deviation -, opp. -> axial_rotation +; thumb
+flexion -, add. -> ulnar_deviation +, abd. (palmar) -> ulnar_deviation -, opp. -> flexion + (below); thumb
 MCP and IP -> proximal1 / distal1 flexion; little CMC opp. -> metacarpal5 flexion +.
+
+Opposition is not a turn about one axis: it carries the metacarpal across the palm (flexion in the palm's
+plane), away from it (palmar abduction) and rolls it (pronation). Table 1 gives one lever per muscle for it.
+Read as a roll (an earlier mapping), nothing in the table flexes the thumb's CMC at all, nor rolls it back, so
+every thumb pose with the CMC flexed was out of reach and any thenar contraction rolled the thumb to its
+limit. Here the lever flexes the CMC, and the roll follows palmar abduction as the saddle joint's conjunct
+rotation (anatomy/tables.py ``THUMB_CONJUNCT_ROLL``, applied by ``controls.with_conjunct_roll``), the
+dependency paper 2 sec. 3 asks its muscles to accommodate.
 """
 from __future__ import annotations
 
@@ -33,6 +56,37 @@ from dataclasses import dataclass
 from .. import naming
 
 F_TOTAL_N = 2000.0          # force of 100% relative tension (estimate, see the module docstring)
+
+# The fibre's share of its muscle-tendon unit's excursion (see "Fibre excursion" in the module docstring).
+# The working part of the force-length curve: where the active force is at least WORKING_FORCE of its peak,
+# the least the extensor carpi radialis brevis develops anywhere in the wrist's range (Lieber et al. 1994).
+WORKING_FORCE = 0.2
+SOURCE_WORKING = "lieber1994 (ECRB: near its peak force at full wrist extension, 20% of it at full flexion)"
+# Measured fibre shares, to check the rule against (sarcomere length change over a joint range / optimal
+# sarcomere length 2.7 um, against the table's lever arm times that range / l0; paper's optimum 1.1 l0):
+#   muscle: (sarcomere um at one end, at the other, joint range in degrees, lever mm, source)
+MEASURED_SARCOMERES = {
+    "flexor_carpi_ulnaris": (2.84, 4.16, 145.0, 18.5,
+                             "friden1998: wrist flexed to extended, intraoperative laser diffraction"),
+    "extensor_carpi_radialis_brevis": (2.93, 3.58, 90.0, 13.0,
+                                       "cromie2013: 45 deg extension to 45 deg flexion, microendoscopy"),
+}
+OPTIMAL_SARCOMERE_UM = 2.7      # human, Walker & Schrodt 1974 (2.64-2.81 um), as Lieber et al. use it
+
+# Passive joint stiffness (not in paper 2): the capsule and ligaments resist a joint's turning even with every
+# muscle slack, and at the finger MCP they, not the muscles, give most of its passive stiffness over the
+# whole range (Kuo & Deshpande 2012). Without it a joint whose muscles are all slack has no stiffness at all,
+# and the least torque left over turns it to a limit. A linear spring toward the neutral pose, N m / rad,
+# per joint kind (estimates, small beside the muscles' 0.3-0.6 N m at a finger MCP; the 4th/5th CMC, a stiff
+# ligamentous joint with a few degrees of play, much stiffer). The relaxed MCP's own rest lies near 33
+# degrees of flexion (Such et al. 1975); the neutral here stays the rest pose, so a relaxed hand rests flat.
+JOINT_STIFFNESS_NM_PER_RAD = {"wrist": 0.3, "digit": 0.01, "cmc": 1.0}
+# The finger MCP's collateral ligaments tighten as it flexes (anatomy/tables.py, kapandji): its sideways
+# stiffness grows from the value above to this at full flexion, linearly (estimate; strong enough that the
+# flexors' small adducting pull moves a bent finger only a few degrees sideways, weak beside what the
+# interossei can hold against it).
+MCP_LATERAL_STIFFNESS_AT_FULL_FLEXION = 1.5
+SOURCE_JOINT_STIFFNESS = "kuo2012 (the capsule-ligament complex dominates), values estimates"
 FRICTION = 0.015            # paper 2 sec. 4.1.1, joint friction coefficient mu (N m s / rad here)
 FIBRE_MIN, FIBRE_MAX = 0.6, 1.6     # l / l0 limits (paper 2, after Brand & Hollister)
 SOURCE_TABLE = "albrecht2003 table 1"
@@ -80,7 +134,7 @@ WRIST_DIRECTIONS = {"flex": ("metacarpal3", "flexion", +1), "ext": ("metacarpal3
                     "add": ("metacarpal3", "ulnar_deviation", +1), "abd": ("metacarpal3", "ulnar_deviation", -1)}
 THUMB_DIRECTIONS = {"cmc_ext": ("metacarpal1", "flexion", -1), "cmc_add": ("metacarpal1", "ulnar_deviation", +1),
                     "cmc_abd": ("metacarpal1", "ulnar_deviation", -1),
-                    "cmc_opp": ("metacarpal1", "axial_rotation", +1),
+                    "cmc_opp": ("metacarpal1", "flexion", +1),
                     "mcp": ("proximal1", "flexion", 0), "ip": ("distal1", "flexion", 0)}
 
 

@@ -1,0 +1,173 @@
+"""Issue 18: the named poses and the ends of the finger controls without interpenetration, on the built-in hand
+(both sides, and the built-in shape model's +-3 SD shapes of its first two modes), measured by backend/contact.py.
+
+Criteria (the issue's): no skin vertex of one digit deeper than 1 mm inside another digit or the palm, in Fist,
+Point, Pinch, Spread, curl 1 and spread -1; in Fist every fingertip within 5 mm of the palm's skin and the thumb
+lying over the middle phalanges of the index and the middle finger (its skin within 5 mm of theirs, the fist's own
+tolerance for contact); in Pinch the thumb's and index's pads within 3 mm of each other.
+
+Measured with this module's presets (mm; reference right = left, shapes of modes 1 and 2 at +-3 SD):
+
+| preset | deepest | Fist: fingertips to palm (2-5) | Fist: thumb to middle phalanx 2 / 3 | Pinch: pads |
+| --- | --- | --- | --- | --- |
+| reference | 0.06 | 1.4 1.5 0.9 1.2 | 0.1 / 1.8 | 0.2 |
+| mode 1 +3 | 0.00 | 3.6 3.8 2.5 1.8 | 0.4 / 1.7 | 1.2 |
+| mode 1 -3 | 0.43 | -0.2 0.1 0.7 1.1 | 0.0 / 1.2 | 0.3 |
+| mode 2 +3 | 0.78 | 0.7 1.0 1.2 1.2 | 0.0 / 3.4 | 1.6 |
+| mode 2 -3 | 0.73 | 2.7 2.9 1.9 1.7 | 0.9 / 0.1 | 0.6 |
+
+(the deepest over all six presets; a negative fingertip distance lies that deep inside the palm)
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from anatomic_hand.backend import builtin, contact, controls, geometry, kinematics, naming, skinning
+from anatomic_hand.backend.rigging import rest_skeleton
+
+MAX_DEPTH_MM = 1.0
+TIP_TO_PALM_MM = 5.0
+THUMB_OVER_MM = 5.0
+PAD_GAP_MM = 3.0
+SHAPES = (None, (3.0, 0.0), (-3.0, 0.0), (0.0, 3.0), (0.0, -3.0))
+PRESETS = {
+    "fist": lambda skel: controls.pose_angles(skel, "fist"),
+    "point": lambda skel: controls.pose_angles(skel, "point"),
+    "pinch": lambda skel: controls.pose_angles(skel, "pinch"),
+    "spread": lambda skel: controls.pose_angles(skel, "spread"),
+    "curl 1": lambda skel: controls.finger_angles(skel, {d: 1.0 for d in naming.DIGITS}),
+    "spread -1": lambda skel: controls.finger_angles(skel, {}, -1.0),
+}
+
+
+def posed(skel, rest, weights, angles):
+    state = kinematics.forward(skel, kinematics.Pose(angles=np.asarray(angles, float),
+                                                     scales=np.ones((skel.n_bones, 2))))
+    return skinning.pose_vertices(state, skinning.bind(skel, rest, weights), rest)
+
+
+@pytest.fixture(scope="module")
+def hands(ref, ref_left):
+    """(side, shape) -> (skeleton, rest skin, weights, contact parts): the reference hands and the built-in
+    model's shapes (in the model's frame, the reference's bone frames with the shape's joints)."""
+    out = {}
+    for side, r in (("right", ref), ("left", ref_left)):
+        model = builtin.model(side)
+        for z in SHAPES:
+            if z is None:
+                skel, rest = r.skeleton, r.skin_vertices
+            else:
+                heads, tails, _ = model.skeleton(z)
+                skel, rest = replace(r.skeleton, heads=heads, tails=tails), model.instance(z)
+            out[side, z] = skel, rest, r.weights, contact.parts(skel, rest, r.skin_faces, r.weights)
+    return out
+
+
+def test_two_overlapping_spheres_are_as_deep_in_each_other_as_they_overlap():
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=4, radius=10.0)
+    n = len(s.vertices)
+    v = np.concatenate([s.vertices, s.vertices + [16.0, 0.0, 0.0]])
+    f = np.concatenate([s.faces, s.faces + n])
+    labels = np.repeat([0, 2], n)
+    depth, into, pair = contact.depths(contact.surfaces(labels, f, v), v)
+    # the point of one sphere nearest the other's centre lies 2 R - D = 4 mm inside it (less the facets' sag)
+    assert 3.9 < pair[0, 2] <= 4.0 and 3.9 < pair[2, 0] <= 4.0
+    assert set(into[depth > 0]) == {0, 2} and (pair[[1, 3, 4, 5]] == 0).all()
+    apart = np.concatenate([s.vertices, s.vertices + [20.5, 0.0, 0.0]])
+    assert contact.depths(contact.surfaces(labels, f, apart), apart)[0].max() == 0.0
+
+
+def test_the_fast_winding_number_is_the_exact_one(ref):
+    rng = np.random.default_rng(3)
+    part = contact.close_part(ref.skin_faces[(contact.labels_of(ref.skeleton, ref.dominant_bones())[ref.skin_faces]
+                                              == 0).all(axis=1)], ref.skin_vertices)
+    V = np.concatenate([ref.skin_vertices, [ref.skin_vertices[loop].mean(axis=0) for loop in part.loops]])
+    points = ref.skin_vertices[rng.choice(len(ref.skin_vertices), 200)] + rng.normal(0.0, 3.0, (200, 3))
+    fast = contact.winding_numbers(V, part.faces, points, part.groups)
+    tri = V[part.faces][None] - points[:, None, None]
+    exact = contact._solid_angles(tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]).sum(axis=1) / (4 * np.pi)
+    assert np.abs(fast - exact).max() < 0.05 and ((fast > 0.5) == (exact > 0.5)).all()
+
+
+def test_the_measure_finds_fingers_pushed_into_each_other_and_nothing_at_rest(ref):
+    skel = ref.skeleton
+    unbanded = contact.parts(skel, ref.skin_vertices, ref.skin_faces, ref.weights, band_mm=0.0)
+    # at rest nothing lies inside anything, not even at the digit bases and the webs with no band at all
+    assert contact.measure(unbanded, ref.skin_vertices).deepest == 0.0
+    # index and middle turned into each other: the index deep inside the middle finger, confirmed by the exact
+    # winding number and the distance to the middle finger's closed surface
+    a = np.zeros(skel.n_dofs)
+    a[skel.dof(naming.proximal(2), "ulnar_deviation")] = np.radians(20)
+    a[skel.dof(naming.proximal(3), "ulnar_deviation")] = np.radians(-20)
+    v = posed(skel, ref.skin_vertices, ref.weights, a)
+    c = contact.measure(unbanded, v)
+    assert c.pair_depth[2, 3] > 3.0 and c.pair_depth[3, 2] > 3.0
+    part = unbanded.surfaces.closed[3]
+    V = np.concatenate([v, [v[loop].mean(axis=0) for loop in part.loops]])
+    worst = np.flatnonzero((c.into == 3) & (unbanded.labels == 2))
+    worst = worst[np.argsort(c.depth[worst])[-20:]]
+    tri = V[part.faces][None] - v[worst][:, None, None]
+    exact = contact._solid_angles(tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]).sum(axis=1) / (4 * np.pi)
+    assert (exact > 0.5).all()
+    corners = V[part.faces]
+    dist = [np.linalg.norm(geometry.closest_on_triangles(np.tile(p, (len(corners), 1)), *corners.transpose(1, 0, 2))[0]
+                           - p, axis=1).min() for p in v[worst]]         # every face, no search structure
+    assert np.allclose(dist, c.depth[worst], atol=1e-9)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda z: "reference" if z is None else f"modes{z}")
+def test_presets_leave_no_digit_inside_another(hands, side, shape):
+    skel, rest, weights, pp = hands[side, shape]
+    for name, angles in PRESETS.items():
+        c = contact.measure(pp, posed(skel, rest, weights, angles(skel)))
+        assert c.deepest <= MAX_DEPTH_MM, (name, np.round(c.pair_depth, 2))
+        if name == "fist":
+            assert max(c.tip_palm.values()) <= TIP_TO_PALM_MM, c.tip_palm
+            assert max(c.thumb_to.values()) <= THUMB_OVER_MM, c.thumb_to
+        if name == "pinch":
+            assert c.pad_gap <= PAD_GAP_MM, c.pad_gap
+
+
+def test_presets_are_poses_the_muscle_model_can_hold(ref):
+    from anatomic_hand.backend.anatomy import tables
+
+    skel = ref.skeleton
+    dof = skel.dof
+    for name, make in PRESETS.items():
+        a = make(skel)
+        assert (a >= skel.dof_min - 1e-12).all() and (a <= skel.dof_max + 1e-12).all(), name
+        for d in naming.FINGERS:
+            pip, dip = a[dof(naming.middle(d), "flexion")], a[dof(naming.distal(d), "flexion")]
+            assert np.isclose(dip, controls.DIP_PIP_RATIO * pip), (name, d)
+            flex, side = a[dof(naming.proximal(d), "flexion")], a[dof(naming.proximal(d), "ulnar_deviation")]
+            share = 1 - (1 - tables.MCP_LATERAL_SHARE_AT_FULL_FLEXION) * max(flex, 0.0) / np.radians(90)
+            assert abs(side) <= share * np.radians(20) + 1e-12, (name, d)
+            assert a[dof(naming.proximal(d), "axial_rotation")] == 0.0, (name, d)
+        assert np.allclose(controls.with_conjunct_roll(skel, a), a), name
+    thumb = PRESETS["fist"](skel)
+    assert thumb[dof(naming.metacarpal(1), "ulnar_deviation")] < 0          # palmar abduction
+    assert thumb[dof(naming.proximal(1), "flexion")] > 0 and thumb[dof(naming.distal(1), "flexion")] > 0
+
+
+def test_a_rig_fitted_in_a_bent_pose_gets_the_same_anatomical_presets(ref):
+    """A rig whose rest is an artist's bent mesh (rigging.rest_skeleton) gets the presets' digits in the same
+    anatomical pose as the reference (the presets that set every digit; the CMC4/5, which they leave, unbent)."""
+    skel = ref.skeleton
+    fit = np.zeros(skel.n_dofs)
+    rng = np.random.default_rng(7)
+    limit = np.radians(6.0)
+    for b in skel.base_names:        # the digits bent a little, inside their ranges, as an artist models them
+        if naming.digit_of(b) is not None and b not in (naming.HAND_ROOT, naming.metacarpal(4), naming.metacarpal(5)):
+            dofs = skel.dofs_of(skel.bone(b))
+            fit[dofs] = rng.uniform(np.maximum(skel.dof_min[dofs], -limit), np.minimum(skel.dof_max[dofs], limit))
+    rig = rest_skeleton(skel, kinematics.Pose(angles=fit, scales=np.ones((skel.n_bones, 2))))
+    assert np.allclose(controls.fitted_angles(rig), fit) and not controls.fitted_angles(skel).any()
+    digits = [skel.bone(b) for b in skel.base_names if naming.digit_of(b) is not None and b != naming.HAND_ROOT]
+    for name in ("fist", "point", "pinch", "curl 1"):
+        want = kinematics.forward(skel, kinematics.Pose(angles=PRESETS[name](skel))).frames
+        got = kinematics.forward(rig, kinematics.Pose(angles=PRESETS[name](rig))).frames
+        assert np.abs(got[digits] - want[digits]).max() < 1e-9, name
