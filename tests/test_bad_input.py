@@ -523,7 +523,7 @@ def _cases():
              lambda w, n=name, d=doc: write_json(w / "bad" / f"p_{n}.json", d), expect)
     case("solve-no-pose-no-preset", ["solve-contractions", "--out", "{w}/o.json"], None, "give a POSE.json")
     case("solve-pose-and-preset", ["solve-contractions", "{w}/keys.json", "--preset", "fist", "--out", "{w}/o.json"],
-         None, "not both")
+         None, "not a POSE.json and --preset")
     case("solve-pose-missing", ["solve-contractions", "{w}/nothing.json", "--out", "{w}/o.json"], None,
          "does not exist")
 
