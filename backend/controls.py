@@ -65,15 +65,16 @@ def with_conjunct_roll(skel: Skeleton, angles) -> np.ndarray:
     return out
 
 
-def with_mcp_lateral_limit(skel: Skeleton, angles) -> np.ndarray:
-    """``angles (D,)`` with each finger MCP's ab/adduction inside its range narrowed by the MCP's flexion, to
-    ``MCP_LATERAL_SHARE_AT_FULL_FLEXION`` of it at full flexion (anatomy/tables.py; the muscle model's
-    ``pseudo.joint_limits``)."""
-    out = np.array(angles, float)
+def mcp_lateral_limits(skel: Skeleton, angles) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges ``lo, hi (D,)`` at ``angles``: the skeleton's, with each finger MCP's ab/adduction range
+    narrowed by the MCP's flexion, to ``MCP_LATERAL_SHARE_AT_FULL_FLEXION`` of it at full flexion (anatomy/
+    tables.py). The muscle model's joint limits (``pseudo.joint_limits``) are these."""
+    lo, hi = skel.dof_min.copy(), skel.dof_max.copy()
     for d in naming.FINGERS:
-        side, share = skel.dof(naming.proximal(d), "ulnar_deviation"), _lateral_share(skel, out, d)
-        out[side] = np.clip(out[side], share * skel.dof_min[side], share * skel.dof_max[side])
-    return out
+        side, share = skel.dof(naming.proximal(d), "ulnar_deviation"), _lateral_share(skel, angles, d)
+        lo[side] *= share
+        hi[side] *= share
+    return lo, hi
 
 
 def _lateral_share(skel: Skeleton, angles, d: int) -> float:
@@ -81,6 +82,17 @@ def _lateral_share(skel: Skeleton, angles, d: int) -> float:
     flex = skel.dof(naming.proximal(d), "flexion")
     bent = float(np.clip(angles[flex] / skel.dof_max[flex], 0.0, 1.0))
     return 1.0 - (1.0 - tables.MCP_LATERAL_SHARE_AT_FULL_FLEXION) * bent
+
+
+def with_mcp_lateral_limit(skel: Skeleton, angles) -> np.ndarray:
+    """``angles (D,)`` with each finger MCP's ab/adduction inside its range narrowed by the MCP's flexion
+    (:func:`mcp_lateral_limits`)."""
+    out = np.array(angles, float)
+    lo, hi = mcp_lateral_limits(skel, out)
+    for d in naming.FINGERS:
+        side = skel.dof(naming.proximal(d), "ulnar_deviation")
+        out[side] = np.clip(out[side], lo[side], hi[side])
+    return out
 
 
 def fitted_angles(skel: Skeleton) -> np.ndarray:

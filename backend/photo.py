@@ -56,6 +56,15 @@ MAKEHUMAN_CHAINS = {1: ("finger1-1", "finger1-2", "finger1-3"),
                     **{d: (f"metacarpal{d - 1}", f"finger{d}-1", f"finger{d}-2", f"finger{d}-3") for d in (2, 3, 4, 5)}}
 
 
+# 16-point subsets a user might click, the photo evaluation's designed ones: ten points left out each time
+SUBSETS_16 = {
+    "no fingertips": ("tip1", "tip2", "tip3", "tip4", "tip5", "web12", "web23", "web34", "web45", "ulna_head"),
+    "no knuckle row": ("mcp1", "mcp2", "mcp3", "mcp4", "mcp5", "web12", "web23", "web34", "web45", "ulna_head"),
+    "thumb and DIPs": ("tip1", "ip1", "mcp1", "web12", "dip2", "dip3", "dip4", "dip5", "ulna_head", "web45"),
+    "no wrist": ("wrist_radial", "wrist_ulnar", "ulna_head", "dip2", "dip3", "dip4", "dip5", "pip2", "pip5", "ip1"),
+}
+
+
 class PhotoGeometryError(AnatomicHandError):
     """A hand whose outline, in the photo's view, does not show what a definition needs (a closed gap...)."""
 
@@ -617,6 +626,27 @@ def lay_flat(vertices, weights, heads, tails, parents, chains: dict, wrist: int,
             turns[b] = turn
             carried = turn @ carried
     return pose_bones(vertices, weights, heads, tails, parents, turns)
+
+
+def makehuman_laid_flat(folder):
+    """The shared MakeHuman hand in ``folder`` (its README's files) laid flat by its own skeleton and skin
+    weights (:func:`lay_flat`): ``(flat vertices, faces, joints, rig)``, ``rig`` its rest ``(vertices, heads,
+    tails, parents, chains, wrist)``; None when the folder lacks the hand."""
+    from pathlib import Path
+
+    from . import io
+
+    folder = Path(folder)
+    if not (folder / "right_hand_mm.ply").is_file():
+        return None
+    v, f = io.read_mesh(folder / "right_hand_mm.ply")
+    names, parents, heads, tails = io.read_skeleton_segments(folder / "right_arm_skeleton.json")
+    weights = weights_from_groups(io.read_json(folder / "right_hand_weights.json")["weights"], names, len(v))
+    index = {n: i for i, n in enumerate(names)}
+    chains = {d: tuple(index[b + ".R"] for b in c) for d, c in MAKEHUMAN_CHAINS.items()}
+    wrist = index[MAKEHUMAN_WRIST + ".R"]
+    flat, h, t = lay_flat(v, weights, heads, tails, parents, chains, wrist)
+    return flat, f, hand_joints(h, t, chains, wrist), (v, heads, tails, parents, chains, wrist)
 
 
 def weights_from_groups(groups: dict, bone_names, n_vertices):

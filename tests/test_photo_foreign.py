@@ -10,34 +10,23 @@ import sys
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import io, naming, photo, warp
+from anatomic_hand.backend import naming, photo, warp
 from anatomic_hand.backend.errors import AnatomicHandError
 from conftest import MAKEHUMAN
 
 OUTLINE_TARGET_MM = 1.5
 TIP_TARGET_MM = 3.0
 # ten points left out of the 26: the 16-point subsets a user may click (tools/eval_photo.py holds the same)
-SUBSETS_16 = {
-    "no fingertips": ("tip1", "tip2", "tip3", "tip4", "tip5", "web12", "web23", "web34", "web45", "ulna_head"),
-    "no knuckle row": ("mcp1", "mcp2", "mcp3", "mcp4", "mcp5", "web12", "web23", "web34", "web45", "ulna_head"),
-    "thumb and DIPs": ("tip1", "ip1", "mcp1", "web12", "dip2", "dip3", "dip4", "dip5", "ulna_head", "web45"),
-    "no wrist": ("wrist_radial", "wrist_ulnar", "ulna_head", "dip2", "dip3", "dip4", "dip5", "pip2", "pip5", "ip1"),
-}
+SUBSETS_16 = photo.SUBSETS_16
 
 
 @pytest.fixture(scope="module")
 def flat():
     """The MakeHuman hand laid flat by its own rig: ``(vertices, faces, joints, rig)``."""
-    if not (MAKEHUMAN / "right_hand_mm.ply").is_file():
+    laid = photo.makehuman_laid_flat(MAKEHUMAN)
+    if laid is None:
         pytest.skip(f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder")
-    v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
-    names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
-    weights = photo.weights_from_groups(io.read_json(MAKEHUMAN / "right_hand_weights.json")["weights"], names, len(v))
-    index = {n: i for i, n in enumerate(names)}
-    chains = {d: tuple(index[b + ".R"] for b in c) for d, c in photo.MAKEHUMAN_CHAINS.items()}
-    wrist = index[photo.MAKEHUMAN_WRIST + ".R"]
-    flat_v, h, t = photo.lay_flat(v, weights, heads, tails, parents, chains, wrist)
-    return flat_v, f, photo.hand_joints(h, t, chains, wrist), (v, heads, tails, parents, chains, wrist)
+    return laid
 
 
 def _photographed(v, f, joints, seed=7):

@@ -9,7 +9,7 @@ usage: python tools/eval_photo.py [--subsets 8] [--seed 2026] [--out eval/photo.
 Prints, per hand and plane, with the clicks alone and with the outline found in the photo's pixels: the mean
 distance of the warped hand's outline from the true one (mm, the hand beyond the wrist line) and each
 fingertip's error (mm, in the photo's plane), with all 26 points and the worst of the 16-point subsets tried
-(the designed ones of SUBSETS_16 and ``--subsets`` random ones). ``--picture`` draws the reference and the
+(the designed ones of photo.SUBSETS_16 and ``--subsets`` random ones). ``--picture`` draws the reference and the
 MakeHuman hand with their 26 points (docs/feature_points.png), ``--warp-picture`` the MakeHuman photograph's
 outline against the warped hand's (docs/photo_foreign.png).
 """
@@ -25,29 +25,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 MAKEHUMAN = ROOT.parent / "shared" / "data" / "makehuman_hand"
 
-# 16-point subsets a user might click: ten points left out each time
-SUBSETS_16 = {
-    "no fingertips": ("tip1", "tip2", "tip3", "tip4", "tip5", "web12", "web23", "web34", "web45", "ulna_head"),
-    "no knuckle row": ("mcp1", "mcp2", "mcp3", "mcp4", "mcp5", "web12", "web23", "web34", "web45", "ulna_head"),
-    "thumb and DIPs": ("tip1", "ip1", "mcp1", "web12", "dip2", "dip3", "dip4", "dip5", "ulna_head", "web45"),
-    "no wrist": ("wrist_radial", "wrist_ulnar", "ulna_head", "dip2", "dip3", "dip4", "dip5", "pip2", "pip5", "ip1"),
-}
-
-
 def makehuman_flat():
     """The shared MakeHuman hand laid flat: ``(vertices, faces, joints)``, or None when it is absent."""
-    from anatomic_hand.backend import io, photo
+    from anatomic_hand.backend import photo
 
-    if not (MAKEHUMAN / "right_hand_mm.ply").is_file():
-        return None
-    v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
-    names, parents, heads, tails = io.read_skeleton_segments(MAKEHUMAN / "right_arm_skeleton.json")
-    weights = photo.weights_from_groups(io.read_json(MAKEHUMAN / "right_hand_weights.json")["weights"], names, len(v))
-    index = {n: i for i, n in enumerate(names)}
-    chains = {d: tuple(index[b + ".R"] for b in c) for d, c in photo.MAKEHUMAN_CHAINS.items()}
-    wrist = index[photo.MAKEHUMAN_WRIST + ".R"]
-    flat, h, t = photo.lay_flat(v, weights, heads, tails, parents, chains, wrist)
-    return flat, f, photo.hand_joints(h, t, chains, wrist)
+    laid = photo.makehuman_laid_flat(MAKEHUMAN)
+    return None if laid is None else laid[:3]
 
 
 def own_family(ref, seed):
@@ -59,8 +42,10 @@ def own_family(ref, seed):
 
 
 def subsets(names, count, seed):
+    from anatomic_hand.backend import photo
+
     out = {"26": list(names)}
-    out.update({k: [n for n in names if n not in drop] for k, drop in SUBSETS_16.items()})
+    out.update({k: [n for n in names if n not in drop] for k, drop in photo.SUBSETS_16.items()})
     rng = np.random.default_rng(seed)
     for i in range(count):
         pick = set(rng.choice(names, 16, replace=False).tolist())

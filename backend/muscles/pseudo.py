@@ -163,18 +163,10 @@ def _joint_kind(bone: str) -> str:
 
 def joint_limits(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]:
     """The joints' ranges ``lo, hi (D,)`` at ``angles``: the skeleton's, with each finger MCP's ab/adduction
-    range narrowed as it flexes (its collateral ligaments tighten, anatomy/tables.py), down to
-    ``MCP_LATERAL_SHARE_AT_FULL_FLEXION`` of it at full flexion. The muscle model has no ligaments, so without
-    this a flexed finger would swing sideways to its limit under the flexors' small adducting pull."""
-    skel = system.skeleton
-    lo, hi = skel.dof_min.copy(), skel.dof_max.copy()
-    if len(system.lateral):
-        side, flex = system.lateral[:, 0], system.lateral[:, 1]
-        bent = np.clip(np.asarray(angles, float)[flex] / skel.dof_max[flex], 0.0, 1.0)
-        share = 1.0 - (1.0 - tables.MCP_LATERAL_SHARE_AT_FULL_FLEXION) * bent
-        lo[side] *= share
-        hi[side] *= share
-    return lo, hi
+    range narrowed as it flexes (its collateral ligaments tighten; ``controls.mcp_lateral_limits``, which the
+    kinematic poses obey too). The muscle model has no ligaments, so without this a flexed finger would swing
+    sideways to its limit under the flexors' small adducting pull."""
+    return controls.mcp_lateral_limits(system.skeleton, np.asarray(angles, float))
 
 
 def joint_springs(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]:

@@ -296,7 +296,7 @@ def random_targets(ref, system: pseudo.MuscleSystem, count: int, seed: int = 0, 
                 angles[k] = rng.uniform(mid - half, mid + half)
         else:
             angles = np.where(system.driven, synth.sample_hand_pose(ref, rng), 0.0)
-        angles = pseudo.follow(system, angles)
+        # the sideways ranges depend on the MCPs' flexion, which follows no other DOF: one follow suffices
         out.append(pseudo.follow(system, np.clip(angles, *pseudo.joint_limits(system, angles))))
     return out
 
