@@ -56,6 +56,7 @@ def main(argv=None):
     headless.add_commands(parser.subcommands)
     parser.subcommands.choices["demo"].set_defaults(func=_demo_with_blender)
     parser.subcommands.choices["rig"].set_defaults(func=_rig_with_blender)
+    parser.subcommands.choices["warp"].set_defaults(read_photo=headless.read_photo)    # JPEG and the rest via bpy
     return backend_cli.main(argv, parser)
 
 

@@ -54,6 +54,36 @@ def cmd_blend(args):
     print(f"rigged {args.side} hand written to {out} in {time.perf_counter() - t0:.1f} s")  # noqa: T201
 
 
+def read_photo(path, what="photo"):
+    """The pixels of a photo for ``anatomic-hand warp --photo``: a PNG through the backend's reader, another
+    format (JPEG...) through Blender's image loader when the bpy module is installed, else the backend's
+    refusal, which names the format. ``(h, w, c)``, rows top down."""
+    import numpy as np
+
+    from ..backend import image
+
+    try:
+        return image.read_image(path, what)
+    except image.OtherFormat:
+        try:
+            import bpy
+        except ImportError:
+            raise
+    try:
+        img = bpy.data.images.load(str(path), check_existing=False)
+    except RuntimeError as e:
+        raise image.ImageError(f"{what} {path}: Blender cannot read it ({e})") from None
+    try:
+        (w, h), channels = img.size, img.channels
+        if not w or not h:
+            raise image.ImageError(f"{what} {path}: Blender reads no pixels from it (a damaged file?)")
+        px = np.empty(w * h * channels, np.float32)
+        img.pixels.foreach_get(px)
+    finally:
+        bpy.data.images.remove(img)
+    return image.from_blender(px, w, h, channels)
+
+
 def save_copy(bpy, path):
     """Save the open file as a compressed copy at ``path`` (a name that does not exist yet, so Blender keeps
     no ``.blend1`` backup of it)."""

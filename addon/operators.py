@@ -455,8 +455,12 @@ class ANATOMIC_HAND_OT_load_photo(bpy.types.Operator):
 
     filepath: bpy.props.StringProperty(subtype="FILE_PATH")
     filter_image: bpy.props.BoolProperty(default=True, options={"HIDDEN"})
+    image: bpy.props.StringProperty(name="Image", description="An image already in the .blend to use instead of "
+                                                              "a file")
 
     def invoke(self, context, event):
+        if self.image:
+            return self.execute(context)
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
@@ -464,7 +468,12 @@ class ANATOMIC_HAND_OT_load_photo(bpy.types.Operator):
     def execute(self, context):
         from .photo import load_photo
 
-        load_photo(context, self.filepath)
+        image = None
+        if self.image:
+            image = bpy.data.images.get(self.image)
+            if image is None:
+                raise AnatomicHandError(f"there is no image {self.image!r} in this .blend")
+        load_photo(context, self.filepath, image=image)
         return {"FINISHED"}
 
 
@@ -555,6 +564,10 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
                                        description="Relax the warp for noisy clicks (0: through every point)")
     ruler_mm: bpy.props.FloatProperty(name="Ruler Distance (mm)", min=1.0, default=200.0,
                                       description="Distance between the two ruler clicks")
+    use_outline: bpy.props.BoolProperty(name="Outline from Photo", default=True,
+                                        description="Find the hand's outline in the photo (the hand on a plain "
+                                                    "background it does not touch all round) and follow it: the "
+                                                    "digits' widths, the thumb's base")
 
     @classmethod
     def poll(cls, context):
@@ -569,10 +582,11 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
 
         photo = active_photo(context)
         photo[PHOTO_PROP]["ruler_mm"] = self.ruler_mm
-        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing)
+        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing, use_outline=self.use_outline)
         r = res.report
-        self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points, "
-                              f"length {r['hand_length_mm']:.0f} mm")
+        self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points"
+                              + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")
+                              + f", length {r['hand_length_mm']:.0f} mm")
         return {"FINISHED"}
 
 
@@ -630,6 +644,96 @@ def menu_rig(self, context):
 
 
 _classes = _classes + (ANATOMIC_HAND_OT_rig_selected,)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Hand from Measurements
+# ---------------------------------------------------------------------------------------------------------
+def _column_property(column):
+    from ..backend import from_measurements, measure
+
+    return bpy.props.FloatProperty(name=f"{from_measurements.COLUMN_LABELS[column].capitalize()} (mm)", min=0.0,
+                                   max=1000.0, default=0.0, precision=1,
+                                   description=f"ANSUR II {column}: {measure.MEASURES[column]}; 0: not known")
+
+
+class ANATOMIC_HAND_OT_hand_from_measurements(bpy.types.Operator):
+    """Add the built-in shape model's most likely hand for the measurements you know (hand length, breadth, ...
+    as the ANSUR II survey takes them, in mm; 0 for one you do not know), rigged and weighted"""
+
+    bl_idname = "anatomic_hand.hand_from_measurements"
+    bl_label = "Hand from Measurements"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: bpy.props.EnumProperty(name="Side", items=SIDE_ITEMS, default="right")
+    handlength: _column_property("handlength")
+    handbreadth: _column_property("handbreadth")
+    handcircumference: _column_property("handcircumference")
+    palmlength: _column_property("palmlength")
+    wristcircumference: _column_property("wristcircumference")
+    radialestylionlength: _column_property("radialestylionlength")
+    forearmcircumferenceflexed: _column_property("forearmcircumferenceflexed")
+    with_bones: bpy.props.BoolProperty(name="Bone Meshes", default=True,
+                                       description="Add the 29 bone meshes and the humerus stub")
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self, width=360)
+
+    @reports_errors(ImportError, OSError)
+    def execute(self, context):
+        from ..backend import from_measurements
+        from .measured import hand_from_measurements
+
+        asked = {c: float(getattr(self, c)) for c in from_measurements.COLUMNS if getattr(self, c) > 0}
+        if not asked:
+            self.report({"ERROR"}, "Anatomic Hand: type at least one measurement (hand length, breadth, ...) in mm")
+            return {"CANCELLED"}
+        with progress_bar(context):
+            arm, hand = hand_from_measurements(context, asked, self.side, self.with_bones)
+        arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
+        self.report({"INFO"}, f"{self.side.capitalize()} hand, {hand.norm_sd:.1f} SD from the mean: "
+                              + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked))
+        return {"FINISHED"}
+
+
+class ANATOMIC_HAND_OT_measure_hand(bpy.types.Operator):
+    """Take the ANSUR II survey's measurements (hand length, breadth, circumferences, palm length, wrist and
+    forearm) of the active hand in its rest pose with its current shape: a hand armature, the mesh it rigs, or
+    any hand mesh (measured through a fit of the reference, tens of seconds)"""
+
+    bl_idname = "anatomic_hand.measure_hand"
+    bl_label = "Measure Hand"
+    bl_options = {"REGISTER"}
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.object
+        if ob is None or not (is_hand(ob) or ob.type == "MESH"):
+            cls.poll_message_set("Select a hand armature or a hand mesh to measure")
+            return False
+        if ob.mode not in ("OBJECT", "POSE"):
+            cls.poll_message_set(f"Switch {ob.name} to Object or Pose mode")
+            return False
+        return True
+
+    @reports_errors(ImportError, OSError)
+    def execute(self, context):
+        from .measured import measure_hand
+
+        with progress_bar(context):
+            doc = measure_hand(context, context.object)
+        values = doc["measurements"]
+        if not values:
+            self.report({"ERROR"}, "Anatomic Hand: nothing could be measured on this mesh: "
+                                   + "; ".join(f"{k}: {v}" for k, v in doc["not_measured"].items()))
+            return {"CANCELLED"}
+        notes = f" (note: {'; '.join(doc['notes'])})" if doc["notes"] else ""
+        shown = ", ".join(f"{k} {x:.1f}" for k, x in values.items())
+        self.report({"INFO"}, f"{doc['side'].capitalize()} hand: {shown} mm{notes}")
+        return {"FINISHED"}
+
+
+_classes = _classes + (ANATOMIC_HAND_OT_hand_from_measurements, ANATOMIC_HAND_OT_measure_hand)
 
 
 

@@ -34,6 +34,9 @@ class ANATOMIC_HAND_PT_main(_Sidebar, bpy.types.Panel):
             op = row.operator("anatomic_hand.add_hand", text=f"Add {side.capitalize()} Hand")
             op.side = side
         layout.operator("anatomic_hand.rig_selected", icon="ARMATURE_DATA")
+        row = layout.row(align=True)
+        row.operator("anatomic_hand.hand_from_measurements", icon="DRIVER_DISTANCE")
+        row.operator("anatomic_hand.measure_hand", text="Measure", icon="DRIVER_DISTANCE")
         arm = hand_armature(context)
         if arm is None:
             layout.label(text="Select an Anatomic Hand armature to pose it")
@@ -63,6 +66,29 @@ class ANATOMIC_HAND_PT_main(_Sidebar, bpy.types.Panel):
             grid.operator("anatomic_hand.apply_pose", text=label).pose = ident
 
 
+class ANATOMIC_HAND_UL_shape_modes(bpy.types.UIList):
+    """The shape sliders: each mode's key with what it does (its label, from the backend's
+    ``from_measurements.mode_labels``) and its share of the model's variance; the Basis as Blender draws it."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        from .shape import SHAPE_PROP
+
+        shape = context.object.get(SHAPE_PROP) if context.object is not None else None
+        names = list(shape["key_names"]) if shape is not None else []
+        if item.name not in names:
+            layout.label(text=item.name, icon="SHAPEKEY_DATA")
+            return
+        k = names.index(item.name)
+        labels, shares = list(shape.get("labels", [])), list(shape.get("shares", []))
+        label = labels[k] if k < len(labels) else ""
+        split = layout.split(factor=0.62, align=True)
+        split.label(text=f"{item.name} ({label})" if label else item.name, icon="SHAPEKEY_DATA")
+        row = split.row(align=True)
+        if k < len(shares):
+            row.label(text=f"{100 * shares[k]:.1f}%")
+        row.prop(item, "value", text="", emboss=False)
+
+
 class ANATOMIC_HAND_PT_shape(_HandSubPanel, bpy.types.Panel):
     """Shape-model sliders: one shape key per mode, in standard deviations."""
 
@@ -82,7 +108,7 @@ class ANATOMIC_HAND_PT_shape(_HandSubPanel, bpy.types.Panel):
         skin, _, _ = hand_parts(arm)
         key = skin.data.shape_keys
         layout.label(text=f"{len(arm[SHAPE_PROP]['key_names'])} modes, from {arm[SHAPE_PROP]['source']}")
-        layout.template_list("MESH_UL_shape_keys", "anatomic_hand_shape", key, "key_blocks", skin,
+        layout.template_list("ANATOMIC_HAND_UL_shape_modes", "anatomic_hand_shape", key, "key_blocks", skin,
                              "active_shape_key_index", rows=8)
         row = layout.row(align=True)
         row.operator("anatomic_hand.reset_shape")
@@ -118,8 +144,24 @@ class ANATOMIC_HAND_PT_muscles(_HandSubPanel, bpy.types.Panel):
                     col.prop(props, m.id, slider=True)
 
 
+def photo_images():
+    """The images of the .blend that can be a photo (not the render result or a viewer's), by name."""
+    return sorted(im.name for im in bpy.data.images if im.type not in {"RENDER_RESULT", "COMPOSITING"})
+
+
+class ANATOMIC_HAND_MT_photo_images(bpy.types.Menu):
+    """The images already in the .blend, each a Load Hand Photo of that image."""
+
+    bl_label = "Images in this File"
+
+    def draw(self, context):
+        for name in photo_images():
+            self.layout.operator("anatomic_hand.load_photo", text=name, icon="IMAGE_DATA").image = name
+
+
 class ANATOMIC_HAND_PT_photo(_Sidebar, bpy.types.Panel):
-    """Personalise from Photo: load, click, warp."""
+    """Personalise from Photo: load (a file or an image in the .blend), click, warp (with the outline found in
+    the photo)."""
 
     bl_label = "Personalise from Photo"
     bl_options = {"DEFAULT_CLOSED"}
@@ -129,7 +171,10 @@ class ANATOMIC_HAND_PT_photo(_Sidebar, bpy.types.Panel):
         from .photo import ORDER, markers, next_name
 
         layout = self.layout
-        layout.operator("anatomic_hand.load_photo", icon="IMAGE_DATA")
+        row = layout.row(align=True)
+        row.operator("anatomic_hand.load_photo", icon="IMAGE_DATA")
+        if photo_images():
+            row.menu("ANATOMIC_HAND_MT_photo_images", text="", icon="DOWNARROW_HLT")
         photo = active_photo(context)
         if photo is None:
             layout.label(text="Load a photo, or select one")
@@ -138,9 +183,12 @@ class ANATOMIC_HAND_PT_photo(_Sidebar, bpy.types.Panel):
         layout.label(text=f"{len(placed)} of {len(ORDER)} marks placed; next: {next_name(photo) or 'none'}")
         layout.operator("anatomic_hand.click_points", icon="RESTRICT_SELECT_OFF")
         layout.operator("anatomic_hand.warp_photo", icon="MOD_WARP")
+        layout.operator("anatomic_hand.warp_photo", text="Warp to Clicks Only", icon="MOD_WARP").use_outline = False
 
 
-_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_PT_shape, ANATOMIC_HAND_PT_muscles, ANATOMIC_HAND_PT_photo)
+_classes = (ANATOMIC_HAND_PT_main, ANATOMIC_HAND_UL_shape_modes, ANATOMIC_HAND_PT_shape, ANATOMIC_HAND_PT_muscles,
+            ANATOMIC_HAND_MT_photo_images,
+            ANATOMIC_HAND_PT_photo)
 
 
 def register():

@@ -3,11 +3,14 @@
 and a rigged, weighted hand built from the warped reference like "Add > Anatomic Hand".
 
 The clicks live in the scene as small empties parented to the photo (``fp_<name>``, ``ruler_0``,
-``ruler_1``): move one with G to correct it; the warp reads wherever they are.
+``ruler_1``): move one with G to correct it; the warp reads wherever they are. The photo is an image file
+(any format Blender reads) or an image already in the .blend; the warp finds the hand's outline in its pixels
+(:func:`..backend.warp.with_photo_outline`) unless told not to.
 """
 from __future__ import annotations
 
 import bpy
+import numpy as np
 
 from ..backend import naming
 from ..backend.anatomy.tables import FEATURE_POINTS
@@ -19,15 +22,19 @@ ORDER = FEATURE_POINTS + RULER       # the guided order: feature points, then th
 MARKER_SIZE = 0.01
 
 
-def load_photo(context, filepath, display_size=0.4):
-    """An image empty showing the photograph, upright in the front view. Object mode."""
-    try:
-        image = bpy.data.images.load(filepath, check_existing=True)
-    except RuntimeError as e:
-        raise AnatomicHandError(f"cannot load {filepath} as an image: {e}") from None
+def load_photo(context, filepath=None, display_size=0.4, image=None):
+    """An image empty showing the photograph (the file ``filepath``, or ``image``, one already in the .blend),
+    upright in the front view. Object mode; adds the empty to the scene's collection."""
+    if image is None:
+        if not filepath:
+            raise AnatomicHandError("choose a photo file, or an image already in the .blend")
+        try:
+            image = bpy.data.images.load(filepath, check_existing=True)
+        except RuntimeError as e:
+            raise AnatomicHandError(f"cannot load {filepath} as an image: {e}") from None
     w, h = image.size
     if not w or not h:
-        raise AnatomicHandError(f"{filepath} has no pixels")
+        raise AnatomicHandError(f"{filepath or image.name} has no pixels (is its file missing?)")
     ob = bpy.data.objects.new(f"Photo {image.name}", None)
     ob.empty_display_type = "IMAGE"
     ob.data = image
@@ -91,15 +98,40 @@ def photo_document(photo) -> dict:
             "points": {n: p for n, p in pix.items() if n in FEATURE_POINTS}}
 
 
-def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True):
-    """Warp the reference to the clicks and build the rigged hand; returns (armature, backend report)."""
+def photo_pixels(photo):
+    """``(h, w, channels) float32`` (RGBA for most images), rows top down, of the photo's image (Blender keeps
+    them bottom up)."""
+    from ..backend import image as picture
+
+    image = photo.data
+    if image is None or not isinstance(image, bpy.types.Image):
+        raise AnatomicHandError(f"{photo.name} shows no image: load the photo again (Load Hand Photo)")
+    w, h = image.size
+    if not w or not h or len(image.pixels) != w * h * image.channels:
+        raise AnatomicHandError(f"the image {image.name} of {photo.name} has no pixels (its file "
+                                f"{image.filepath or '(none)'} is missing?): reload it, or warp without the outline")
+    if (w, h) != tuple(photo[PHOTO_PROP]["image_size"]):
+        raise AnatomicHandError(f"the image {image.name} is {w} x {h} pixels now, not the "
+                                f"{' x '.join(str(v) for v in photo[PHOTO_PROP]['image_size'])} it was clicked on: "
+                                f"load the photo the points were clicked on")
+    px = np.empty(w * h * image.channels, np.float32)
+    image.pixels.foreach_get(px)
+    return picture.from_blender(px, w, h, image.channels)
+
+
+def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True, use_outline=True):
+    """Warp the reference to the clicks (and, with ``use_outline``, the hand's outline found in the photo's
+    pixels) and build the rigged hand; returns (armature, backend result). Object mode."""
     from ..backend import rig, warp
     from .build import build_hand
 
     from ..backend.reference_files import write_reference
     from .muscles import cache_folder
 
-    res = warp.from_photo(warp.parse_points(photo_document(photo)), side=side, view=view, smoothing=smoothing)
+    clicked = warp.parse_points(photo_document(photo), photo.name)
+    if use_outline:
+        clicked = warp.with_photo_outline(clicked, photo_pixels(photo), f"the photo {photo.data.name}")
+    res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing)
     plan = rig.build_plan(res.reference, with_bones=with_bones, with_landmarks=False)
     arm = build_hand(context, plan)
     folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"

@@ -40,7 +40,7 @@ def install_controls(arm):
     own skeleton (:func:`.record.hand_skeleton`) with its presets' tuning (a rigged mesh's, fitted to its skin);
     replaces the drivers of an earlier install."""
     tuning = CD.Tuning.from_record(json.loads(arm[TUNING_PROP]) if TUNING_PROP in arm else None)
-    channels = CD.fit(hand_skeleton(arm), tuning)
+    channels = CD.fitted(hand_skeleton(arm), tuning)
     remove_controls(arm, keep_values=True)
     for prop in CONTROL_PROPS:
         lo, hi = CD.CONTROL_RANGES[prop]

@@ -17,6 +17,7 @@ GRIDS_PROP = "anatomic_hand_muscle_grids"     # the artist's painted muscles
 BAKE_PROP = "anatomic_hand_bake"              # the last muscle bake's report
 RIGGED_MESH_PROP = "anatomic_hand_rigged_mesh"   # the artist mesh a Rig Selected Mesh armature deforms
 WARP_REPORT_PROP = "anatomic_hand_warp"       # the photo warp's report (a personal hand)
+MEASURED_PROP = "anatomic_hand_measured"      # Hand from Measurements: the columns asked and measured (mm)
 SKELETON_PROP = "anatomic_hand_skeleton"      # the hand's own skeleton (backend io.skeleton_record, JSON text)
 CONTROLS_PROP = "anatomic_hand_controls"      # the finger controls' driven channels (properties.py), JSON text
 TUNING_PROP = "anatomic_hand_preset_tuning"   # the presets fitted to a rigged mesh's skin (JSON text)

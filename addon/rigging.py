@@ -15,13 +15,14 @@ from .build import build_armature
 from .record import PROP_OWNER, RIGGED_MESH_PROP
 
 
-def mesh_points_mm(context, ob):
-    """World vertex positions of a mesh object in the backend's frame and millimetres, and its triangles."""
+def mesh_points_mm(context, ob, data=None):
+    """World vertex positions of a mesh object in the backend's frame and millimetres, and its triangles: of its
+    own mesh, or of ``data`` (the object's evaluated mesh, with its shape keys and modifiers)."""
     import numpy as np
 
     from ..backend import rig
 
-    me = ob.data
+    me = ob.data if data is None else data
     me.calc_loop_triangles()
     co = np.empty(len(me.vertices) * 3)
     me.vertices.foreach_get("co", co)

@@ -70,7 +70,7 @@ def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None):
 def add_shape_model(context, arm, model_path=None, model=None):
     """Load a shape model (a ``model.npz``, or the built-in one) onto a rigged hand, or put an already loaded
     ``model`` there (``model_path`` then only names its source). Object mode."""
-    from ..backend import builtin, io, rig
+    from ..backend import builtin, from_measurements, io, rig
     from ..backend.anatomy.reference import reference
 
     refuse_rigged_mesh(arm, "a shape model")
@@ -79,6 +79,7 @@ def add_shape_model(context, arm, model_path=None, model=None):
     if model is None:
         model = io.read_model(model_path) if model_path else builtin.model(side)
     plan = rig.shape_key_plan(model, reference(side))
+    labels = from_measurements.labels_of(model)      # kept in the built-in model; measured for another
     skin, bone_obs, lm_obs = hand_parts(arm)
     _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range)
     key = skin.data.shape_keys
@@ -90,6 +91,8 @@ def add_shape_model(context, arm, model_path=None, model=None):
     arm[SHAPE_PROP] = {
         "source": str(model_path or "built-in synthetic population"),
         "key_names": list(plan.key_names),
+        "labels": [m.label for m in labels],          # what each mode does (backend from_measurements.mode_labels)
+        "shares": [m.share for m in labels],          # its fraction of the model's variance
         "skeleton_mean": plan.skeleton_mean.ravel().tolist(),
         "skeleton_modes": plan.skeleton_modes.ravel().tolist(),
         "landmark_names": lm_names,

@@ -412,27 +412,38 @@ def build_model(out, fit_dirs=(), side="right", modes=None, variance=None, synth
 cmd_model = handler(build_model)
 
 
+def read_model(arg, side="right"):
+    """The shape model a command names: ``builtin`` (the built-in model of ``side``) or a model file."""
+    from . import builtin, io
+
+    return builtin.model(side) if str(arg) == "builtin" else io.read_model(arg)
+
+
 def cmd_model_report(args):
-    from . import io, model_report
+    from . import model_report
 
     model_report.check_matplotlib()                     # at the door: before the model is read
     outputs.check_folder(args.out, args.overwrite, "model-report")
-    model = io.read_model(args.model)
+    model = read_model(args.model)
     with outputs.output_folder(args.out, "model-report", args.overwrite) as tmp:
         rep = model_report.write_report(model, tmp)
     q = rep["quality"]
-    gen = q.get("generalisation_mm", [])     # entry k: the error with k + 1 modes
-    shown = min(5, len(gen))
-    five = f", generalisation with {shown} modes {gen[shown - 1]:.2f} mm" if gen else ""
+    gen = q.get("generalisation_mm", [])     # entry k: the error with k modes (0: the others' mean)
+    shown = min(5, len(gen) - 1)
+    five = f", generalisation with {shown} modes {gen[shown]:.2f} mm" if len(gen) > 1 else ""
+    survey = rep.get("survey")
+    against = "" if survey is None else (
+        f"; {survey['n']} random hands against the ANSUR II survey: means within {100 * survey['worst']['mean']:.1f}%, "
+        f"SDs within {100 * survey['worst']['sd']:.1f}%, correlations within {survey['worst']['corr']:.2f}")
     print(f"model report written to {args.out} (report.json, curves.svg, modes.png, modes.svg); "
-          f"{rep['n_modes']} modes{five}")
+          f"{rep['n_modes']} modes{five}{against}")
 
 
 def cmd_model_sample(args):
     from . import io, shape_model
 
     outputs.check_folder(args.out, args.overwrite, "model-sample")
-    model = io.read_model(args.model)
+    model = read_model(args.model)
     _check_modes(args.modes, model)
     per_hand = 12 * len(model.mean) + 13 * len(model.faces) + 200
     outputs.check_space(args.out, args.count * per_hand, f"{args.count} hands")
@@ -450,7 +461,7 @@ def cmd_model_project(args):
     from . import io, shape_model
 
     outputs.check_file(args.out, ".json", "model-project", args.overwrite, inputs=(args.model, args.mesh))
-    model = io.read_model(args.model)
+    model = read_model(args.model)
     _check_modes(args.modes, model)
     v, _ = io.read_mesh(args.mesh, args.units)
     p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)
@@ -603,21 +614,29 @@ def cmd_solve_contractions(args):
              f"({far[0][1]:.1f} deg: {far[0][2]}); the file lists them all" if far else ""))
 
 
-def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=0.0, overwrite=False):
-    """A personal hand from a feature-point file of a photo, in the reference layout (``anatomic-hand warp``)."""
-    from . import io, warp
+def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=0.0, overwrite=False, photo=None,
+                read_photo=None):
+    """A personal hand from a feature-point file of a photo, in the reference layout (``anatomic-hand warp``);
+    with ``photo`` (the picture the points were clicked on) the hand's outline found in it shapes the warp too
+    (:func:`.warp.with_photo_outline`). ``read_photo(path, what)`` reads it (default :func:`.image.read_image`,
+    PNG; the Blender-aware command line passes one that reads JPEG and the rest through bpy)."""
+    from . import image, io, warp
     from .reference_files import write_reference
 
     outputs.check_folder(out, overwrite, "warp")
-    photo = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
-    res = warp.from_photo(photo, side=side, view=view, smoothing=smoothing, plane=plane)
+    clicked = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
+    if photo is not None:
+        clicked = warp.with_photo_outline(clicked, (read_photo or image.read_image)(photo, "photo"), Path(photo).name)
+    res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing, plane=plane)
     out = Path(out)
-    with outputs.output_folder(out, "warp", overwrite, inputs=(points,)) as tmp:
+    inputs = (points,) if photo is None else (points, photo)
+    with outputs.output_folder(out, "warp", overwrite, inputs=inputs) as tmp:
         write_reference(res.reference, tmp)
         io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
     r = res.report
     print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
-          f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
+          + (f"{r['outline_points']} outline constraints, " if "outline_points" in r else "")
+          + f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
 
 
 cmd_warp = handler(warp_points)
@@ -685,6 +704,31 @@ def cmd_measure(args):
         io.write_json(tmp, doc)
     print(f"{len(m.values)} measurements of a {m.side} hand written to {args.out} (landmarks from the {m.method}): "
           + ", ".join(f"{k} {x:.1f}" for k, x in m.values.items()) + " mm")
+
+
+def hand_from_measurements(measurements, out, side="right", shape_model="builtin", overwrite=False):
+    """The shape model's most likely hand given some of the survey's measurements, in the reference layout
+    (``anatomic-hand from-measurements``, :mod:`.from_measurements`), with ``measurements.json``."""
+    from . import from_measurements as fm
+    from . import io
+    from .reference_files import write_reference
+
+    outputs.check_folder(out, overwrite, "from-measurements")
+    inputs = (measurements,) if shape_model == "builtin" else (measurements, shape_model)
+    asked = fm.parse_measurements(io.read_json(measurements, "measurements file"), Path(measurements).name)
+    t0 = time.perf_counter()
+    hand, ref = fm.measured_hand(asked, side, shape_model)
+    out = Path(out)
+    with outputs.output_folder(out, "from-measurements", overwrite, inputs=inputs) as tmp:
+        write_reference(ref, tmp)
+        io.write_json(tmp / "measurements.json", {"written_by": io.written_by("from-measurements"),
+                                                  **fm.report(hand, side, str(shape_model))})
+    print(f"{side} hand from {len(asked)} measurements written to {out} (the reference layout) in "
+          f"{time.perf_counter() - t0:.1f} s, {hand.norm_sd:.1f} SD from the model's mean: "
+          + ", ".join(f"{k} {hand.measured[k]:.1f} (asked {x:g})" for k, x in asked.items()) + " mm")
+
+
+cmd_from_measurements = handler(hand_from_measurements)
 
 
 DEMO_SCANS = 20
@@ -866,12 +910,12 @@ def build_parser():
     m.set_defaults(func=cmd_model)
 
     mr = sub.add_parser("model-report", help="figures and pictures of a shape model")
-    mr.add_argument("model")
+    mr.add_argument("model", help="a model file (anatomic-hand model) or builtin")
     add_out(mr, "folder", "folder for report.json, curves.svg, modes.png, modes.svg")
     mr.set_defaults(func=cmd_model_report)
 
     ms = sub.add_parser("model-sample", help="random plausible hands from a shape model")
-    ms.add_argument("model")
+    ms.add_argument("model", help="a model file (anatomic-hand model) or builtin")
     ms.add_argument("--count", type=count(1, MAX_SAMPLES), default=10)
     add_out(ms, "folder", "output folder (hand_NNN.ply, coefficients.json)")
     ms.add_argument("--seed", type=count(0, 2 ** 32 - 1), default=0)
@@ -879,7 +923,7 @@ def build_parser():
     ms.set_defaults(func=cmd_model_sample)
 
     mp = sub.add_parser("model-project", help="coefficients of a registered mesh in a shape model")
-    mp.add_argument("model")
+    mp.add_argument("model", help="a model file (anatomic-hand model) or builtin")
     mp.add_argument("mesh", help="a mesh in the reference topology (registered.ply or normalised.ply)")
     add_out(mp, "file", "coefficients JSON to write")
     mp.add_argument("--units", choices=("mm", "cm", "m"), default="mm")
@@ -922,7 +966,10 @@ def build_parser():
                     help="target plane: the sources' fitting plane (paper 2) or across the palm's normal")
     wp.add_argument("--smoothing", type=real(0.0, 1e6), default=0.0,
                     help="RBF smoothing for noisy clicks (0: exact)")
-    wp.set_defaults(func=cmd_warp)
+    wp.add_argument("--photo", default=None, metavar="IMAGE",
+                    help="the photo (PNG) the points were clicked on: the hand's outline found in it (on a plain "
+                         "background) shapes the digits' widths and the thumb's base too")
+    wp.set_defaults(func=cmd_warp, read_photo=None)
 
     rg = sub.add_parser("rig", help="rig your own hand mesh (skeleton, heat weights; rigged.blend with bpy)")
     rg.add_argument("mesh")
@@ -941,6 +988,15 @@ def build_parser():
     me.add_argument("--overwrite", action="store_true",
                     help="replace an existing file that anatomic-hand measure did not write")
     me.set_defaults(func=cmd_measure)
+
+    fm = sub.add_parser("from-measurements",
+                        help="the shape model's most likely hand given survey measurements (reference layout)")
+    fm.add_argument("measurements", help='JSON: {"handlength": 189, "handbreadth": 85, ...} in mm (or measure --out)')
+    add_out(fm, "folder", "output folder (the reference layout, as warp --out, and measurements.json)")
+    add_side(fm)
+    fm.add_argument("--shape-model", dest="shape_model", default="builtin", metavar="builtin|PATH",
+                    help="the built-in model (default) or a model.npz (anatomic-hand model --out)")
+    fm.set_defaults(func=cmd_from_measurements)
 
     d = sub.add_parser("demo", help="run the built-in demo")
     d.add_argument("--out", default="demo")

@@ -21,11 +21,13 @@ does not fit in them gets a lower degree.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import controls, naming, rig
+from . import cache, controls, io, naming, rig
 from .anatomy import tables
 from .skeleton import Skeleton
 
@@ -52,6 +54,7 @@ PRESET_WEIGHT = 1e4         # the fit's weight at the grid's corners and middles
 CURL_SAMPLES = 21           # the fitting grid: curls ...
 SPREAD_SAMPLES = 11         # ... by spreads
 CONSTANT_BELOW = 1e-7       # radians: a channel the controls move less gets no driver; a smaller coefficient is 0
+CACHE_NAME = "control-drivers"   # :func:`fitted`'s entries in the disk cache (+ a key of skeleton and tuning)
 
 
 def preset_controls(name: str) -> dict:
@@ -252,3 +255,42 @@ def record(channels: list[Channel]) -> dict:
     """What a rig stores of its drivers: the driven channels ``[bone, index]`` and the fit's largest error."""
     return {"channels": [[ch.bone, ch.index] for ch in channels],
             "largest_fit_error_deg": round(max((ch.error_deg for ch in channels), default=0.0), 4)}
+
+
+def cache_name(skel: Skeleton, tuning: Tuning = Tuning()) -> str:
+    """The cache entry's name of :func:`fit` on ``skel`` with ``tuning``: a hash of the skeleton's every field
+    (``io.skeleton_record``, which a hand armature stores and reads back exactly) and of the tuning."""
+    h = hashlib.sha256(io.skeleton_record(skel).encode())
+    h.update(json.dumps(tuning.record(), sort_keys=True).encode())
+    return f"{CACHE_NAME}-{h.hexdigest()[:16]}"
+
+
+def fitted(skel: Skeleton, tuning: Tuning = Tuning()) -> list[Channel]:
+    """:func:`fit`, kept in the disk cache (:mod:`.cache`) under :func:`cache_name`: the built-in hands'
+    drivers ship with the package (``builtin.ship``), so adding one fits nothing."""
+    return cache.cached(cache_name(skel, tuning), lambda: fit(skel, tuning), read_channels, write_channels)
+
+
+CHANNEL_ARRAYS = ("bones", "index", "digit", "degree", "coeffs", "pinch", "error_deg", "limits")
+
+
+def write_channels(path, channels: list[Channel]):
+    """The channels of :func:`fit` as one ``.npz`` (coefficients padded to ``DEGREE`` with their degree)."""
+    coeffs = np.zeros((len(channels), 3, DEGREE + 1))
+    for k, ch in enumerate(channels):
+        coeffs[k, :, :ch.coeffs.shape[1]] = ch.coeffs
+    io.write_npz(path, bones=np.array([ch.bone for ch in channels], dtype=str),
+                 index=np.array([ch.index for ch in channels], np.int64),
+                 digit=np.array([ch.digit for ch in channels], np.int64),
+                 degree=np.array([ch.coeffs.shape[1] - 1 for ch in channels], np.int64), coeffs=coeffs,
+                 pinch=np.array([ch.pinch for ch in channels]), error_deg=np.array([ch.error_deg for ch in channels]),
+                 limits=np.array([ch.limits for ch in channels]).reshape(-1, 2))
+
+
+def read_channels(path) -> list[Channel]:
+    """Inverse of :func:`write_channels` (the same values to the bit)."""
+    z = io.read_npz(path, "control drivers", CHANNEL_ARRAYS)
+    return [Channel(str(b), int(i), int(d), z["coeffs"][k, :, :int(g) + 1].copy(), float(p), float(e),
+                    (float(lo), float(hi)))
+            for k, (b, i, d, g, p, e, (lo, hi)) in enumerate(zip(z["bones"], z["index"], z["digit"], z["degree"],
+                                                                 z["pinch"], z["error_deg"], z["limits"]))]

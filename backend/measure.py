@@ -17,6 +17,8 @@ on its own surface. ``docs/measure.md`` says what each number means and how far 
 """
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,15 +231,22 @@ def _reference_point(skel, where, bone):
     return skel.heads[b] if where == "head" else skel.tails[b]
 
 
-def points_from_topology(vertices, ref) -> HandPoints:
-    """:class:`HandPoints` of a mesh in the reference's topology (its vertices ``(n, 3)`` in the reference's
-    order): landmarks carried by their barycentric coordinates, joint centres by :func:`point_regressor`."""
-    v = np.asarray(vertices, float)
-    joints = {}
+@functools.lru_cache(maxsize=4)
+def regressors(ref) -> dict:
+    """Joint name -> ``(skin vertex ids, weights)`` carrying the joint centre of :data:`SKELETON_POINTS`
+    (:func:`point_regressor`) on ``ref``'s skin; computed once per reference (0.4 s)."""
+    out = {}
     for name, (where, bone, carriers) in SKELETON_POINTS.items():
         centre = _reference_point(ref.skeleton, where, bone)
-        ids, w = point_regressor(ref.skin_vertices, centre, _support(ref, carriers))
-        joints[name] = w @ v[ids]
+        out[name] = point_regressor(ref.skin_vertices, centre, _support(ref, carriers))
+    return out
+
+
+def points_from_topology(vertices, ref) -> HandPoints:
+    """:class:`HandPoints` of a mesh in the reference's topology (its vertices ``(n, 3)`` in the reference's
+    order): landmarks carried by their barycentric coordinates, joint centres by :func:`regressors`."""
+    v = np.asarray(vertices, float)
+    joints = {name: w @ v[ids] for name, (ids, w) in regressors(ref).items()}
     lms = ref.landmarks_on(v)
     return HandPoints(joints=joints, landmarks={k: lms[k] for k in SURFACE_LANDMARKS}, side=ref.side,
                       method="reference topology")
@@ -429,9 +438,10 @@ def forearm_circumference(vertices, faces, pts: HandPoints, frame: Frame, reach:
     return best
 
 
-def forearm_measures(vertices, faces, pts: HandPoints, frame: Frame) -> tuple[dict, dict, dict]:
-    """``wristcircumference``, ``forearmcircumferenceflexed`` and ``radialestylionlength`` where the mesh
-    reaches far enough up the forearm: ``(values, not measured with why, levels)``."""
+def forearm_measures(vertices, faces, pts: HandPoints, frame: Frame, largest=True) -> tuple[dict, dict, dict]:
+    """``wristcircumference``, ``forearmcircumferenceflexed`` (unless not ``largest``: its search over the
+    forearm's levels is most of a measurement's time) and ``radialestylionlength`` where the mesh reaches far
+    enough up the forearm: ``(values, not measured with why, levels)``."""
     reach = forearm_reach(vertices, frame)
     values, missing, levels = {}, {}, {}
     wrist = wrist_circumference(vertices, faces, pts, frame)
@@ -441,7 +451,9 @@ def forearm_measures(vertices, faces, pts: HandPoints, frame: Frame) -> tuple[di
         missing["wristcircumference"] = ("no closed skin loop around the wrist at the styloid level (is the mesh cut "
                                          "there?)")
     length = float((pts.joints["elbow"] - frame.wrist_level) @ frame.forearm)
-    if reach < FOREARM_MIN_REACH * length:
+    if not largest:
+        missing["forearmcircumferenceflexed"] = "not asked for"
+    elif reach < FOREARM_MIN_REACH * length:
         missing["forearmcircumferenceflexed"] = (f"the mesh ends {max(reach, 0):.0f} mm above the wrist: no forearm "
                                                  f"(the elbow is about {length:.0f} mm above it)")
     else:
@@ -487,19 +499,23 @@ def straightness_notes(pts: HandPoints, frame: Frame) -> list:
     return notes
 
 
-def measure_points(vertices, faces, pts: HandPoints) -> Measurements:
+def measure_points(vertices, faces, pts: HandPoints, forearm_largest=True, one_piece=False) -> Measurements:
     """Every column of :data:`MEASURES` the mesh ``(vertices (n, 3) mm, faces (m, 3))`` allows, from its
-    measuring points ``pts``."""
+    measuring points ``pts``; without ``forearm_largest``, all but the forearm's largest circumference. A mesh
+    known to be ``one_piece`` (the reference topology) skips the search for its largest component."""
     from .rigging import largest_component
 
-    keep, f = largest_component(np.asarray(vertices, float), np.asarray(faces, np.int64))
-    v = np.asarray(vertices, float)[keep]
+    if one_piece:
+        v, f = np.asarray(vertices, float), np.asarray(faces, np.int64)
+    else:
+        keep, f = largest_component(np.asarray(vertices, float), np.asarray(faces, np.int64))
+        v = np.asarray(vertices, float)[keep]
     frame = hand_frame(pts)
     values, levels = hand_lengths(pts, frame)
     knuckles, missing = knuckle_measures(v, f, frame)
     values.update(knuckles)
     levels["knuckle_plane"] = knuckle_plane(frame)[0]
-    arm_values, arm_missing, arm_levels = forearm_measures(v, f, pts, frame)
+    arm_values, arm_missing, arm_levels = forearm_measures(v, f, pts, frame, largest=forearm_largest)
     values.update(arm_values)
     missing.update(arm_missing)
     levels.update(arm_levels)

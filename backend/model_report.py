@@ -18,6 +18,8 @@ from .geometry import face_normals, vertex_normals
 from .shape_model import ShapeModel, vertex_variance
 
 SHOWN_MODES = 4
+SURVEY_SAMPLES = 500        # random hands measured against the ANSUR II survey (population.against_survey)
+SURVEY_SEED = 0
 SHOWN_SD = (-3.0, 0.0, 3.0)
 PANEL_INCHES = (1.15, 4.3)          # one hand picture (the hand and forearm are about 4x taller than wide)
 DPI = 130
@@ -65,6 +67,24 @@ def summary(model: ShapeModel) -> dict:
     }
 
 
+def survey_check(model: ShapeModel, sex=None, samples=SURVEY_SAMPLES, seed=SURVEY_SEED) -> dict | None:
+    """How ``samples`` random hands of the model (:func:`.shape_model.sample`), measured as the survey
+    measures (:mod:`.measure`), follow the ANSUR II survey's people (``sex`` or everyone):
+    :func:`.population.against_survey`. None for a model that is not in the reference's topology."""
+    from . import population, shape_model
+    from .anatomy.reference import reference
+
+    ref = reference(model.side)
+    if model.mean.shape != ref.skin_vertices.shape or not np.array_equal(model.faces, ref.skin_faces):
+        return None
+    solver = population.solver_for(ref)
+    rows = []
+    for z in shape_model.sample(model, samples, seed):
+        values = solver.measure(model.instance(z), forearm_largest=False)
+        rows.append([values[c] for c in population.FITTED_COLUMNS])
+    return population.against_survey(np.array(rows), sex)
+
+
 def curve_panels(model: ShapeModel) -> list:
     """The quality curves as panels ``{"title", "xlabel", "ylabel", "series": [(label, xs, ys)]}``."""
     q = model.quality
@@ -74,7 +94,7 @@ def curve_panels(model: ShapeModel) -> list:
     if "generalisation_mm" in q:
         g = q["generalisation_mm"]
         panels.append({"title": "Generalisation (leave one out)", "xlabel": "number of modes",
-                       "ylabel": "mean vertex error (mm)", "series": [("model", np.arange(1, len(g) + 1), g)]})
+                       "ylabel": "mean vertex error (mm)", "series": [("model", np.arange(len(g)), g)]})
     if "specificity_mm" in q:
         s = q["specificity_mm"]
         panels.append({"title": "Specificity (random hands)", "xlabel": "number of modes",
@@ -173,15 +193,18 @@ def _save(fig, path, fmt):
         fig.savefig(tmp, format=fmt, dpi=DPI, facecolor="white", metadata={"Date": None} if fmt == "svg" else None)
 
 
-def write_report(model: ShapeModel, out, figures=True) -> dict:
-    """Write ``report.json`` and, with ``figures``, ``curves.svg``, ``modes.png`` and ``modes.svg`` into
-    ``out``. Without matplotlib the figures raise :class:`NoMatplotlib` before anything is written; the
-    numbers alone (``figures=False``) need no matplotlib."""
+def write_report(model: ShapeModel, out, figures=True, survey=True) -> dict:
+    """Write ``report.json`` (with ``survey``, also :func:`survey_check` of everyone) and, with ``figures``,
+    ``curves.svg``, ``modes.png`` and ``modes.svg`` into ``out``. Without matplotlib the figures raise
+    :class:`NoMatplotlib` before anything is written; the numbers alone (``figures=False``) need no
+    matplotlib."""
     if figures:
         check_matplotlib()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rep = summary(model)
+    if survey:
+        rep["survey"] = survey_check(model)
     if figures:
         modes = modes_figure(model)
         _save(modes, out / "modes.png", "png")

@@ -765,30 +765,43 @@ def evaluate(vertices, faces, tips3d: dict, A, b, truth: PhotoTruth) -> dict:
     return {"outline_mm": outline_distance(true_sil, sil, hand_side_of_wrist(truth.clicks)), "tip_mm": tips}
 
 
+SHADE_MM = 6.0      # photo_image's shading: the skin darkens over this distance in from the outline
+
+
 def photo_image(doc: dict, truth: PhotoTruth, rng=None, skin=(196, 152, 128), background=(236, 234, 230),
-                noise=5.0) -> np.ndarray:
+                noise=5.0, shade=0.0) -> np.ndarray:
     """``(h, w, 3) uint8``: the synthetic photograph as pixels, the hand's silhouette in a skin colour on a
     plain background with a dark ruler bar under the ruler's clicks, and sensor noise (the test bed of
-    :func:`outline_from_image`)."""
+    :func:`outline_from_image`); ``shade`` darkens the skin by up to that fraction toward the outline, as a
+    rounded hand lit from above looks, over :data:`SHADE_MM`."""
+    from scipy import ndimage
+
     rng = np.random.default_rng(rng)
     w, h = doc["image_size"]
     mpp = _mm_per_pixel(doc)
     frame = Silhouette(mask=np.zeros((int(h), int(w)), bool), origin=np.array([0.0, 0.0]), px=mpp)
     img = np.empty((int(h), int(w), 3))
     img[:] = background
-    img[silhouette(truth.points2d, truth.faces, frame=frame).mask] = skin
+    hand = silhouette(truth.points2d, truth.faces, frame=frame).mask
+    depth = np.clip(ndimage.distance_transform_edt(hand) * mpp / SHADE_MM, 0.0, 1.0)
+    lit = 1.0 - shade * (1.0 - np.sqrt(depth))
+    img[hand] = np.asarray(skin, float) * lit[hand][:, None]
     (x0, y0), (x1, _) = doc["ruler"]["p0"], doc["ruler"]["p1"]
     img[int(y0) - 8:int(y0) + 8, int(x0):int(x1) + 1] = (40, 40, 40)
     img += rng.normal(0.0, noise, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def judge(doc: dict, truth: PhotoTruth, **warp_options) -> dict:
-    """Warp the reference to a synthetic photograph (:func:`~.warp.from_photo` with ``warp_options``) and
+def judge(doc: dict, truth: PhotoTruth, pixels=None, **warp_options) -> dict:
+    """Warp the reference to a synthetic photograph (:func:`~.warp.from_photo` with ``warp_options``; with
+    ``pixels``, the photograph's picture, the outline found in it, :func:`~.warp.with_photo_outline`) and
     :func:`evaluate` the result: ``outline_mm``, ``tip_mm`` and the warp's ``report``."""
     from . import warp
 
-    res = warp.from_photo(warp.parse_points(doc), **warp_options)
+    clicked = warp.parse_points(doc)
+    if pixels is not None:
+        clicked = warp.with_photo_outline(clicked, pixels)
+    res = warp.from_photo(clicked, **warp_options)
     A, b = photo_map(res.targets, doc)
     w = res.reference
     return {**evaluate(w.skin_vertices, w.skin_faces, w.feature_points, A, b, truth), "report": res.report}

@@ -1,22 +1,25 @@
 """A population of real people: the reference hand scaled to the measured hands of the ANSUR II survey.
 
 :mod:`.synth` draws every scaling group of a synthetic person independently, so its hands lack the
-covariance of real ones (hand length with palm length, breadth with circumference...). Here each person is
-one of the survey's 6,068 soldiers (Gordon et al. 2014, NATICK/TR-15/007; ``shared/data/ansur2_hand``): the
-scaling groups the survey constrains are solved so that :func:`.measure.measure` of the scaled rest-pose
-reference gives that person's columns (:data:`FITTED_COLUMNS`), and the groups it does not measure (the
-proportions of each digit and phalanx, the upper arm) are drawn as :func:`.synth.sample_scales` draws them.
-``docs/population.md`` says how well the population and a shape model of it follow the survey.
+covariance of real ones (hand length with palm length, breadth with circumference...). Here a person is a set
+of the survey's measurements (:data:`FITTED_COLUMNS`): either one of the survey's 6,068 soldiers (Gordon et
+al. 2014, NATICK/TR-15/007; ``shared/data/ansur2_hand``, :func:`ansur_people`) or drawn from the survey's
+joint distribution (:func:`draw_survey`: one multivariate normal per sex whose means, SDs and correlations,
+:data:`SURVEY`, were computed from that file, so nothing here needs the file). The scaling groups the survey
+constrains are solved so that :func:`.measure.measure` of the scaled rest-pose reference gives that person's
+columns (:func:`subject_scales`); the groups it does not measure (the proportions of each digit and phalanx,
+the upper arm) are drawn as :func:`.synth.sample_scales` draws them, with synth's individual surface
+variation. ``docs/population.md`` says how well the population and a shape model of it follow the survey, and
+why synth and the built-in model do not use it yet (the reference's own proportions).
 
 The scales are those :func:`.synth.sample_scales` returns (scaling-group values and a global scale), applied
-to the reference by :func:`.kinematics.bone_scales` and :func:`.skinning.rest_shape`, as
-:func:`.synth.population` applies them.
+to the reference by :func:`.kinematics.bone_scales` and :func:`.skinning.rest_shape`.
 """
 from __future__ import annotations
 
 import csv
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +41,35 @@ FITTED_COLUMNS = ("handlength", "handbreadth", "handcircumference", "palmlength"
                   "radialestylionlength")
 MEASURED_COLUMNS = (*FITTED_COLUMNS, "forearmcircumferenceflexed")
 
+# The survey's fitted columns, per sex: the people, each column's mean and SD (mm) and their correlations (in
+# the order of FITTED_COLUMNS), computed from shared/data/ansur2_hand/ansur2_hand.csv (Gordon et al. 2014) by
+# survey_statistics (tests/test_population.py checks them against the file). Each column is close to normal
+# (skewness 0.06-0.33, excess kurtosis -0.00-0.39 in the file), so a multivariate normal per sex with these
+# moments is the survey's joint distribution here (draw_survey).
+SURVEY = {
+    "male": {"people": 4082,
+             "mean": (193.28, 88.26, 212.28, 116.46, 175.92, 267.88),
+             "sd": (9.95, 4.39, 10.24, 6.23, 8.96, 15.42),
+             "corr": ((1.000, 0.582, 0.590, 0.795, 0.545, 0.674),
+                      (0.582, 1.000, 0.922, 0.477, 0.713, 0.373),
+                      (0.590, 0.922, 1.000, 0.501, 0.772, 0.372),
+                      (0.795, 0.477, 0.501, 1.000, 0.469, 0.610),
+                      (0.545, 0.713, 0.772, 0.469, 1.000, 0.371),
+                      (0.674, 0.373, 0.372, 0.610, 0.371, 1.000))},
+    "female": {"people": 1986,
+               "mean": (181.08, 78.15, 186.55, 108.70, 154.79, 241.33),
+               "sd": (10.06, 3.84, 8.82, 5.94, 7.83, 15.24),
+               "corr": ((1.000, 0.570, 0.562, 0.839, 0.538, 0.688),
+                        (0.570, 1.000, 0.893, 0.498, 0.669, 0.433),
+                        (0.562, 0.893, 1.000, 0.505, 0.737, 0.443),
+                        (0.839, 0.498, 0.505, 1.000, 0.498, 0.656),
+                        (0.538, 0.669, 0.737, 0.498, 1.000, 0.435),
+                        (0.688, 0.433, 0.443, 0.656, 0.435, 1.000))},
+}
+# Drawn people stay within this many SDs of their sex's mean (in the Mahalanobis sense): the survey's
+# farthest person lies 5.6 SD out, a normal draw of a few hundred rarely passes 4.5.
+SURVEY_LIMIT_SD = 5.0
+
 # The factors solved for each person: name -> the scaling groups the factor multiplies ("global" is the global
 # scale). A thick hand against a broad one is told apart by the metacarpals' own width (digit:perp also
 # widens metacarpals II, IV, V about their axes) against the palm's (which spreads them apart).
@@ -55,8 +87,7 @@ FACTOR_BOUNDS = (0.6, 1.6)
 # The global scale carries what it can: a solved factor's departure from 1 (in log) costs this many mm of
 # residual, which settles the one direction six columns leave free (seven factors) and adds under 0.1 mm.
 PRIOR_MM = 1.0
-# the drawn groups are clipped as synth.sample_scales clips every group
-DRAWN_CLIP = (0.75, 1.3)
+DRAWN_CLIP = (0.75, 1.3)     # the drawn groups are clipped to this
 JACOBIAN_STEP = 0.02         # central differences of the Jacobian, in log of a factor
 MAX_STEPS = 10               # Gauss-Newton steps per person at most
 MAX_POLISH = 20              # least_squares evaluations when a bound stops the steps
@@ -71,14 +102,16 @@ class SurveyError(AnatomicHandError):
 # ------------------------------------------------------------------------------------------------ the survey
 @dataclass(frozen=True, eq=False)
 class Person:
-    """One of the survey's people: ``subjectid``, ``sex`` ("male" or "female"), ``values`` (column -> mm)."""
+    """A person: ``sex`` ("male" or "female"), ``values`` (column -> mm) and ``subjectid``, the survey's for one
+    of its people (:func:`ansur_people`), None for one drawn from its distribution (:func:`draw_survey`)."""
 
-    subjectid: int
+    subjectid: int | None
     sex: str
     values: dict
 
 
-def _check_sex(sex):
+def check_sex(sex):
+    """Refuse a ``sex`` other than male, female or None (both)."""
     if sex is not None and sex not in SEXES:
         raise AnatomicHandError(f"sex must be male, female or None (both), not {sex!r}")
 
@@ -86,7 +119,7 @@ def _check_sex(sex):
 def ansur_people(path=None, sex=None) -> list[Person]:
     """The people of the ANSUR II hand CSV (default :data:`SURVEY_CSV`, the shared folder beside the
     repository), of one ``sex`` or both, in the file's order."""
-    _check_sex(sex)
+    check_sex(sex)
     path = Path(SURVEY_CSV if path is None else path)
     if not path.is_file():
         raise SurveyError(f"the ANSUR II survey file {path} is absent: it comes with the shared/ folder "
@@ -111,12 +144,118 @@ def columns(people, names=MEASURED_COLUMNS) -> np.ndarray:
     return np.array([[p.values[c] for c in names] for p in people], float)
 
 
+def survey_statistics(people) -> dict:
+    """What :data:`SURVEY` holds, computed from ``people`` (:func:`ansur_people`): per sex the count, and the
+    mean, SD (ddof 1) and correlations of :data:`FITTED_COLUMNS`."""
+    out = {}
+    for sex in SEXES:
+        X = columns([p for p in people if p.sex == sex], FITTED_COLUMNS)
+        out[sex] = {"people": len(X), "mean": X.mean(axis=0), "sd": X.std(axis=0, ddof=1),
+                    "corr": np.corrcoef(X.T)}
+    return out
+
+
+def _survey_normal(sex) -> tuple[np.ndarray, np.ndarray]:
+    """The mean ``(k,)`` and a Cholesky factor ``(k, k)`` of the covariance of ``sex``'s columns (:data:`SURVEY`)."""
+    st = SURVEY[sex]
+    sd = np.asarray(st["sd"], float)
+    return np.asarray(st["mean"], float), np.linalg.cholesky(np.asarray(st["corr"], float) * np.outer(sd, sd))
+
+
+def _standard_normal(count, dims, rng, matched) -> np.ndarray:
+    """``(count, dims)`` standard normal rows within :data:`SURVEY_LIMIT_SD` of 0; ``matched`` (and more rows
+    than dimensions) makes their sample mean exactly 0 and their sample covariance exactly the identity: the
+    draw then carries the distribution's first two moments without chance error."""
+    z = rng.standard_normal((count, dims))
+    while True:
+        far = np.linalg.norm(z, axis=1) > SURVEY_LIMIT_SD
+        if not far.any():
+            break
+        z[far] = rng.standard_normal((int(far.sum()), dims))
+    if matched and count > dims:
+        z = z - z.mean(axis=0)
+        L = np.linalg.cholesky(np.cov(z.T))
+        z = np.linalg.solve(L, z.T).T
+    return z
+
+
+def survey_moments(sex=None) -> tuple[np.ndarray, np.ndarray]:
+    """The mean ``(k,)`` and covariance ``(k, k)`` of :data:`FITTED_COLUMNS` (mm) of ``sex``'s people, or of
+    everyone (men and women in the survey's proportion: the mixture's moments), from :data:`SURVEY`."""
+    check_sex(sex)
+    parts = []
+    for x in (SEXES if sex is None else (sex,)):
+        mean, L = _survey_normal(x)
+        parts.append((SURVEY[x]["people"], mean, L @ L.T))
+    total = sum(n for n, _, _ in parts)
+    mean = sum(n * m for n, m, _ in parts) / total
+    cov = sum(n * (c + np.outer(m - mean, m - mean)) for n, m, c in parts) / total
+    return mean, cov
+
+
+def against_survey(X, sex=None) -> dict:
+    """How the columns ``X (N, len(FITTED_COLUMNS))`` (mm, e.g. measured random hands of a shape model) follow
+    the survey's (:func:`survey_moments`): per column the relative error of the mean and of the SD, the
+    largest correlation difference with the pair, and whether every figure meets :data:`TARGETS`."""
+    X = np.asarray(X, float)
+    mean, cov = survey_moments(sex)
+    sd = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sd, sd)
+    d_mean = X.mean(axis=0) / mean - 1
+    d_sd = X.std(axis=0, ddof=1) / sd - 1
+    d_corr = np.corrcoef(X.T) - corr
+    i, j = np.unravel_index(np.argmax(np.abs(d_corr)), d_corr.shape)
+    out = {"group": sex or "pooled", "n": len(X),
+           "mean": dict(zip(FITTED_COLUMNS, d_mean.tolist())), "sd": dict(zip(FITTED_COLUMNS, d_sd.tolist())),
+           "worst": {"mean": float(np.abs(d_mean).max()), "sd": float(np.abs(d_sd).max()),
+                     "corr": float(np.abs(d_corr).max()), "corr_pair": [FITTED_COLUMNS[i], FITTED_COLUMNS[j]]}}
+    out["meets_targets"] = all(out["worst"][k] <= TARGETS[k] for k in TARGETS)
+    return out
+
+
+def draw_survey(count, rng, sex=None, matched=True) -> list[Person]:
+    """``count`` people drawn from the survey's joint distribution (:data:`SURVEY`, no file needed), men and
+    women in the survey's proportion unless ``sex`` is given, in random order. With ``matched`` (the default)
+    each sex's group has exactly the survey's means, SDs and correlations (:func:`_standard_normal`), and the
+    sexes are split in the survey's proportion (rounded); without it every person is an independent draw, the
+    sex included."""
+    check_sex(sex)
+    count = int(count)
+    if count < 0:
+        raise AnatomicHandError(f"a population needs a count of at least 0 people, not {count}")
+    rng = np.random.default_rng(rng)
+    share = SURVEY["male"]["people"] / sum(SURVEY[x]["people"] for x in SEXES)
+    if sex is not None:
+        sexes = [sex] * count
+    elif matched:
+        men = int(round(count * share))
+        sexes = ["male"] * men + ["female"] * (count - men)
+    else:
+        sexes = ["male" if rng.random() < share else "female" for _ in range(count)]
+    people = [None] * count
+    for x in SEXES:
+        mine = [k for k, y in enumerate(sexes) if y == x]
+        if not mine:
+            continue
+        mean, L = _survey_normal(x)
+        values = mean + _standard_normal(len(mine), len(mean), rng, matched) @ L.T
+        for k, v in zip(mine, values):
+            people[k] = Person(subjectid=None, sex=x, values=dict(zip(FITTED_COLUMNS, v.tolist())))
+    return [people[k] for k in rng.permutation(count)]
+
+
+def draw_person(rng, sex=None) -> Person:
+    """One person drawn from the survey's distribution (:func:`draw_survey`; of either sex, in the survey's
+    proportion, unless ``sex`` is given)."""
+    return draw_survey(1, rng, sex, matched=False)[0]
+
+
 # ------------------------------------------------------------------------------------------ the scale solver
 @dataclass(frozen=True, eq=False)
 class ScaleSolver:
-    """What every person's fit on one reference shares: the skin binding, the joint-centre regressors of
-    :func:`.measure.points_from_topology` (computed once, so a measurement takes 0.1 s, not 0.5) and the
-    Jacobian of the fitted columns at the reference."""
+    """What every person's fit on one reference shares: the skin binding and the Jacobian of the fitted
+    columns at the reference (its measurements take the joint-centre regressors :func:`.measure.regressors`
+    keeps per reference, so a measurement takes about 12 ms)."""
 
     ref: Reference
 
@@ -124,27 +263,16 @@ class ScaleSolver:
     def binding(self):
         return self.ref.binding
 
-    @cached_property
-    def carriers(self) -> dict:
-        """Joint name -> ``(skin vertex ids, weights)`` carrying the joint centre (:func:`.measure.point_regressor`)."""
-        ref = self.ref
-        out = {}
-        for name, (where, bone, bones) in measure.SKELETON_POINTS.items():
-            centre = measure._reference_point(ref.skeleton, where, bone)
-            out[name] = measure.point_regressor(ref.skin_vertices, centre, measure._support(ref, bones))
-        return out
-
     def points(self, vertices) -> measure.HandPoints:
-        """:func:`.measure.points_from_topology` of a skin in the reference topology, with the stored regressors."""
-        v = np.asarray(vertices, float)
-        lms = self.ref.landmarks_on(v)
-        return measure.HandPoints(joints={n: w @ v[ids] for n, (ids, w) in self.carriers.items()},
-                                  landmarks={k: lms[k] for k in measure.SURFACE_LANDMARKS}, side=self.ref.side,
-                                  method="reference topology")
+        """:func:`.measure.points_from_topology` of a skin in the reference topology (its regressors are
+        computed once per reference)."""
+        return measure.points_from_topology(vertices, self.ref)
 
-    def measure(self, vertices) -> dict:
-        """The survey's columns (mm) of a skin in the reference topology, as :func:`.measure.measure` takes them."""
-        return measure.measure_points(vertices, self.ref.skin_faces, self.points(vertices)).values
+    def measure(self, vertices, forearm_largest=True) -> dict:
+        """The survey's columns (mm) of a skin in the reference topology, as :func:`.measure.measure` takes them
+        (without the forearm's largest circumference unless ``forearm_largest``: a fifth of the time)."""
+        return measure.measure_points(vertices, self.ref.skin_faces, self.points(vertices),
+                                      forearm_largest=forearm_largest, one_piece=True).values
 
     def rest_shape(self, rest, groups, global_scale) -> skinning.RestShape:
         """The unscaled rest skin ``rest (n, 3)`` given the scaling-group values and global scale."""
@@ -153,7 +281,7 @@ class ScaleSolver:
 
     def fitted(self, rest, groups, global_scale) -> np.ndarray:
         """``(len(FITTED_COLUMNS),)`` the fitted columns (mm) of the scaled rest skin."""
-        values = self.measure(self.rest_shape(rest, groups, global_scale).vertices)
+        values = self.measure(self.rest_shape(rest, groups, global_scale).vertices, forearm_largest=False)
         return np.array([values[c] for c in FITTED_COLUMNS])
 
     @cached_property
@@ -186,6 +314,12 @@ class ScaleSolver:
         return J
 
 
+@lru_cache(maxsize=4)
+def solver_for(ref: Reference) -> ScaleSolver:
+    """The :class:`ScaleSolver` of ``ref``, set up once per reference in a process (1 s)."""
+    return ScaleSolver(ref)
+
+
 def compose(drawn: dict, log_factors) -> tuple[dict, float]:
     """``(scaling-group values, global scale)``: the drawn group values times the solved factors
     (``log_factors``, in the order of :data:`SOLVED`). The upper arm's width, which no column measures,
@@ -202,7 +336,8 @@ def compose(drawn: dict, log_factors) -> tuple[dict, float]:
 def draw_unmeasured(rng) -> dict:
     """The scaling groups the survey does not constrain, drawn with :data:`.synth.VARIATION`'s spreads (as
     :func:`.synth.sample_scales` draws them): each digit's length, width and metacarpal apart from the
-    others, each phalanx apart from its digit, the upper arm's width. Values about 1."""
+    others, each phalanx apart from its digit, the upper arm's width. Values about 1, clipped to
+    :data:`DRAWN_CLIP`."""
     sd = synth.VARIATION
     v = {}
     for d in naming.DIGITS:
@@ -217,9 +352,10 @@ def draw_unmeasured(rng) -> dict:
 
 @dataclass(frozen=True, eq=False)
 class SubjectScales:
-    """One person's scales: ``groups`` (scaling group -> value) and ``global_scale``, as
-    :func:`.synth.sample_scales` returns them; ``target`` and ``measured`` (fitted column -> mm), the person's
-    and the scaled reference's; ``factors`` (:data:`SOLVED` name -> the solved factor)."""
+    """One person's scales: ``groups`` (scaling group -> value) and ``global_scale``, what
+    :func:`.kinematics.bone_scales` and :func:`.skinning.rest_shape` take; ``target`` and ``measured``
+    (fitted column -> mm), the person's and the scaled reference's; ``factors`` (:data:`SOLVED` name -> the
+    solved factor)."""
 
     groups: dict
     global_scale: float
@@ -244,8 +380,8 @@ def subject_scales(ref: Reference, person: Person, rng=None, rest=None, solver: 
     the linearised solution (:meth:`ScaleSolver.first_guess`), until every column is within
     :data:`STOP_MM` (three to five measurements). Where a factor reaches :data:`FACTOR_BOUNDS` (a palm much
     thinner for its breadth than the reference's, docs/population.md) ``scipy.optimize.least_squares`` finds
-    the best fit within them. Pass a ``solver`` to share its set-up (1 s) between people."""
-    solver = solver or ScaleSolver(ref)
+    the best fit within them. ``solver`` defaults to the reference's own (:func:`solver_for`)."""
+    solver = solver or solver_for(ref)
     rng = np.random.default_rng(rng)
     rest = ref.skin_vertices if rest is None else np.asarray(rest, float)
     target = np.array([person.values[c] for c in FITTED_COLUMNS])
@@ -278,7 +414,7 @@ def subject_scales(ref: Reference, person: Person, rng=None, rest=None, solver: 
 @dataclass(frozen=True, eq=False)
 class ScaledPerson:
     """One person of the population: the survey's ``person``, the solved ``scales`` and the rest-pose
-    ``shape`` (:class:`~.skinning.RestShape`, reference topology, with synth's individual surface variation)."""
+    ``shape`` (:class:`~.skinning.RestShape`, reference topology, with the individual surface variation)."""
 
     person: Person
     scales: SubjectScales
@@ -315,7 +451,7 @@ def draw_people(count, rng, sex=None, people=None, tries=1) -> list[Person]:
     """``count`` people of the survey (of ``sex``, or men and women as in the survey), without replacement
     while the survey has enough. With ``tries`` > 1, the most representative of that many random draws
     (:func:`representativeness`): a small population whose chance draw would miss the survey's spread."""
-    _check_sex(sex)
+    check_sex(sex)
     people = ansur_people(sex=sex) if people is None else [p for p in people if sex is None or p.sex == sex]
     count = int(count)
     if count < 0:
@@ -331,22 +467,24 @@ def draw_people(count, rng, sex=None, people=None, tries=1) -> list[Person]:
 
 
 def subjects(ref: Reference, count, rng, sex=None, people=None, tries=1) -> list[ScaledPerson]:
-    """``count`` people drawn from the survey (:func:`draw_people`, with ``tries``), each fitted
-    (:func:`subject_scales`, on the reference's skin with :func:`.synth.surface_variation`) and scaled into its
-    rest shape."""
+    """``count`` people, each fitted (:func:`subject_scales`, on the reference's skin with
+    :func:`.synth.surface_variation`) and scaled into its rest shape. The people are drawn from the survey's
+    distribution (:func:`draw_survey`, moment-matched) unless ``people`` (e.g. :func:`ansur_people`) are given,
+    from which they are drawn by :func:`draw_people` (with ``tries``)."""
     rng = np.random.default_rng(rng)
-    solver = ScaleSolver(ref)
+    solver = solver_for(ref)
+    drawn = draw_survey(count, rng, sex) if people is None else draw_people(count, rng, sex, people, tries)
     out = []
-    for person in draw_people(count, rng, sex, people, tries):
+    for person in drawn:
         rest = ref.skin_vertices + synth.surface_variation(ref, rng)
         scales = subject_scales(ref, person, rng, rest=rest, solver=solver)
         out.append(ScaledPerson(person=person, scales=scales,
-                           shape=solver.rest_shape(rest, scales.groups, scales.global_scale)))
+                                shape=solver.rest_shape(rest, scales.groups, scales.global_scale)))
     return out
 
 
-def population(ref: Reference, count, rng, sex=None, tries=1) -> list[skinning.RestShape]:
-    """Rest-pose shapes (:class:`~.skinning.RestShape`, reference topology) of ``count`` people of the survey:
-    what :func:`.synth.population` returns, for real people's proportions (:func:`subjects`; ``tries`` > 1
-    draws the most representative people, :func:`draw_people`)."""
-    return [s.shape for s in subjects(ref, count, rng, sex, tries=tries)]
+def population(ref: Reference, count, rng, sex=None, people=None, tries=1) -> list[skinning.RestShape]:
+    """Rest-pose shapes (:class:`~.skinning.RestShape`, reference topology, what :func:`.shape_model.build`
+    takes) of ``count`` people (:func:`subjects`): the pose-normalised shapes a perfect fit of their scans
+    would give, as :func:`.synth.population` returns them for its independent draws."""
+    return [s.shape for s in subjects(ref, count, rng, sex, people, tries)]

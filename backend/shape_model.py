@@ -147,33 +147,54 @@ def build(shapes, faces, bone_names, side="right", n_modes=None, variance=None, 
     q = {"n_training": N, "n_modes": K, "n_vertices": n,
          "variances_mm2": variances.tolist(),
          "compactness": (np.cumsum(variances) / total).tolist(),
-         "generalisation_mm": generalisation(X),
+         "generalisation_mm": generalisation(X, max_modes=K),
          "specificity_mm": specificity(model, X, rng=seed)}
     return replace(model, quality=q)
 
 
-def generalisation(X, max_modes=None) -> list:
-    """Leave-one-out reconstruction error: entry m is the mean over left-out shapes of the mean vertex
-    distance (mm) between the shape and its projection onto the first m modes of a model of the others
-    (m = 0 is the distance to the others' mean)."""
+# Generalisation leaves out at most this many training shapes in turn (evenly spread over the training set;
+# every one of the built-in model's 50): with a few hundred shapes the mean over 60 is within a few hundredths
+# of a mm of the mean over all of them.
+GENERALISATION_LEFT_OUT = 60
+
+
+def generalisation(X, max_modes=None, left_out=GENERALISATION_LEFT_OUT) -> list:
+    """Leave-one-out reconstruction error: entry m is the mean over left-out shapes (every one, or
+    ``left_out`` of them evenly spread) of the mean vertex distance (mm) between the shape and its projection
+    onto the first m modes of a model of the others (m = 0 is the distance to the others' mean), for m up to
+    ``max_modes`` (N - 2 by default).
+
+    Each model of the others comes from the training set's Gram matrix (computed once): its rows and
+    columns of the others, centred, give the others' modes by a small eigenproblem, and only the first
+    ``max_modes`` modes are formed (as combinations of the training shapes)."""
     X = np.asarray(X, float)
+    X = X - X.mean(axis=0)              # centred once: the Gram matrix then holds no large common part
     N = len(X)
-    M = N - 2 if max_modes is None else min(max_modes, N - 2)
-    err = np.zeros((N, M + 1))
-    for i in range(N):
-        others = np.delete(X, i, axis=0)
-        mean, _, _, Vt = _svd(others)
-        r = X[i] - mean
-        c = Vt[:M] @ r
-        recon = np.zeros_like(r)
-        for m in range(M + 1):
-            if m:
-                recon += c[m - 1] * Vt[m - 1]
-            err[i, m] = np.linalg.norm((r - recon).reshape(-1, 3), axis=1).mean()
+    M = N - 2 if max_modes is None else max(0, min(int(max_modes), N - 2))
+    picks = np.unique(np.linspace(0, N - 1, min(N, int(left_out))).round().astype(int))
+    G = X @ X.T
+    err = np.zeros((len(picks), M + 1))
+    for row, i in enumerate(picks):
+        o = np.delete(np.arange(N), i)
+        Go = G[np.ix_(o, o)]
+        Gc = Go - Go.mean(axis=0) - Go.mean(axis=1)[:, None] + Go.mean()
+        lam, U = np.linalg.eigh(Gc)
+        lam, U = lam[::-1], U[:, ::-1]
+        keep = lam > RANK_TOLERANCE * max(lam[0], 1e-300) if len(lam) else np.zeros(0, bool)
+        m = min(M, int(keep.sum()))
+        W = np.zeros((N, m))
+        W[o] = U[:, :m] / np.sqrt(lam[:m])       # the others' centred modes: Vt = W.T @ X (U's columns sum to 0)
+        Vt = W.T @ X
+        r = X[i] - X[o].mean(axis=0)
+        recon = np.cumsum((Vt @ r)[:, None] * Vt, axis=0)
+        resid = np.vstack([r[None], r[None] - recon]).reshape(m + 1, -1, 3)
+        err[row, :m + 1] = np.linalg.norm(resid, axis=2).mean(axis=1)
+        err[row, m + 1:] = err[row, m]
     return err.mean(axis=0).tolist()
 
 
 SPECIFICITY_VERTEX_STRIDE = 3   # specificity measures every third vertex of a sample against the surface
+SPECIFICITY_CANDIDATES = 8      # training shapes nearest by those vertices, among which the nearest is found
 
 
 def specificity(model: ShapeModel, X, n_samples=10, mode_counts=None, rng=0) -> dict:
@@ -191,16 +212,21 @@ def specificity(model: ShapeModel, X, n_samples=10, mode_counts=None, rng=0) -> 
     shapes = X.reshape(len(X), n, 3)
     queries: dict[int, MeshQuery] = {}
     sub = np.arange(0, n, SPECIFICITY_VERTEX_STRIDE)
+    shapes_sub = shapes[:, sub]
     out = {"modes": [], "surface_mm": [], "vertex_mm": []}
     for m in counts:
         surf, vert = [], []
         for zi in sample(model, n_samples, rng, n_modes=m):
             x = model.instance(zi)
-            d = np.linalg.norm(shapes - x, axis=2).mean(axis=1)
-            j = int(np.argmin(d))
+            # the nearest by every vertex among the few nearest by every third (the full distance to every
+            # training shape was most of the time with a few hundred of them)
+            rough = np.linalg.norm(shapes_sub - x[sub], axis=2).mean(axis=1)
+            near = np.argsort(rough)[:SPECIFICITY_CANDIDATES]
+            d = np.linalg.norm(shapes[near] - x, axis=2).mean(axis=1)
+            j = int(near[np.argmin(d)])
             if j not in queries:
                 queries[j] = MeshQuery(shapes[j], model.faces)
-            vert.append(d[j])
+            vert.append(d.min())
             surf.append(queries[j].closest(x[sub])[1].mean())
         out["modes"].append(int(m))
         out["surface_mm"].append(float(np.mean(surf)))

@@ -68,6 +68,12 @@ OUTLINE_SMOOTHING = 2.0    # their RBF smoothing: matched by arc length, they sl
 OUTLINE_CLEARANCE_MM = 2.0  # none nearer a clicked point than this
 MIN_OUTLINE_VERTICES = 20
 OUTLINE_OFF_MM = 4.0       # the clicked outline points lie farther from a given outline than this: not this hand's
+# a click this far outside the outline found in a photo (a fingertip clicked past the finger's end by more than
+# a third of a fingertip's length) is not on the hand the photo shows
+CLICK_OUTSIDE_MM = 8.0
+# an outline found in a photo keeps a vertex every this many mm of its length: the warp's silhouettes are
+# rasters of photo.PIXEL_MM, so a finer outline (a photo of more pixels per mm) only costs time
+OUTLINE_STEP_MM = 0.25
 # the feature points that lie on a hand's outline, in order around it from the ulnar side of the wrist over
 # the fingertips to the radial side (a right hand's outline counter-clockwise seen from the back)
 OUTLINE_POINTS = ("wrist_ulnar", "tip5", "web45", "tip4", "web34", "tip3", "web23", "tip2", "web12", "tip1",
@@ -145,6 +151,49 @@ def _parse_outline(value, where, image_size, mm_per_pixel):
         where.fail(f"encloses {area:.0f} mm^2 by the ruler's scale, too little for a hand (at least 2000): "
                    f"give the hand's whole outline as one closed polygon of pixels")
     return poly
+
+
+def with_photo_outline(photo: PhotoPoints, pixels, name="the photo") -> PhotoPoints:
+    """The feature points with the hand's outline found in the photograph they were clicked on (``pixels
+    (h, w[, c])``, rows top down, as :func:`.image.read_image` gives them; :func:`.photo.outline_from_image`),
+    in the clicks' pixels (y down), as a points file's ``"outline"`` would give it. Refused: a picture of
+    another size than the file's ``image_size`` (the clicks were made on another image), one where no hand
+    stands out from the background, and an outline that clicks lie far outside of (the photo shows something
+    else, or the clicks are another photo's)."""
+    from . import image
+    from . import photo as photo_module
+
+    if photo.outline is not None:
+        raise AnatomicHandError(f"the feature-point file has an outline and {name} would give another: leave the "
+                                f"photo out, or the outline out of the file")
+    px = np.asarray(pixels)
+    h, w = px.shape[:2]
+    fw, fh = photo.image_size
+    if (round(fw), round(fh)) != (w, h):
+        raise AnatomicHandError(f"{name} is {w} x {h} pixels, but the points were clicked on an image of "
+                                f"{fw:.0f} x {fh:.0f} (the file's image_size): give the photo they were clicked on, "
+                                f"at its own size")
+    try:
+        outline = photo_module.outline_from_image(image.outline_pixels(px))
+    except AnatomicHandError as e:
+        raise AnatomicHandError(f"{name}: {e}") from None
+    cum = photo_module.arc_lengths(outline)
+    keep = np.unique(np.searchsorted(cum, np.arange(0.0, cum[-1], OUTLINE_STEP_MM / photo.mm_per_pixel),
+                                     side="right") - 1)
+    outline = outline[keep]
+    sil = photo_module.fill_polygon(outline * [1, -1], photo_module.frame_around(outline * [1, -1], px=1.0))
+    names = list(photo.points)
+    clicks = np.array([photo.points[k] for k in names]) * [1, -1]
+    inside = sil.contains(clicks)
+    off = np.array([np.linalg.norm(outline * [1, -1] - p, axis=1).min() for p in clicks]) * photo.mm_per_pixel
+    out = np.flatnonzero(~inside & (off > CLICK_OUTSIDE_MM))
+    if len(out):
+        listed = ", ".join(names[i] for i in out[:6]) + (" ..." if len(out) > 6 else "")
+        raise AnatomicHandError(f"{listed} lie{'s' if len(out) == 1 else ''} {off[out].min():.0f}"
+                                + (f"-{off[out].max():.0f}" if len(out) > 1 else "")
+                                + f" mm outside the hand found in {name} ({len(out)} of {len(names)} clicks): the "
+                                  f"photo shows something else, or the points were clicked on another image")
+    return replace(photo, outline=outline)
 
 
 PLANES = ("fit", "palm")

@@ -192,6 +192,7 @@ FOLDER_OUTPUT_COMMANDS = {
     "warp": ["warp", "{w}/points.json"],
     "rig": ["rig", "{w}/skin.ply"],
     "demo": ["demo"],
+    "from-measurements": ["from-measurements", "{w}/bad/m.json"],
 }
 FILE_OUTPUT_COMMANDS = {
     "weights": (["weights", "{w}/skin.ply", "{w}/skeleton.json"], ".npz"),
@@ -557,6 +558,34 @@ def _cases():
         case(f"warp-{name}", ["warp", f"{{w}}/bad/w_{name}.json", "--out", "{w}/o"],
              lambda w, n=name, c=change: points_with(w, f"w_{n}.json", c), expect)
     case("warp-points-missing", ["warp", "{w}/nothing.json", "--out", "{w}/o"], None, "does not exist")
+    case("warp-photo-missing", ["warp", "{w}/points.json", "--photo", "{w}/nothing.png", "--out", "{w}/o"], None,
+         "does not exist")
+    case("warp-photo-not-an-image", ["warp", "{w}/points.json", "--photo", "{w}/keys.json", "--out", "{w}/o"])
+    case("warp-photo-truncated-png", ["warp", "{w}/points.json", "--photo", "{w}/bad/cut.png", "--out", "{w}/o"],
+         lambda w: (w / "bad" / "cut.png").write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00"))
+
+    # --- hands from measurements
+    measurements = {
+        "unknown-column": ({"handlength": 190, "shoesize": 44}, "shoesize"),
+        "not-measured-on-a-hand": ({"stature": 1750}, "stature"),
+        "words": ({"handlength": "long"}, "expected a number"),
+        "negative": ({"handlength": -190}, "positive"),
+        "centimetres-as-mm": ({"handlength": 19.0}, "beyond any hand"),
+        "empty": ({}, "no measurements"),
+        "a-list": ([190, 85], "expected an object"),
+        "units-parsec": ({"units": "parsec", "handlength": 190}, "expected mm, cm or m"),
+        "contradicting": ({"handlength": 235, "palmlength": 92}, "together"),
+    }
+    for name, (doc, expect) in measurements.items():
+        case(f"from-measurements-{name}", ["from-measurements", f"{{w}}/bad/m_{name}.json", "--out", "{w}/o"],
+             lambda w, n=name, d=doc: write_json(w / "bad" / f"m_{n}.json", d), expect)
+    case("from-measurements-missing", ["from-measurements", "{w}/nothing.json", "--out", "{w}/o"], None,
+         "does not exist")
+    case("from-measurements-side-middle", ["from-measurements", "{w}/bad/m.json", "--side", "middle", "--out",
+                                           "{w}/o"], lambda w: write_json(w / "bad" / "m.json", {"handlength": 190}))
+    case("from-measurements-model-not-a-model", ["from-measurements", "{w}/bad/m.json", "--shape-model",
+                                                 "{w}/keys.json", "--out", "{w}/o"],
+         lambda w: write_json(w / "bad" / "m.json", {"handlength": 190}))
 
     # --- batches and Blender commands
     case("fit-batch-scans-missing", ["fit-batch", "{w}/nothing", "--out", "{w}/o"], None, "not a folder")

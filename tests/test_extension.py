@@ -65,19 +65,26 @@ def test_zip_holds_the_package_and_no_dev_files(linux_zip):
 
 def test_zip_ships_the_reference_and_the_built_in_model(linux_zip, tmp_path):
     """The deterministic data travels in the zip (backend/data), for the zip's own code, and equals what the
-    generator makes."""
+    generator makes: the reference, the built-in model and both built-in hands' finger-control drivers."""
     import zipfile
 
     import numpy as np
 
-    from anatomic_hand.backend import builtin, cache, io
+    from anatomic_hand.backend import builtin, cache, control_drivers, io
     from anatomic_hand.backend.anatomy import reference as R
 
     z = zipfile.ZipFile(linux_zip)
     key = cache.code_key()
     ref_entry, model_entry = (f"backend/data/{name}-{key}.npz" for name in (R.CACHE_NAME, builtin.CACHE_NAME))
-    assert sorted(n for n in z.namelist() if n.startswith("backend/data/")) == sorted([ref_entry, model_entry])
-    z.extractall(tmp_path, members=[ref_entry, model_entry])
+    skeletons = [R.reference(side).skeleton for side in ("right", "left")]
+    driver_entries = [f"backend/data/{control_drivers.cache_name(s)}-{key}.npz" for s in skeletons]
+    assert (sorted(n for n in z.namelist() if n.startswith("backend/data/"))
+            == sorted([ref_entry, model_entry, *driver_entries]))
+    z.extractall(tmp_path, members=[ref_entry, model_entry, *driver_entries])
+    for skel, entry in zip(skeletons, driver_entries):
+        shipped, fresh = control_drivers.read_channels(tmp_path / entry), control_drivers.fit(skel)
+        assert [ch.expression() for ch in shipped] == [ch.expression() for ch in fresh]
+        assert all(np.array_equal(a.coeffs, b.coeffs) and a.limits == b.limits for a, b in zip(shipped, fresh))
     shipped = R.read_entry(tmp_path / ref_entry)
     fresh = R.build_reference("right")                         # the generator, now, without any cache
     for name in ("skin_vertices", "skin_faces", "low_vertices", "low_faces", "embedding_faces",

@@ -265,6 +265,29 @@ def test_what_no_muscle_can_hold_is_reported_with_the_reason(ref, system):
     bent[k_flex] = skel.dof_max[k_flex]
     lo, hi = pseudo.joint_limits(system, bent)
     assert np.isclose(hi[k_side], 0.1 * skel.dof_max[k_side]) and np.isclose(lo[k_side], 0.1 * skel.dof_min[k_side])
+    # the muscle model's ranges are the kinematic poses' (controls), to the bit
+    for angles in np.random.default_rng(4).uniform(skel.dof_min, skel.dof_max, (5, skel.n_dofs)):
+        for ours, theirs in zip(pseudo.joint_limits(system, angles), controls.mcp_lateral_limits(skel, angles)):
+            assert np.array_equal(ours, theirs)
+
+
+def test_the_frame_measures_are_the_geometry_functions_to_the_bit(mech):
+    """The simulator's face normals, vertex normals and strains (index arrays and buffers kept) equal those of
+    geometry and skin.max_strain, which take any mesh."""
+    from anatomic_hand.backend import geometry
+
+    springs = skin.build(mech.vertices, mech.faces)
+    measures = animate._SurfaceMeasures(mech.faces, springs)
+    x = mech.vertices * 0.001 + np.random.default_rng(5).normal(0, 1e-4, mech.vertices.shape)
+    rows = np.ascontiguousarray(x.T)
+    assert np.array_equal(measures.face_normals(rows, np.empty((3, len(mech.faces)))),
+                          geometry.face_normal_rows(x, mech.faces))
+    assert np.array_equal(measures.vertex_normals(rows).T, geometry.vertex_normals(x, mech.faces))
+    assert measures.max_strain(rows) == skin.max_strain(springs, x)
+    crumpled = x + np.random.default_rng(6).normal(0, 3e-3, x.shape)          # some triangles turned over
+    turned = int((np.einsum("ij,ij->j", geometry.face_normal_rows(crumpled, mech.faces),
+                            geometry.face_normal_rows(x, mech.faces)) < 0).sum())
+    assert turned > 0 and measures.inverted(rows, np.ascontiguousarray(crumpled.T)) == turned
 
 
 def test_the_muscle_driven_fist_closes_on_every_hand(ref):

@@ -4,6 +4,7 @@ by the definitions of backend/photo.py with 2 px click noise, beside a hand of o
 same way. The truth is each hand's own silhouette and fingertips. Figures: docs/photo.md, tools/eval_photo.py.
 """
 import json
+import re
 import subprocess
 import sys
 
@@ -228,3 +229,115 @@ def test_a_bad_outline_is_refused_with_a_reason(foreign, outline, message):
     doc, _, _ = foreign
     with pytest.raises(AnatomicHandError, match=message):
         warp.parse_points({**doc, "outline": outline})
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The photo itself: anatomic-hand warp points.json --photo hand.png
+# ---------------------------------------------------------------------------------------------------------
+PHOTO_SHADE = 0.3          # the synthetic photo's skin darkens toward the outline, as a rounded hand lit from above
+
+
+@pytest.fixture(scope="module")
+def foreign_files(flat, tmp_path_factory):
+    """The MakeHuman photograph as files a user has: ``(folder, doc, truth, pixels)`` with points.json (all 26
+    clicks, no outline) and hand.png (the picture, shaded, sensor noise)."""
+    from anatomic_hand.backend import image
+
+    v, f, joints, _ = flat
+    doc, truth = photo.synthetic_photo(v, f, joints, noise_px=2.0, rng=7)
+    pixels = photo.photo_image(doc, truth, rng=7, shade=PHOTO_SHADE)
+    folder = tmp_path_factory.mktemp("photo")
+    (folder / "points.json").write_text(json.dumps(doc))
+    image.write_png(folder / "hand.png", pixels, row_filter=4)
+    return folder, doc, truth, pixels
+
+
+def _run(argv, capsys, blender=True):
+    """The command line in this process: the one with the Blender commands (which reads JPEG through bpy when
+    it is installed), or with ``blender=False`` the backend's alone (PNG only)."""
+    if blender:
+        from anatomic_hand import cli
+    else:
+        from anatomic_hand.backend import cli
+
+    capsys.readouterr()
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as e:
+        rc = e.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_the_command_takes_the_photo(foreign_files, own, tmp_path, capsys):
+    from anatomic_hand.backend.reference_files import read_reference
+
+    folder, doc, truth, _ = foreign_files
+    rc, out, err = _run(["warp", folder / "points.json", "--photo", folder / "hand.png", "--out", tmp_path / "me",
+                         "--plane", "palm"], capsys)
+    assert rc == 0, err
+    assert "outline constraints" in out
+    rep = json.loads((tmp_path / "me" / "warp_report.json").read_text())
+    assert rep["outline_points"] > 100
+    warped, _ = read_reference(tmp_path / "me")
+    A, b = photo.photo_map({k: np.array(v) for k, v in rep["targets"].items()}, doc)
+    result = photo.evaluate(warped.skin_vertices, warped.skin_faces, warped.feature_points, A, b, truth)
+    own_doc, own_truth, _ = own
+    own_result = photo.judge(own_doc, own_truth, pixels=photo.photo_image(own_doc, own_truth, rng=8,
+                                                                          shade=PHOTO_SHADE), plane="palm")
+    print(f"\n--photo, palm plane: MakeHuman {_figures(result)}; own family {_figures(own_result)}")
+    assert _meets(result), _figures(result)
+    assert _meets(own_result), _figures(own_result)
+
+
+def test_the_photo_with_16_points(foreign_files):
+    _, doc, truth, pixels = foreign_files
+    for label in ("no fingertips", "thumb and DIPs"):
+        r = photo.judge(_subset(doc, SUBSETS_16[label]), truth, pixels=pixels, plane="palm")
+        assert _meets(r), f"{label}: {_figures(r)}"
+
+
+def test_the_outline_is_found_in_any_kind_of_png(foreign_files, tmp_path):
+    from anatomic_hand.backend import image
+
+    _, doc, _, pixels = foreign_files
+    clicked = warp.parse_points(doc)
+    rgb = warp.with_photo_outline(clicked, pixels).outline
+    grey16 = (pixels.astype(float).mean(axis=2) * 257).astype(np.uint16)
+    hand = np.abs(pixels.astype(int) - pixels[0, 0]).max(axis=2) > 40
+    cutout = np.concatenate([np.random.default_rng(1).integers(0, 256, pixels.shape).astype(np.uint8),
+                             np.zeros(pixels.shape[:2] + (1,), np.uint8)], axis=2)       # hidden colours, alpha 0
+    cutout[hand] = np.concatenate([pixels[hand], np.full((hand.sum(), 1), 255, np.uint8)], axis=1)
+    for name, picture in (("grey16.png", grey16), ("cutout.png", cutout)):
+        image.write_png(tmp_path / name, picture, row_filter=1)
+        found = warp.with_photo_outline(clicked, image.read_image(tmp_path / name)).outline
+        d = np.array([np.linalg.norm(rgb - p, axis=1).min() for p in found[::10]])
+        assert np.percentile(d, 95) <= 1.5, name                      # pixels
+
+
+def test_a_photo_that_does_not_fit_the_clicks_is_refused(foreign_files, tmp_path, capsys):
+    from anatomic_hand.backend import image
+
+    folder, doc, _, pixels = foreign_files
+    image.write_png(tmp_path / "small.png", pixels[::2, ::2])
+    image.write_png(tmp_path / "plain.png", np.full_like(pixels, 230))
+    image.write_png(tmp_path / "mirrored.png", pixels[:, ::-1])         # another hand's photo, the same size
+    (tmp_path / "hand.jpg").write_bytes(b"\xff\xd8\xff\xe0\x00\x10JFIF\x00")
+    square = [[100, 100], [1000, 100], [1000, 1000], [100, 1000]] * 5
+    (tmp_path / "with_outline.json").write_text(json.dumps({**doc, "outline": square}))
+    (tmp_path / "torn.png").write_bytes((folder / "hand.png").read_bytes()[:3000])
+    points = folder / "points.json"
+    for photo_file, points_file, message in (
+            ("small.png", points, r"is 560 x 533 pixels, but the points were clicked on an image of 1120 x 1066"),
+            ("plain.png", points, "no hand found"),
+            ("mirrored.png", points, r"mm outside the hand found in mirrored.png \(\d+ of 26 clicks\): the photo "
+                                     r"shows something else, or the points were clicked on another image"),
+            ("hand.jpg", points, "is a JPEG image; only PNG"),
+            ("torn.png", points, "cut short"),
+            ("absent.png", points, "does not exist"),
+            ("hand.png", tmp_path / "with_outline.json", "has an outline and hand.png would give another")):
+        src = tmp_path / photo_file if photo_file != "hand.png" else folder / "hand.png"
+        rc, out, err = _run(["warp", points_file, "--photo", src, "--out", tmp_path / "me"], capsys, blender=False)
+        assert rc == 2 and len(err.strip().splitlines()) == 1, err
+        assert "Traceback" not in err and re.search(message, err), err
+        assert not (tmp_path / "me").exists()                            # nothing written, half or whole

@@ -54,6 +54,35 @@ def test_bad_sex_is_refused():
         P.ansur_people(sex="m")
 
 
+def test_survey_table_is_the_survey(survey):
+    """population.SURVEY (what every synthetic person is drawn from) holds the file's figures."""
+    stats = P.survey_statistics(survey)
+    for sex in P.SEXES:
+        assert P.SURVEY[sex]["people"] == stats[sex]["people"]
+        assert np.allclose(P.SURVEY[sex]["mean"], stats[sex]["mean"], atol=0.006)
+        assert np.allclose(P.SURVEY[sex]["sd"], stats[sex]["sd"], atol=0.006)
+        assert np.allclose(P.SURVEY[sex]["corr"], stats[sex]["corr"], atol=0.0006)
+
+
+def test_drawn_people_carry_the_survey_moments():
+    """A matched draw has each sex's means, SDs and correlations exactly, in the survey's proportion; an
+    unmatched one is random, and a person is one of either sex."""
+    people = P.draw_survey(60, 4)
+    men = [p for p in people if p.sex == "male"]
+    assert len(men) == round(60 * 4082 / 6068) and len(people) == 60
+    for sex in P.SEXES:
+        X = P.columns([p for p in people if p.sex == sex], P.FITTED_COLUMNS)
+        assert np.allclose(X.mean(axis=0), P.SURVEY[sex]["mean"], atol=1e-9)
+        assert np.allclose(X.std(axis=0, ddof=1), P.SURVEY[sex]["sd"], atol=1e-9)
+        assert np.allclose(np.corrcoef(X.T), P.SURVEY[sex]["corr"], atol=1e-9)
+    women = P.draw_survey(10, 5, sex="female", matched=False)
+    assert {p.sex for p in women} == {"female"} and all(p.subjectid is None for p in women)
+    assert P.draw_survey(10, 5, matched=False)[0].values != P.draw_survey(10, 6, matched=False)[0].values
+    assert {P.draw_person(k).sex for k in range(30)} == set(P.SEXES)
+    with pytest.raises(AnatomicHandError, match="count"):
+        P.draw_survey(-1, 0)
+
+
 def test_people_drawn_without_replacement(survey):
     rng = np.random.default_rng(0)
     drawn = P.draw_people(200, rng, people=survey)
@@ -115,8 +144,8 @@ def test_scales_are_reproducible(ref, survey, solver):
     assert a.groups == b.groups and a.global_scale == b.global_scale
 
 
-def test_population_gives_rest_shapes(ref, survey):
-    shapes = P.population(ref, 1, 5)
+def test_population_gives_rest_shapes(ref):
+    shapes = P.population(ref, 1, 5)           # from the survey's distribution: no file needed
     assert len(shapes) == 1 and isinstance(shapes[0], skinning.RestShape)
     assert shapes[0].vertices.shape == ref.skin_vertices.shape
 
@@ -133,3 +162,21 @@ def test_representative_draw(survey):
     single = np.median([score(P.draw_people(100, rng, people=survey)) for _ in range(5)])
     best = score(P.draw_people(100, rng, people=survey, tries=200))
     assert best < single
+
+
+def test_the_survey_against_itself_and_a_model_against_the_survey(ref, survey):
+    """against_survey of the survey's own columns is nil; model_report.survey_check measures a model's random
+    hands against it, and passes over a model of another topology."""
+    from dataclasses import replace
+
+    from anatomic_hand.backend import model_report, shape_model
+
+    worst = P.against_survey(P.columns(survey, P.FITTED_COLUMNS))["worst"]
+    assert worst["mean"] < 1e-3 and worst["sd"] < 1e-3 and worst["corr"] < 1e-3
+    men = P.against_survey(P.columns([p for p in survey if p.sex == "male"], P.FITTED_COLUMNS), "male")
+    assert men["meets_targets"] and men["group"] == "male"
+    model = shape_model.build(P.population(ref, 14, 3), ref.skin_faces, ref.skeleton.names, quality=False)
+    check = model_report.survey_check(model, samples=40)
+    assert check["n"] == 40 and set(check["mean"]) == set(P.FITTED_COLUMNS)
+    assert check["worst"]["mean"] < 0.03                # 14 people of the survey's means, 40 random hands
+    assert model_report.survey_check(replace(model, mean=model.mean[:-1])) is None

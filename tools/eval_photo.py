@@ -6,12 +6,15 @@ clicked by the definitions of backend/photo.py with 2 px click noise.
 usage: python tools/eval_photo.py [--subsets 8] [--seed 2026] [--out eval/photo.json] [--picture PNG]
        [--warp-picture PNG] [--picture-only]
 
-Prints, per hand and plane, with the clicks alone and with the outline found in the photo's pixels: the mean
-distance of the warped hand's outline from the true one (mm, the hand beyond the wrist line) and each
-fingertip's error (mm, in the photo's plane), with all 26 points and the worst of the 16-point subsets tried
-(the designed ones of photo.SUBSETS_16 and ``--subsets`` random ones). ``--picture`` draws the reference and the
-MakeHuman hand with their 26 points (docs/feature_points.png), ``--warp-picture`` the MakeHuman photograph's
-outline against the warped hand's (docs/photo_foreign.png).
+Prints, per hand and plane, with the clicks alone, with the outline found in the photo's pixels given in the
+points file, and with the photograph itself as a PNG file (``anatomic-hand warp points.json --photo hand.png``
+on the files under ``photo_files/`` beside ``--out``): the mean distance of the warped hand's outline from the
+true one (mm, the hand beyond the wrist line) and each fingertip's error (mm, in the photo's plane), with all
+26 points and the worst of the 16-point subsets tried (the designed ones of photo.SUBSETS_16 and ``--subsets``
+random ones). ``--picture`` draws the reference and the MakeHuman hand with their 26 points
+(docs/feature_points.png), ``--warp-picture`` the MakeHuman photograph as the PNG ``--photo`` reads with the
+outline found in it, and its true outline against the warped hand's with the clicks alone and with the photo
+(docs/photo_foreign.png).
 """
 from __future__ import annotations
 
@@ -53,28 +56,72 @@ def subsets(names, count, seed):
     return out
 
 
-def evaluate_hand(hand, seed, count, planes=("fit", "palm")):
-    """Rows of figures for one hand: per plane, outline or not, subset."""
-    from anatomic_hand.backend import photo
-    from anatomic_hand.backend.errors import AnatomicHandError
+MODES = ("clicks", "outline", "photo")      # the clicks alone; with the outline in the points file; with the PNG
+PHOTO_SHADE = 0.3
+
+
+def photo_files(hand, seed, folder):
+    """The synthetic photograph as a user's files in ``folder``: points.json (the 26 clicks) and hand.png (the
+    picture: the silhouette in a skin colour shaded toward its outline, a ruler bar, sensor noise). Returns
+    ``(doc, truth, png path)``."""
+    from anatomic_hand.backend import image, photo
 
     v, f, joints = hand
     doc, truth = photo.synthetic_photo(v, f, joints, noise_px=2.0, rng=seed)
+    (folder / "points.json").write_text(json.dumps(doc))
+    image.write_png(folder / "hand.png", photo.photo_image(doc, truth, rng=seed, shade=PHOTO_SHADE), row_filter=4)
+    return doc, truth, folder / "hand.png"
+
+
+def run_command(doc, truth, png, plane, folder):
+    """``anatomic-hand warp points.json --photo hand.png`` (in this process) and the figures of what it wrote."""
+    import contextlib
+    import io as textio
+
+    from anatomic_hand import cli
+    from anatomic_hand.backend import photo
+    from anatomic_hand.backend.errors import AnatomicHandError
+    from anatomic_hand.backend.reference_files import read_reference
+
+    out, err = textio.StringIO(), textio.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main(["warp", str(folder / "points.json"), "--photo", str(png), "--plane", plane, "--out",
+                       str(folder / f"me_{plane}"), "--overwrite"])
+    if rc != 0:
+        raise AnatomicHandError(err.getvalue().strip())
+    rep = json.loads((folder / f"me_{plane}" / "warp_report.json").read_text())
+    warped, _ = read_reference(folder / f"me_{plane}")
+    A, b = photo.photo_map({k: np.array(p) for k, p in rep["targets"].items()}, doc)
+    return {**photo.evaluate(warped.skin_vertices, warped.skin_faces, warped.feature_points, A, b, truth),
+            "report": rep, "command": out.getvalue().strip()}
+
+
+def evaluate_hand(hand, seed, count, folder, planes=("fit", "palm")):
+    """Rows of figures for one hand: per plane, input (:data:`MODES`), subset. The 26 points with the photo
+    run the command line on the files of :func:`photo_files`; the subsets the same warp in this process."""
+    from anatomic_hand.backend import image, photo
+    from anatomic_hand.backend.errors import AnatomicHandError
+
+    folder.mkdir(parents=True, exist_ok=True)
+    doc, truth, png = photo_files(hand, seed, folder)
+    pixels = image.read_image(png)
     outline = photo.outline_from_image(photo.photo_image(doc, truth, rng=seed))[::4].tolist()
     rows = []
     for name, keep in subsets(list(doc["points"]), count, seed).items():
         for plane in planes:
-            for with_outline in (False, True):
+            for mode in MODES:
                 d = {**doc, "points": {k: doc["points"][k] for k in keep}}
-                if with_outline:
+                if mode == "outline":
                     d["outline"] = outline
                 try:
-                    r = photo.judge(d, truth, plane=plane)
-                    rows.append({"subset": name, "plane": plane, "outline": with_outline,
-                                 "outline_mm": r["outline_mm"], "tip_mm": r["tip_mm"],
-                                 "relaxed": r["report"]["relaxed_points"]})
+                    if mode == "photo" and name == "26":
+                        r = run_command(doc, truth, png, plane, folder)
+                    else:
+                        r = photo.judge(d, truth, pixels=pixels if mode == "photo" else None, plane=plane)
+                    rows.append({"subset": name, "plane": plane, "mode": mode, "outline_mm": r["outline_mm"],
+                                 "tip_mm": r["tip_mm"], "relaxed": r["report"]["relaxed_points"]})
                 except AnatomicHandError as e:
-                    rows.append({"subset": name, "plane": plane, "outline": with_outline, "refused": str(e)})
+                    rows.append({"subset": name, "plane": plane, "mode": mode, "refused": str(e)})
     return doc, truth, rows
 
 
@@ -82,8 +129,8 @@ def summary(rows):
     """Per plane and outline: the 26-point figures and the worst over the 16-point subsets."""
     out = {}
     for plane in ("fit", "palm"):
-        for with_outline in (False, True):
-            sel = [r for r in rows if r["plane"] == plane and r["outline"] == with_outline]
+        for mode in MODES:
+            sel = [r for r in rows if r["plane"] == plane and r["mode"] == mode]
             if not sel:
                 continue
             full = next(r for r in sel if r["subset"] == "26")
@@ -91,7 +138,7 @@ def summary(rows):
             refused = [r["subset"] for r in sel if "refused" in r]
             ok = [r for r in sixteen if "refused" not in r]
             worst = max(ok, key=lambda r: r["outline_mm"]) if ok else None
-            out[f"{plane}{' + outline' if with_outline else ''}"] = {
+            out[f"{plane}, {mode}"] = {
                 "26": None if "refused" in full else {"outline_mm": full["outline_mm"], "tip_mm": full["tip_mm"]},
                 "16 worst outline": None if worst is None else {"subset": worst["subset"],
                                                                 "outline_mm": worst["outline_mm"],
@@ -163,21 +210,36 @@ def picture(path, ref, mh):
 
 
 def warp_picture(path, hand, seed):
-    """The MakeHuman photograph's true outline against the warped hand's, with the clicks alone and with the
-    photo's outline, 26 points, palm plane (docs/photo_foreign.png)."""
+    """The MakeHuman photograph as the PNG the command reads, with the outline found in it and the clicks; the
+    true outline against the warped hand's with the clicks alone and with the photo, 26 points, palm plane
+    (docs/photo_foreign.png)."""
+    import tempfile
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from anatomic_hand.backend import photo, warp
+    from anatomic_hand.backend import image, photo, warp
 
-    v, f, joints = hand
-    doc, truth = photo.synthetic_photo(v, f, joints, noise_px=2.0, rng=seed)
-    outline = photo.outline_from_image(photo.photo_image(doc, truth, rng=seed))[::4].tolist()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 7.6))
-    for ax, (title, d) in zip(axes, (("the clicks alone", doc), ("the clicks and the photo's outline",
-                                                                 {**doc, "outline": outline}))):
-        res = warp.from_photo(warp.parse_points(d), plane="palm")
+    with tempfile.TemporaryDirectory() as tmp:
+        doc, truth, png = photo_files(hand, seed, Path(tmp))
+        pixels = image.read_image(png)
+    clicked = warp.parse_points(doc)
+    found = warp.with_photo_outline(clicked, pixels, "hand.png").outline
+    mpp = clicked.mm_per_pixel
+    fig, axes = plt.subplots(1, 3, figsize=(17, 7.2))
+    ax = axes[0]
+    h, w = pixels.shape[:2]
+    shown = photo.photo_image(doc, truth, noise=0.0, shade=PHOTO_SHADE)     # its sensor noise left out of the figure
+    ax.imshow(shown, extent=(0, w, h, 0))
+    ax.plot(*np.vstack([found, found[:1]]).T, "c-", lw=0.9, label="the outline found in hand.png")
+    pts = np.array(list(doc["points"].values()))
+    ax.plot(pts[:, 0], pts[:, 1], "b.", ms=4, label="the clicks")
+    ax.set_title("hand.png (what --photo reads; shown without its noise)\nand the outline found in it", fontsize=10)
+    ax.legend(loc="lower right", fontsize=8)
+    for ax, (title, pp) in zip(axes[1:], (("the clicks alone", clicked), ("the clicks and --photo hand.png",
+                                                                          warp.with_photo_outline(clicked, pixels)))):
+        res = warp.from_photo(pp, plane="palm")
         A, b = photo.photo_map(res.targets, doc)
         placed = res.reference.skin_vertices @ A.T + b
         frame = photo.frame_around(truth.points2d, placed)
@@ -185,20 +247,20 @@ def warp_picture(path, hand, seed):
         warped = photo.silhouette(placed, res.reference.skin_faces, frame=frame)
         e = photo.evaluate(res.reference.skin_vertices, res.reference.skin_faces, res.reference.feature_points, A, b,
                            truth)
-        t, w = true_sil.contour(), warped.contour()
+        t, wc = true_sil.contour(), warped.contour()
         ax.plot(t[:, 0], t[:, 1], "k-", lw=1.0, label="the photographed hand")
-        ax.plot(w[:, 0], w[:, 1], "r-", lw=0.8, label="the warped reference")
-        mpp = warp.parse_points(doc).mm_per_pixel
-        clicks = np.array(list(doc["points"].values())) * [mpp, -mpp]
+        ax.plot(wc[:, 0], wc[:, 1], "r-", lw=0.8, label="the warped reference")
+        clicks = pts * [mpp, -mpp]
         ax.plot(clicks[:, 0], clicks[:, 1], "b.", ms=4, label="the clicks")
         c = truth.clicks["wrist_radial"] + truth.clicks["wrist_ulnar"]
         ax.set_xlim(0.5 * c[0] - 95, 0.5 * c[0] + 95)
         ax.set_ylim(0.5 * c[1] - 35, 0.5 * c[1] + 200)
         ax.set_aspect("equal")
-        ax.set_title(f"{title}: outline {e['outline_mm']:.2f} mm on average", fontsize=10)
+        tips = " ".join(f"{x:.1f}" for x in e["tip_mm"].values())
+        ax.set_title(f"{title}:\noutline {e['outline_mm']:.2f} mm on average, tips {tips} mm", fontsize=10)
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
 
 
 def main(argv=None):
@@ -228,7 +290,8 @@ def main(argv=None):
     else:
         hands["foreign family (MakeHuman)"] = mh
     for title, hand in hands.items():
-        doc, truth, rows = evaluate_hand(hand, args.seed, args.subsets)
+        folder = Path(args.out).parent / "photo_files" / title.split()[0]
+        doc, truth, rows = evaluate_hand(hand, args.seed, args.subsets, folder)
         unwarped = photo.judge_unwarped(doc, truth, ref)
         s = summary(rows)
         print_summary(title, unwarped, s)

@@ -2,14 +2,15 @@
 the reference (backend/population.py), and random hands of a PCA shape model of them, follow the survey.
 
 usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python tools/eval_population.py [--count 200 ...] [--samples 500]
-       [--seed 21] [--tries 1] [--out FILE.json]
+       [--seed 21] [--source distribution|survey] [--tries 1] [--modes K] [--out FILE.json]
 
-For each count N: N people drawn from the survey, fitted and measured (backend/measure.py's columns); a shape
-model (shape_model.build, every mode, as builtin.py builds it) of them, and of their men and their women
-apart, each sampled (shape_model.sample) and measured the same way. Against the whole survey (and, for the
-population, against the drawn people's own survey values): the relative error of each column's mean and SD,
-and the largest difference of a pairwise correlation, pooled and per sex. The issue's targets: means within
-1%, SDs within 10%, every correlation within 0.1.
+For each count N: N people drawn from the survey's distribution (population.draw_survey, as the built-in model's
+population is drawn; ``--source survey``: N of the survey's own people, population.draw_people), fitted and
+measured (backend/measure.py's columns); a shape model (shape_model.build with ``--modes`` modes, every one by
+default) of them, and of their men and their women apart, each sampled (shape_model.sample) and measured the
+same way. Against the whole survey (and, for the population, against the drawn people's own survey values): the
+relative error of each column's mean and SD, and the largest difference of a pairwise correlation, pooled and
+per sex. The issue's targets: means within 1%, SDs within 10%, every correlation within 0.1.
 """
 from __future__ import annotations
 
@@ -64,15 +65,17 @@ def measure_all(solver, vertices_list) -> np.ndarray:
     return np.array(rows)
 
 
-def model_samples(ref, shapes, count, rng) -> list:
-    """Skins of ``count`` random hands of a shape model of ``shapes`` (every mode, truncated normals)."""
+def model_samples(ref, shapes, count, rng, n_modes=None) -> list:
+    """Skins of ``count`` random hands of a shape model of ``shapes`` (``n_modes`` modes or every one,
+    truncated normals)."""
     from anatomic_hand.backend import shape_model
 
-    model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=ref.side, quality=False)
+    model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=ref.side, quality=False,
+                              n_modes=n_modes)
     return [model.instance(z) for z in shape_model.sample(model, count, rng)]
 
 
-def evaluate(count, samples, seed, tries=1) -> dict:
+def evaluate(count, samples, seed, tries=1, source="distribution", n_modes=None) -> dict:
     from anatomic_hand.backend import population as P
     from anatomic_hand.backend.anatomy.reference import reference
 
@@ -81,14 +84,15 @@ def evaluate(count, samples, seed, tries=1) -> dict:
     survey = P.ansur_people()
     names = list(P.MEASURED_COLUMNS)
     t0 = time.time()
-    subjects = P.subjects(ref, count, rng, people=survey, tries=tries)
+    subjects = P.subjects(ref, count, rng, people=survey if source == "survey" else None, tries=tries)
     t_pop = time.time() - t0
     solver = P.ScaleSolver(ref)
     measured = measure_all(solver, [s.shape.vertices for s in subjects])
     residual = np.array([s.scales.residual_mm for s in subjects])
     sexes = np.array([s.person.sex for s in subjects])
     factors = np.array([[s.scales.factors[k] for k in P.SOLVED] for s in subjects])
-    out = {"count": count, "samples": samples, "seed": seed, "tries": tries, "columns": names,
+    out = {"count": count, "samples": samples, "seed": seed, "tries": tries, "source": source, "modes": n_modes,
+           "columns": names,
            "population_s": t_pop, "fit": {"max_mm": float(residual.max()), "median_mm": float(np.median(residual)),
                                           "within_1mm": float((residual <= 1.0).mean())},
            "factors": {k: {"mean": float(factors[:, i].mean()), "min": float(factors[:, i].min()),
@@ -102,9 +106,10 @@ def evaluate(count, samples, seed, tries=1) -> dict:
         if pick.sum() < MIN_GROUP:
             continue
         everyone = P.columns([p for p in survey if group == "pooled" or p.sex == group])
-        drawn = P.columns([s.person for s, k in zip(subjects, pick) if k])
+        # people drawn from the distribution have the fitted columns only: the forearm's is NaN for them
+        drawn = np.array([[s.person.values.get(c, np.nan) for c in names] for s, k in zip(subjects, pick) if k])
         shapes = [s.shape for s, k in zip(subjects, pick) if k]
-        model = measure_all(solver, model_samples(ref, shapes, samples, rng))
+        model = measure_all(solver, model_samples(ref, shapes, samples, rng, n_modes))
         out["figures"][group] = {
             "n": int(pick.sum()),
             "population_vs_survey": compare(measured[pick], everyone),
@@ -118,7 +123,8 @@ def evaluate(count, samples, seed, tries=1) -> dict:
 def report(res) -> None:
     names = res["columns"]
     fitted = list(range(len(names) - 1))          # the forearm's circumference is not fitted (population.py)
-    print(f"\nN = {res['count']} people (best of {res['tries']} draws; model samples {res['samples']} per model), "
+    draw = "the survey's distribution" if res["source"] == "distribution" else f"best of {res['tries']} draws"
+    print(f"\nN = {res['count']} people ({draw}; {res['modes'] or 'all'} modes; {res['samples']} samples per model), "
           f"seed {res['seed']}: "
           f"population {res['population_s']:.0f} s, models and their samples {res['model_s']:.0f} s")
     f = res["fit"]
@@ -160,13 +166,16 @@ def main(argv=None):
     ap.add_argument("--count", type=int, nargs="+", default=[200], help="population sizes N (default 200)")
     ap.add_argument("--samples", type=int, default=500, help="random hands of each shape model (default 500)")
     ap.add_argument("--seed", type=int, default=21)
+    ap.add_argument("--source", choices=("distribution", "survey"), default="distribution",
+                    help="people from the survey's distribution (population.draw_survey, default) or its own people")
     ap.add_argument("--tries", type=int, default=1,
-                    help="draw the most representative of this many random draws (population.draw_people)")
+                    help="with --source survey: the most representative of this many draws (population.draw_people)")
+    ap.add_argument("--modes", type=int, help="modes of each shape model (default: every one)")
     ap.add_argument("--out", help="write every figure to this JSON file")
     args = ap.parse_args(argv)
     results = []
     for n in args.count:
-        res = evaluate(n, args.samples, args.seed, args.tries)
+        res = evaluate(n, args.samples, args.seed, args.tries, args.source, args.modes)
         report(res)
         results.append(res)
     if args.out:

@@ -50,6 +50,65 @@ def mechanical_skin(ref: Reference) -> MechanicalSkin:
     return MechanicalSkin(ref.low_vertices, ref.low_faces, transfer_weights(ref, ref.low_vertices))
 
 
+class _SurfaceMeasures:
+    """What every frame measures on the mechanical skin, from coordinate rows ``(3, n)``: face normals,
+    area-weighted vertex normals, the largest edge strain. The sums of ``geometry.face_normal_rows``,
+    ``geometry.vertex_normals`` and ``skin.max_strain`` in the same order (so the same to the bit), with the
+    mesh's index arrays made once, the corner sums one sparse product per coordinate and buffers kept (those
+    functions take any mesh and rebuild them at every call: a twentieth of a frame at 24,000 nodes)."""
+
+    def __init__(self, faces, springs: spring_skin.SpringSkin):
+        f = np.asarray(faces, np.int64)
+        n, m = len(springs.mass), len(f)
+        self.corners = [np.ascontiguousarray(f[:, j]) for j in range(3)]
+        # vertex i sums the normals of its faces in geometry.vertex_normals' order: as a first corner, then
+        # second, third (faces ascending in each), over the normals written three times end to end
+        self.corner_sum = sp.csr_matrix((np.ones(3 * m), (f.T.ravel(), np.arange(3 * m))), shape=(n, 3 * m))
+        self.first = np.ascontiguousarray(springs.edges[:, 0])
+        self.second = np.ascontiguousarray(springs.edges[:, 1])
+        self.rest = springs.rest
+        self.a, self.e1, self.e2, self.reference_normals = (np.empty((3, m)) for _ in range(4))
+        self.tripled = np.empty((3, 3, m))       # each coordinate's face normals, three times
+        self.d = np.empty((3, len(self.first)))
+
+    def face_normals(self, rows, out) -> np.ndarray:
+        """Unnormalised face normals ``(3, m)`` into ``out`` (geometry.face_normal_rows)."""
+        a, e1, e2 = self.a, self.e1, self.e2
+        np.take(rows, self.corners[0], axis=1, out=a, mode="clip")
+        np.take(rows, self.corners[1], axis=1, out=e1, mode="clip")
+        e1 -= a
+        np.take(rows, self.corners[2], axis=1, out=e2, mode="clip")
+        e2 -= a
+        for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):
+            np.multiply(e1[j], e2[k], out=out[i])
+            np.multiply(e1[k], e2[j], out=a[i])
+            out[i] -= a[i]
+        return out
+
+    def vertex_normals(self, rows) -> np.ndarray:
+        """Unit vertex normals ``(3, n)`` (geometry.vertex_normals)."""
+        fn = self.face_normals(rows, self.tripled[:, 0])
+        self.tripled[:, 1] = fn
+        self.tripled[:, 2] = fn
+        vn = np.stack([self.corner_sum @ self.tripled[k].ravel() for k in range(3)])
+        return vn / np.maximum(np.sqrt(vn[0] * vn[0] + vn[1] * vn[1] + vn[2] * vn[2]), 1e-300)
+
+    def max_strain(self, rows) -> float:
+        """Largest relative change of an edge's length (skin.max_strain)."""
+        d = self.d
+        np.take(rows, self.second, axis=1, out=d, mode="clip")
+        d -= np.take(rows, self.first, axis=1)
+        d *= d
+        length = np.sqrt(d[0] + d[1] + d[2])
+        return float(np.abs(length / self.rest - 1.0).max())
+
+    def inverted(self, reference_rows, rows) -> int:
+        """How many triangles face against their own in ``reference_rows`` (unit length changes no sign)."""
+        n_ref = self.face_normals(reference_rows, self.reference_normals)
+        n_now = self.face_normals(rows, self.tripled[:, 0])
+        return int((np.einsum("ij,ij->j", n_now, n_ref) < 0).sum())
+
+
 @dataclass(frozen=True, eq=False)
 class Frame:
     frame: float
@@ -97,6 +156,7 @@ class Simulator:
                                              ref.bones)
         self.geo_index = np.array([self.system.index(m) if m in self.system.ids else -1 for m in self.muscles.ids])
         self.springs = spring_skin.build(self.mech.vertices, self.mech.faces, attach_hz, edge_hz)
+        self.measures = _SurfaceMeasures(self.mech.faces, self.springs)
         first = keys.first_frame if start is None else int(start)
         last = max(keys.last_frame, first)
         self.frame_numbers = np.arange(first, last + 1) if frames is None else np.arange(first, first + int(frames))
@@ -125,11 +185,13 @@ class Simulator:
     def _anchors(self, angles, contraction):
         pose = kinematics.Pose.rest(self.skel).with_(angles=angles)
         self.posed = kinematics.forward(self.skel, pose)      # the next frame's contacts start from it
-        lbs = skinning.pose_vertices(self.posed, self.binding, self.mech.vertices)
+        lbs = np.ascontiguousarray(skinning.pose_vertices(self.posed, self.binding, self.mech.vertices).T)
         geo_c = np.where(self.geo_index >= 0, contraction[np.maximum(self.geo_index, 0)], 0.0)
         push = self.muscles.push(geo_c)
-        normals = geometry.vertex_normals(lbs, self.mech.faces)
-        return (lbs + push[:, None] * normals) * 0.001
+        normals = self.measures.vertex_normals(lbs)
+        lbs += push * normals
+        lbs *= 0.001
+        return lbs.T                                    # (n, 3), a view of coordinate rows
 
     def _contacts(self):
         """The digits' contacts at the current angles as a function of the angles a substep reaches (the torques
@@ -148,6 +210,13 @@ class Simulator:
             now = torque + stiffness * (angles - phi0)
             return np.where(now * torque > 0.0, now, 0.0), stiffness
         return at
+
+    def _high(self, low) -> np.ndarray:
+        """The high-res skin ``(n_high, 3)`` on the mechanical one ``low (n, 3)``: ``Embedding.positions`` with
+        the mechanical skin's normals from :class:`_SurfaceMeasures` (the same values)."""
+        normals = np.ascontiguousarray(self.measures.vertex_normals(np.ascontiguousarray(low.T)).T)
+        blend = self.embedding.blend
+        return blend @ low + self.embedding.height[:, None] * (blend @ normals)
 
     def __iter__(self):
         return self
@@ -182,15 +251,14 @@ class Simulator:
                                                   self.skin_plan)
         self.anchors = anchors
         low = self.skin_state.x * 1000.0
-        strain = spring_skin.max_strain(self.springs, self.skin_state.x)
-        # a triangle is inverted when it faces against its skinned self (unit length changes no sign)
-        n_ref = geometry.face_normal_rows(anchors, self.mech.faces)
-        n_now = geometry.face_normal_rows(self.skin_state.x, self.mech.faces)
-        inverted = int((np.einsum("ij,ij->j", n_now, n_ref) < 0).sum())
+        rows, anchor_rows = np.ascontiguousarray(self.skin_state.x.T), anchors.T
+        strain = self.measures.max_strain(rows)
+        # a triangle is inverted when it faces against its skinned self
+        inverted = self.measures.inverted(anchor_rows, rows)
         self.max_strain = max(self.max_strain, strain)
-        self.max_anchor_strain = max(self.max_anchor_strain, spring_skin.max_strain(self.springs, anchors))
+        self.max_anchor_strain = max(self.max_anchor_strain, self.measures.max_strain(anchor_rows))
         self.max_inverted = max(self.max_inverted, inverted)
-        high = self.embedding.positions(low) if self.is_reference_mesh else None
+        high = self._high(low) if self.is_reference_mesh else None
         return Frame(frame=f, angles=self.state.angles.copy(), contraction=c_now, low=low, high=high, strain=strain,
                      inverted=inverted)
 

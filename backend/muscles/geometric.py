@@ -159,17 +159,34 @@ class FittedMuscles:
         return self.influence.T @ (c * self.gain_mm)
 
 
+BOX_MARGIN = 1e-6      # a bone's bounding box is grown by this share of its size: rounding in the slab test
+                       # can then only let a ray try a bone it misses, never skip one it hits
+
+
+def _nearest_bone_hits(origins, directions, bone_meshes: dict) -> np.ndarray:
+    """Distance ``(r,)`` along each ray to the nearest bone triangle it crosses (inf where none):
+    ``geometry.ray_hits`` over every bone mesh, each tried only with the rays that cross its bounding box
+    (slab test), which leaves most bones out of most rays."""
+    o, d = np.asarray(origins, float), np.asarray(directions, float)
+    out = np.full(len(o), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for v, f in bone_meshes.values():
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            grow = BOX_MARGIN * (hi - lo).max()
+            t1, t2 = (lo - grow - o) / d, (hi + grow - o) / d
+            enter = np.fmax.reduce(np.fmin(t1, t2), axis=1)      # NaN (a ray along a slab's face) is passed over
+            leave = np.fmin.reduce(np.fmax(t1, t2), axis=1)
+            crosses = ~(leave < np.maximum(enter, 0.0))
+            if crosses.any():
+                hits = geometry.ray_hits(o[crosses], d[crosses], v, f).min(axis=1)
+                out[crosses] = np.minimum(out[crosses], hits)
+    return out
+
+
 def fit_muscles(grids, skel, low_vertices, low_faces, low_weights, bone_meshes: dict) -> FittedMuscles:
     """Fit muscle grids between skin and bones (module docstring); ``bone_meshes`` base name -> (v, f)."""
     n = len(low_vertices)
     normals = geometry.vertex_normals(low_vertices, low_faces)
-    bv, bf = [], []
-    off = 0
-    for v, f in bone_meshes.values():
-        bv.append(v)
-        bf.append(f + off)
-        off += len(v)
-    bones_v, bones_f = np.concatenate(bv), np.concatenate(bf)
     W = sp.csr_matrix(low_weights)
     rows, cols, vals, gains, attach, depths = [], [], [], [], [], []
     for k, g in enumerate(grids):
@@ -180,8 +197,8 @@ def fit_muscles(grids, skel, low_vertices, low_faces, low_weights, bone_meshes: 
         profile = (u * v).ravel()
         flat = ids.ravel()
         # room under each grid vertex down to the bone (ray along the inward normal)
-        hits = geometry.ray_hits(low_vertices[flat], -normals[flat], bones_v, bones_f)
-        room = np.where(np.isfinite(hits.min(axis=1)), hits.min(axis=1), 50.0)
+        nearest = _nearest_bone_hits(low_vertices[flat], -normals[flat], bone_meshes)
+        room = np.where(np.isfinite(nearest), nearest, 50.0)
         t_min, t_max = g.thickness_mm
         top = np.minimum(g.skin_distance_mm, np.maximum(room - t_min - BONE_CLEARANCE_MM, 0.0))
         thick_max = np.clip(room - top - BONE_CLEARANCE_MM, t_min, t_max)

@@ -165,8 +165,19 @@ def joint_limits(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]:
     """The joints' ranges ``lo, hi (D,)`` at ``angles``: the skeleton's, with each finger MCP's ab/adduction
     range narrowed as it flexes (its collateral ligaments tighten; ``controls.mcp_lateral_limits``, which the
     kinematic poses obey too). The muscle model has no ligaments, so without this a flexed finger would swing
-    sideways to its limit under the flexors' small adducting pull."""
-    return controls.mcp_lateral_limits(system.skeleton, np.asarray(angles, float))
+    sideways to its limit under the flexors' small adducting pull.
+
+    The same ranges as ``controls.mcp_lateral_limits`` (tests/test_muscles.py checks it), from the system's
+    table of those DOFs (``lateral``) instead of looking them up by name: it runs at every time step."""
+    skel = system.skeleton
+    lo, hi = skel.dof_min.copy(), skel.dof_max.copy()
+    if len(system.lateral):
+        side, flex = system.lateral[:, 0], system.lateral[:, 1]
+        bent = np.clip(np.asarray(angles, float)[flex] / skel.dof_max[flex], 0.0, 1.0)
+        share = 1.0 - (1.0 - tables.MCP_LATERAL_SHARE_AT_FULL_FLEXION) * bent
+        lo[side] *= share
+        hi[side] *= share
+    return lo, hi
 
 
 def joint_springs(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]:
@@ -176,19 +187,29 @@ def joint_springs(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]
     the sideways DOF only: as the energy ``k(flexion) side^2 / 2`` it would also push an abducted finger out of
     flexion, and that energy is not convex (a bent, abducted finger would snap straight to its sideways limit)."""
     phi = np.asarray(angles, float)
-    torque = -system.joint_stiffness * phi
-    stiffness = np.diag(-system.joint_stiffness)
+    torque, diagonal = joint_spring_diagonal(system, phi)
+    stiffness = np.diag(diagonal)
     if len(system.lateral):
         side, flex = system.lateral[:, 0], system.lateral[:, 1]
         full = system.skeleton.dof_max[flex]
-        bent = np.clip(phi[flex] / full, 0.0, 1.0)
         grows = (phi[flex] > 0) & (phi[flex] < full)
-        k = T.MCP_LATERAL_STIFFNESS_AT_FULL_FLEXION * bent
         dk = np.where(grows, T.MCP_LATERAL_STIFFNESS_AT_FULL_FLEXION / full, 0.0)
-        torque[side] -= k * phi[side]
-        stiffness[side, side] -= k
         stiffness[side, flex] -= dk * phi[side]
     return torque, stiffness
+
+
+def joint_spring_diagonal(system: MuscleSystem, angles) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`joint_springs`' torques ``(D,)`` and the diagonal ``(D,)`` of its stiffness, the same values
+    without the ``(D, D)`` matrix (what every time step of :func:`step` uses)."""
+    phi = np.asarray(angles, float)
+    torque = -system.joint_stiffness * phi
+    diagonal = -system.joint_stiffness
+    if len(system.lateral):
+        side, flex = system.lateral[:, 0], system.lateral[:, 1]
+        k = T.MCP_LATERAL_STIFFNESS_AT_FULL_FLEXION * np.clip(phi[flex] / system.skeleton.dof_max[flex], 0.0, 1.0)
+        torque[side] -= k * phi[side]
+        diagonal[side] -= k
+    return torque, diagonal
 
 
 def fibre_lengths(system: MuscleSystem, angles) -> np.ndarray:
@@ -271,10 +292,10 @@ def step(system: MuscleSystem, state: PseudoState, contraction, dt: float, J=Non
         J = np.array(J, float)
         np.add.at(J, system.followers[:, 1], system.follow_ratio ** 2 * J[system.followers[:, 0]])
     F, dF = muscle_forces(system, c, fibre_lengths(system, state.angles))
-    springs, spring_stiffness = joint_springs(system, state.angles)
+    springs, spring_stiffness = joint_spring_diagonal(system, state.angles)
     torque = joint_torques(system, F) + springs
     # dT_k / dphi_k, the stabilising part
-    stiffness = np.minimum(-(system.lever * system.excursion).T @ dF, 0.0) + np.minimum(np.diag(spring_stiffness), 0.0)
+    stiffness = np.minimum(-(system.lever * system.excursion).T @ dF, 0.0) + np.minimum(spring_stiffness, 0.0)
     if external is not None:
         torque = torque + external[0]
         stiffness = stiffness + np.minimum(external[1], 0.0)

@@ -12,10 +12,11 @@ form (:func:`attachment_flow`), exactly for any stiffness and damping. The edge 
 held constant over a substep (evaluated at the substep's start), which only moves the oscillator's
 equilibrium by ``f / k`` (an exponential Euler step): so a skin at rest is exactly at its force balance,
 whatever the step. Only the edge springs limit the step; the number of substeps per frame keeps ``h`` within
-``SAFETY * 2 / omega_max``, ``omega_max`` a Gershgorin bound of the fastest mode of the edge springs, which is
-what makes any stiffness in the range of :data:`ATTACH_RANGE_HZ` and :data:`EDGE_RANGE_HZ` run at any frame
-rate. The scheme needs the attachment damping (:data:`MIN_DAMPING`): over the tested range, at that step,
-the linearised substep contracts every mode (spectral radius at most 0.86 at ``MIN_DAMPING``, 0.57 at
+``SAFETY * 2 / omega_max``, ``omega_max`` the fastest mode of the edge springs with every edge at its full
+stiffness in every direction (which bounds every pose: :func:`fastest_edge_mode`), which is what makes any
+stiffness in the range of :data:`ATTACH_RANGE_HZ` and :data:`EDGE_RANGE_HZ` run at any frame rate. The
+scheme needs the attachment damping (:data:`MIN_DAMPING`): over the tested range, at that step, the
+linearised substep contracts every mode (spectral radius at most 0.85 at ``MIN_DAMPING``, 0.55 at
 :data:`DAMPING`; tests/test_muscles.py checks it).
 
 Stiffness is given as natural frequencies (Hz) of a node on its attachment spring and on its edges, which is
@@ -41,7 +42,10 @@ DAMPING = 0.7                     # fraction of critical damping of the attachme
 # the folds of the fist.
 ATTACH_RANGE_HZ = (40.0, 200.0)
 EDGE_RANGE_HZ = (2.0, 0.3)        # (lowest in Hz, highest as a fraction of the attachment frequency)
-SAFETY = 0.9                      # h <= SAFETY * 2 / omega_max (omega_max overestimates the edges' fastest mode)
+SAFETY = 0.9                      # h <= SAFETY * 2 / omega_max
+MODE_TOLERANCE = 1e-6             # relative accuracy of the Lanczos estimate of the fastest mode ...
+MODE_MARGIN = 1e-3                # ... and the share it is raised by, so that it stays above the true one
+DENSE_MODES_BELOW = 400           # nodes: smaller skins take every eigenvalue (Lanczos needs more nodes)
 MIN_DAMPING = 0.35                # below it the explicit edge forces can outrun the damping at the stiffest edges
 
 
@@ -78,17 +82,39 @@ def build(rest_vertices_mm, faces, attach_hz=ATTACH_HZ, edge_hz=EDGE_HZ, damping
     k_attach = mass * w_a ** 2
     # an edge between two nodes gets the stiffness that gives the lighter one the edge frequency
     k_edge = np.minimum(mass[edges[:, 0]], mass[edges[:, 1]]) * w_e ** 2
-    # Gershgorin bound of the edge springs' stiffness matrix scaled by the masses: 2 x summed edge stiffness
-    # (a stretched or compressed spring's tangent stiffness is at most k_edge in every direction, so this
-    # bounds every pose, not only the rest)
-    k_sum = np.bincount(edges.ravel(), weights=np.repeat(k_edge, 2), minlength=len(v))
-    omega_max = float(np.sqrt((2 * k_sum / mass).max()))
+    omega_max = fastest_edge_mode(edges, k_edge, mass)
     c = 2 * damping * np.sqrt(k_attach * mass)
     S = len(edges)
     incidence = sp.csr_matrix((np.r_[np.ones(S), -np.ones(S)], (edges.T.ravel(), np.r_[np.arange(S), np.arange(S)])),
                               shape=(len(v), S))
     return SpringSkin(edges=edges, rest=rest, mass=mass, k_edge=k_edge, k_attach=k_attach, c=c, omega_max=omega_max,
                       incidence=incidence)
+
+
+def fastest_edge_mode(edges, k_edge, mass) -> float:
+    """``omega_max`` (rad/s): the fastest mode of the edge springs, each at its full stiffness ``k_edge (S,)``
+    in every direction, on nodes of ``mass (n,)``. A stretched or compressed spring's tangent stiffness is at
+    most ``k_edge`` in every direction, so this bounds every pose, not only the rest. Per coordinate the
+    stiffness is the graph Laplacian ``K`` of the edges; the mode is the square root of the largest eigenvalue
+    of ``M^-1/2 K M^-1/2`` (Lanczos, ``MODE_TOLERANCE``, raised by ``MODE_MARGIN``), never more than its
+    Gershgorin bound ``sqrt(max 2 k_sum / m)`` (``k_sum`` the summed edge stiffness at a node), which is
+    15-30% above it on the hand's skins (as many more substeps)."""
+    from scipy.sparse.linalg import eigsh
+
+    n = len(mass)
+    k_sum = np.bincount(edges.ravel(), weights=np.repeat(k_edge, 2), minlength=n)
+    gershgorin = float(np.sqrt((2 * k_sum / mass).max()))
+    scale = 1.0 / np.sqrt(mass)
+    off = -k_edge * scale[edges[:, 0]] * scale[edges[:, 1]]
+    nodes = np.arange(n)
+    A = sp.csr_matrix((np.r_[off, off, k_sum * scale ** 2], (np.r_[edges[:, 0], edges[:, 1], nodes],
+                                                              np.r_[edges[:, 1], edges[:, 0], nodes])), shape=(n, n))
+    if n < DENSE_MODES_BELOW:
+        largest = float(np.linalg.eigvalsh(A.toarray()).max())
+    else:        # a fixed start: the same estimate, so the same substeps, at every build
+        start = np.random.default_rng(0).standard_normal(n)
+        largest = float(eigsh(A, k=1, which="LA", v0=start, tol=MODE_TOLERANCE, return_eigenvectors=False)[0])
+    return min(gershgorin, float(np.sqrt(max(largest, 0.0) * (1.0 + MODE_MARGIN))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,21 +155,24 @@ def attachment_flow(skin: SpringSkin, h: float) -> tuple[np.ndarray, ...]:
 @dataclass(frozen=True, eq=False)
 class FramePlan:
     """What :func:`advance` needs for frames of one length: the number of ``substeps`` and their length ``h``
-    (s), the :func:`attachment_flow` coefficients over ``h``, and ``shift (n, S)`` sparse, how far each
-    newton of each edge's force moves a node's equilibrium on its attachment spring (the incidence divided by
-    the attachment stiffness)."""
+    (s), the :func:`attachment_flow` coefficients over ``h``, ``shift (n, S)`` sparse, how far each newton of
+    each edge's force moves a node's equilibrium on its attachment spring (the incidence divided by the
+    attachment stiffness), and ``edge_shifts``, the :class:`_EdgeShifts` of it with its buffers (made once:
+    a plan serves one simulation at a time)."""
 
     substeps: int
     h: float
     flow: tuple
     shift: sp.csr_matrix
+    edge_shifts: "_EdgeShifts"
 
 
 def frame_plan(skin: SpringSkin, dt_frame: float) -> FramePlan:
     n_sub = skin.substeps(dt_frame)
     h = dt_frame / n_sub
     shift = (sp.diags(1.0 / skin.k_attach) @ skin.incidence).tocsr()
-    return FramePlan(substeps=n_sub, h=h, flow=attachment_flow(skin, h), shift=shift)
+    return FramePlan(substeps=n_sub, h=h, flow=attachment_flow(skin, h), shift=shift,
+                     edge_shifts=_EdgeShifts(skin, shift))
 
 
 class _EdgeShifts:
@@ -195,7 +224,7 @@ def advance(skin: SpringSkin, state: SkinState, anchors_start, anchors_end, dt_f
     centre = start - (skin.c / skin.k_attach) * w         # anchor plus steady lag, at the frame's start
     step = plan.h * w                                     # ... moves by this per substep
     a11, a12, a21, a22 = plan.flow
-    edge_shifts = _EdgeShifts(skin, plan.shift)
+    edge_shifts = plan.edge_shifts
     u, tmp = np.empty_like(x), np.empty_like(x)
     v -= w                                                # velocity relative to the anchors' through the frame
     for _ in range(plan.substeps):

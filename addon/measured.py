@@ -1,0 +1,81 @@
+"""The survey's measurements in Blender. *Hand from Measurements*: the built-in shape model's most likely hand
+given the survey measurements a person typed (:mod:`..backend.from_measurements`), built rigged and weighted
+like "Add > Anatomic Hand" from its personal reference, which Bake Muscles then simulates. *Measure Hand*:
+the measurements of a hand in the scene (:mod:`..backend.measure`), as ``anatomic-hand measure`` takes them.
+
+Contract: call with a scene, in any mode (the build switches the active object to Object mode first);
+the backend solves and refuses before anything in the scene changes. Adds one hand collection.
+"""
+from __future__ import annotations
+
+import bpy
+
+from .record import MEASURED_PROP, PROP_OWNER, REFERENCE_PROP, RIGGED_MESH_PROP, is_hand
+
+
+def hand_from_measurements(context, asked: dict, side="right", with_bones=True):
+    """Build the hand of the columns ``asked`` (column -> mm); returns ``(armature, backend MeasuredHand)``."""
+    from ..backend import from_measurements, rig
+    from ..backend.reference_files import write_reference
+    from .build import build_hand
+    from .muscles import cache_folder
+
+    hand, ref = from_measurements.measured_hand(asked, side)
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False)
+    arm = build_hand(context, plan)
+    folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"
+    write_reference(ref, folder)          # what Bake Muscles simulates for this hand
+    arm[REFERENCE_PROP] = str(folder)
+    arm[MEASURED_PROP] = {"asked": dict(hand.asked), "measured": dict(hand.measured),
+                          "distance_from_mean_sd": hand.norm_sd}
+    return arm, hand
+
+
+def measured_mesh(context, ob):
+    """The mesh a Measure Hand measures for the active object ``ob``: a hand armature's skin (or the artist's
+    mesh it rigs), or a mesh object itself; with the hand's side (None: found from the mesh)."""
+    from ..backend.errors import AnatomicHandError
+    from .shape import hand_parts
+
+    if is_hand(ob):
+        mesh = bpy.data.objects.get(ob[RIGGED_MESH_PROP]) if RIGGED_MESH_PROP in ob else hand_parts(ob)[0]
+        if mesh is None:
+            raise AnatomicHandError(f"{ob.name} rigs the mesh {ob[RIGGED_MESH_PROP]!r}, which is not in the file")
+        return mesh, ob, str(ob[PROP_OWNER])
+    if ob is not None and ob.type == "MESH":
+        arm = ob.find_armature()
+        return ob, arm, (str(arm[PROP_OWNER]) if arm is not None and is_hand(arm) else None)
+    raise AnatomicHandError("select a hand armature or a hand mesh to measure")
+
+
+def measure_hand(context, ob) -> dict:
+    """The survey's measurements (``anatomic-hand measure``'s document) of the hand of the active object
+    ``ob`` in its rest pose with its current shape (shape keys), the armature's pose left out; stored on the
+    object as MEASURED_PROP's ``"measure"`` entry."""
+    from ..backend import measure
+    from .rigging import mesh_points_mm
+
+    mesh, arm, side = measured_mesh(context, ob)
+    rest = arm is not None and arm.data.pose_position != "REST"
+    if rest:
+        arm.data.pose_position = "REST"
+        context.view_layer.update()
+    try:
+        evaluated = mesh.evaluated_get(context.evaluated_depsgraph_get())
+        try:
+            vertices, tris = mesh_points_mm(context, mesh, evaluated.to_mesh())
+        finally:
+            evaluated.to_mesh_clear()
+    finally:
+        if rest:
+            arm.data.pose_position = "POSE"
+            context.view_layer.update()
+    m = measure.measure(vertices, tris, side=side or "auto")
+    doc = measure.document(m, mesh.name)
+    old = ob.get(MEASURED_PROP)
+    record = old.to_dict() if hasattr(old, "to_dict") else {}
+    record["measure"] = {"units": "mm", "values": doc["measurements"], "not_measured": doc["not_measured"],
+                         "notes": "; ".join(doc["notes"]), "landmarks_from": doc["landmarks_from"],
+                         "side": doc["side"]}
+    ob[MEASURED_PROP] = record
+    return doc
