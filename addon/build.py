@@ -174,6 +174,26 @@ def build_hand(context, plan, progress=None):
     return arm
 
 
+def build_personal_hand(context, ref, with_bones=True):
+    """Build a personal hand (a warped or measured :class:`~..backend.anatomy.reference.Reference`) rigged and
+    weighted, with its reference layout written beside the .blend for Bake Muscles (``REFERENCE_PROP``).
+    The layout is written first, into a folder of its own, so a write that fails (a read-only folder) leaves
+    nothing in the scene; returns the armature."""
+    import uuid
+
+    from ..backend import rig
+    from ..backend.reference_files import write_reference
+    from .muscles import cache_folder
+    from .record import REFERENCE_PROP
+
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False)
+    folder = cache_folder() / f"{bpy.path.clean_name(plan.armature_name)}_{uuid.uuid4().hex[:8]}_reference"
+    write_reference(ref, folder)
+    arm = build_hand(context, plan)
+    arm[REFERENCE_PROP] = str(folder)
+    return arm
+
+
 def set_pose_euler(arm, eulers: dict):
     """Write ``{bone name: (x, y, z)}`` Euler angles (YXZ mode) onto pose bones (a digit bone's channels that
     the finger controls drive follow the controls while they are on: :mod:`.properties`)."""

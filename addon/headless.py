@@ -64,11 +64,11 @@ def read_photo(path, what="photo"):
 
     try:
         return image.read_image(path, what)
-    except image.OtherFormat:
+    except image.OtherFormat as refusal:
         try:
             import bpy
         except ImportError:
-            raise
+            raise refusal from None          # no Blender to read it: the backend's refusal names the format
     try:
         img = bpy.data.images.load(str(path), check_existing=False)
     except RuntimeError as e:

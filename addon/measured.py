@@ -10,22 +10,16 @@ from __future__ import annotations
 
 import bpy
 
-from .record import MEASURED_PROP, PROP_OWNER, REFERENCE_PROP, RIGGED_MESH_PROP, is_hand
+from .record import MEASURED_PROP, PROP_OWNER, RIGGED_MESH_PROP, is_hand
 
 
 def hand_from_measurements(context, asked: dict, side="right", with_bones=True):
     """Build the hand of the columns ``asked`` (column -> mm); returns ``(armature, backend MeasuredHand)``."""
-    from ..backend import from_measurements, rig
-    from ..backend.reference_files import write_reference
-    from .build import build_hand
-    from .muscles import cache_folder
+    from ..backend import from_measurements
+    from .build import build_personal_hand
 
     hand, ref = from_measurements.measured_hand(asked, side)
-    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False)
-    arm = build_hand(context, plan)
-    folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"
-    write_reference(ref, folder)          # what Bake Muscles simulates for this hand
-    arm[REFERENCE_PROP] = str(folder)
+    arm = build_personal_hand(context, ref, with_bones)
     arm[MEASURED_PROP] = {"asked": dict(hand.asked), "measured": dict(hand.measured),
                           "distance_from_mean_sd": hand.norm_sd}
     return arm, hand
@@ -51,7 +45,7 @@ def measured_mesh(context, ob):
 def measure_hand(context, ob) -> dict:
     """The survey's measurements (``anatomic-hand measure``'s document) of the hand of the active object
     ``ob`` in its rest pose with its current shape (shape keys), the armature's pose left out; stored on the
-    object as MEASURED_PROP's ``"measure"`` entry."""
+    object as MEASURED_PROP's ``"measure"`` entry when anything could be measured."""
     from ..backend import measure
     from .rigging import mesh_points_mm
 
@@ -72,6 +66,8 @@ def measure_hand(context, ob) -> dict:
             context.view_layer.update()
     m = measure.measure(vertices, tris, side=side or "auto")
     doc = measure.document(m, mesh.name)
+    if not doc["measurements"]:
+        return doc                      # the operator says why; nothing is stored
     old = ob.get(MEASURED_PROP)
     record = old.to_dict() if hasattr(old, "to_dict") else {}
     record["measure"] = {"units": "mm", "values": doc["measurements"], "not_measured": doc["not_measured"],

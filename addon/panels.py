@@ -68,15 +68,19 @@ class ANATOMIC_HAND_PT_main(_Sidebar, bpy.types.Panel):
 
 class ANATOMIC_HAND_UL_shape_modes(bpy.types.UIList):
     """The shape sliders: each mode's key with what it does (its label, from the backend's
-    ``from_measurements.mode_labels``) and its share of the model's variance; the Basis as Blender draws it."""
+    ``from_measurements.mode_labels``) and its share of the model's variance; the Basis and any other key
+    with their names (and the others' sliders) as Blender's own list draws them."""
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
         from .shape import SHAPE_PROP
 
         shape = context.object.get(SHAPE_PROP) if context.object is not None else None
         names = list(shape["key_names"]) if shape is not None else []
-        if item.name not in names:
-            layout.label(text=item.name, icon="SHAPEKEY_DATA")
+        if item.name not in names:              # the Basis, or a key of the artist's own: its slider as Blender's
+            row = layout.split(factor=0.62, align=True)
+            row.label(text=item.name, icon="SHAPEKEY_DATA")
+            if index > 0:
+                row.prop(item, "value", text="", emboss=False)
             return
         k = names.index(item.name)
         labels, shares = list(shape.get("labels", [])), list(shape.get("shares", []))

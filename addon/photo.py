@@ -15,7 +15,7 @@ import numpy as np
 from ..backend import naming
 from ..backend.anatomy.tables import FEATURE_POINTS
 from ..backend.errors import AnatomicHandError
-from .record import MARKER_PROP, PHOTO_PROP, REFERENCE_PROP, WARP_REPORT_PROP
+from .record import MARKER_PROP, PHOTO_PROP, WARP_REPORT_PROP
 
 RULER = ("ruler_0", "ruler_1")
 ORDER = FEATURE_POINTS + RULER       # the guided order: feature points, then the ruler's two marks
@@ -122,20 +122,13 @@ def photo_pixels(photo):
 def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True, use_outline=True):
     """Warp the reference to the clicks (and, with ``use_outline``, the hand's outline found in the photo's
     pixels) and build the rigged hand; returns (armature, backend result). Object mode."""
-    from ..backend import rig, warp
-    from .build import build_hand
-
-    from ..backend.reference_files import write_reference
-    from .muscles import cache_folder
+    from ..backend import warp
+    from .build import build_personal_hand
 
     clicked = warp.parse_points(photo_document(photo), photo.name)
     if use_outline:
         clicked = warp.with_photo_outline(clicked, photo_pixels(photo), f"the photo {photo.data.name}")
     res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing)
-    plan = rig.build_plan(res.reference, with_bones=with_bones, with_landmarks=False)
-    arm = build_hand(context, plan)
-    folder = cache_folder() / f"{bpy.path.clean_name(arm.name)}_reference"
-    write_reference(res.reference, folder)          # what Bake Muscles simulates for this hand
-    arm[REFERENCE_PROP] = str(folder)
+    arm = build_personal_hand(context, res.reference, with_bones)
     arm[WARP_REPORT_PROP] = {k: v for k, v in res.report.items() if isinstance(v, (int, float, str))}
     return arm, res

@@ -116,7 +116,7 @@ def check_column(name, where=None):
 def columns_of(solver, vertices, names, forearm_share=None) -> np.ndarray:
     """``(len(names),)`` the columns ``names`` (mm) of a skin in the reference topology, as
     :func:`.measure.measure_points` takes them, each taken only if asked (the forearm's 16 sections cost
-    most). ``solver`` is a :class:`.population.ScaleSolver` of the skin's reference (its stored regressors).
+    most). ``solver`` is a :class:`.population.ScaleSolver` of the skin's reference.
     With ``forearm_share``, the forearm's circumference is the one at that level (a share of the styloid-to-
     elbow distance) instead of the largest over the levels (see :meth:`MeasuredModel.jacobian`). A column the
     skin does not give (an open section) is NaN."""

@@ -163,9 +163,10 @@ def _survey_normal(sex) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _standard_normal(count, dims, rng, matched) -> np.ndarray:
-    """``(count, dims)`` standard normal rows within :data:`SURVEY_LIMIT_SD` of 0; ``matched`` (and more rows
-    than dimensions) makes their sample mean exactly 0 and their sample covariance exactly the identity: the
-    draw then carries the distribution's first two moments without chance error."""
+    """``(count, dims)`` standard normal rows, drawn within :data:`SURVEY_LIMIT_SD` of 0; ``matched`` (and more
+    rows than dimensions) then makes their sample mean exactly 0 and their sample covariance exactly the
+    identity: the draw carries the distribution's first two moments without chance error (the whitening moves
+    each row a little, so a matched row may end slightly beyond the limit)."""
     z = rng.standard_normal((count, dims))
     while True:
         far = np.linalg.norm(z, axis=1) > SURVEY_LIMIT_SD
@@ -471,6 +472,10 @@ def subjects(ref: Reference, count, rng, sex=None, people=None, tries=1) -> list
     :func:`.synth.surface_variation`) and scaled into its rest shape. The people are drawn from the survey's
     distribution (:func:`draw_survey`, moment-matched) unless ``people`` (e.g. :func:`ansur_people`) are given,
     from which they are drawn by :func:`draw_people` (with ``tries``)."""
+    if people is None and tries > 1:
+        raise AnatomicHandError("tries chooses among draws of the survey's own people: give people "
+                                "(population.ansur_people()), or leave tries at 1 (the distribution's draws are "
+                                "moment-matched)")
     rng = np.random.default_rng(rng)
     solver = solver_for(ref)
     drawn = draw_survey(count, rng, sex) if people is None else draw_people(count, rng, sex, people, tries)

@@ -7,6 +7,7 @@ bpy = pytest.importorskip("bpy")
 
 from anatomic_hand.backend import naming, rig, synth, warp  # noqa: E402
 from anatomic_hand.addon import photo as P  # noqa: E402
+from anatomic_hand.addon.record import REFERENCE_PROP  # noqa: E402
 from anatomic_hand.addon.render import write_png  # noqa: E402
 
 
@@ -78,7 +79,7 @@ def test_warp_operator_builds_the_personal_hand(ref, photo_doc, tmp_path):
 
     getattr(arm, MUSCLE_PROP).flexor_digitorum_profundus_index = 1.0
     path = bake_muscles(bpy.context, arm)
-    assert path.is_file() and arm[P.REFERENCE_PROP]
+    assert path.is_file() and arm[REFERENCE_PROP]
 
 
 def test_add_hand_takes_a_warped_folder(photo_doc, tmp_path):

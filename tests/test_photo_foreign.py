@@ -341,3 +341,19 @@ def test_a_photo_that_does_not_fit_the_clicks_is_refused(foreign_files, tmp_path
         assert rc == 2 and len(err.strip().splitlines()) == 1, err
         assert "Traceback" not in err and re.search(message, err), err
         assert not (tmp_path / "me").exists()                            # nothing written, half or whole
+
+
+def test_a_jpeg_without_blender_is_refused_by_name(foreign_files, tmp_path):
+    """The whole command line (which reads JPEG through bpy when it can) on a machine without the bpy module:
+    the backend's refusal naming the format, not an internal error."""
+    import subprocess
+    import sys
+
+    folder, _, _, _ = foreign_files
+    (tmp_path / "hand.jpg").write_bytes(b"\xff\xd8\xff\xe0\x00\x10JFIF\x00")
+    code = ("import sys; sys.modules['bpy'] = None; from anatomic_hand.cli import main; "
+            "sys.exit(main(sys.argv[1:]))")
+    r = subprocess.run([sys.executable, "-c", code, "warp", str(folder / "points.json"), "--photo",
+                        str(tmp_path / "hand.jpg"), "--out", str(tmp_path / "me")], capture_output=True, text=True)
+    assert r.returncode == 2 and "is a JPEG image; only PNG" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "me").exists()

@@ -228,3 +228,20 @@ def test_mirrored_model_is_the_model_of_the_mirrored_population(ref, ref_left):
     assert np.allclose(m.mean, left.mean, atol=1e-9) and np.allclose(m.modes, left.modes, atol=1e-7)
     assert np.allclose(m.skeleton_mean, left.skeleton_mean, atol=1e-9)
     assert np.allclose(m.skeleton_modes, left.skeleton_modes, atol=1e-6)
+
+
+def test_generalisation_is_the_leave_one_out_of_direct_svds():
+    """The Gram-matrix leave-one-out equals PCA of the others by a direct SVD, shape by shape, mode by mode."""
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(9, 60)) * np.linspace(4.0, 0.2, 60) + 100.0
+    want = np.zeros((len(X), len(X) - 1))
+    for i in range(len(X)):
+        others = np.delete(X, i, axis=0)
+        mean = others.mean(axis=0)
+        Vt = np.linalg.svd(others - mean, full_matrices=False)[2][:len(X) - 2]
+        r = X[i] - mean
+        for m in range(len(X) - 1):
+            resid = r - Vt[:m].T @ (Vt[:m] @ r)
+            want[i, m] = np.linalg.norm(resid.reshape(-1, 3), axis=1).mean()
+    assert np.allclose(shape_model.generalisation(X), want.mean(axis=0), atol=1e-9)
+    assert np.allclose(shape_model.generalisation(X, max_modes=3), want.mean(axis=0)[:4], atol=1e-9)

@@ -6,8 +6,9 @@ usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python tools/eval_measurements.py [--peo
        [--given handlength handbreadth] [--shape-model builtin|PATH] [--side right] [--out FILE.json]
 
 The people are drawn at random from shared/data/ansur2_hand/ansur2_hand.csv (population.ansur_people). The
-built-in model is trained on people drawn from the survey's distribution (population.draw_survey), not on
-the survey's own people, so every one of them is left out. The baseline predicts each column as the survey's
+built-in model is trained on synth's synthetic hands (a model of people drawn from the survey's distribution,
+population.draw_survey, would not be trained on the survey's own people either), so every one of them is left
+out. The baseline predicts each column as the survey's
 mean times the person's hand length over the survey's mean hand length. Prints one line per predicted column:
 the model's RMS and mean error, the baseline's RMS (mm).
 """

@@ -5,7 +5,7 @@ usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python tools/eval_population.py [--count
        [--seed 21] [--source distribution|survey] [--tries 1] [--modes K] [--out FILE.json]
 
 For each count N: N people drawn from the survey's distribution (population.draw_survey, as the built-in model's
-population is drawn; ``--source survey``: N of the survey's own people, population.draw_people), fitted and
+population would be drawn; ``--source survey``: N of the survey's own people, population.draw_people), fitted and
 measured (backend/measure.py's columns); a shape model (shape_model.build with ``--modes`` modes, every one by
 default) of them, and of their men and their women apart, each sampled (shape_model.sample) and measured the
 same way. Against the whole survey (and, for the population, against the drawn people's own survey values): the
