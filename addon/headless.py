@@ -162,14 +162,14 @@ def _hand_frame(arm):
 
 def _model_jobs(bpy, args, settings):
     """Modes at chosen SDs (``model``) or random hands (``random``) on the rigged hand's shape keys."""
-    from ..backend import builtin, framing, io, shape_model
+    from ..backend import builtin, framing, shape_model
     from . import render as R
     from .operators import make_hand
     from .shape import add_shape_model, set_shape_values, sync_rig
 
     scene = bpy.context.scene
     path = None if args.source in (None, "builtin") else args.source
-    model = io.read_model(path) if path else builtin.model(args.side)
+    model = builtin.load(path, args.side)
     arm = make_hand(bpy.context, args.side, with_bones=False, with_landmarks=False)
     skin = add_shape_model(bpy.context, arm, path, model=model)
     K = model.n_modes

@@ -70,14 +70,14 @@ def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None):
 def add_shape_model(context, arm, model_path=None, model=None):
     """Load a shape model (a ``model.npz``, or the built-in one) onto a rigged hand, or put an already loaded
     ``model`` there (``model_path`` then only names its source). Object mode."""
-    from ..backend import builtin, from_measurements, io, rig
+    from ..backend import builtin, from_measurements, rig
     from ..backend.anatomy.reference import reference
 
     refuse_rigged_mesh(arm, "a shape model")
     refuse_personal_shape(arm)
     side = arm[PROP_OWNER]
     if model is None:
-        model = io.read_model(model_path) if model_path else builtin.model(side)
+        model = builtin.load(model_path, side)
     plan = rig.shape_key_plan(model, reference(side))
     labels = from_measurements.labels_of(model)      # kept in the built-in model; measured for another
     skin, bone_obs, lm_obs = hand_parts(arm)

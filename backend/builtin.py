@@ -28,6 +28,14 @@ def model(side="right") -> shape_model.ShapeModel:
     return cache.cached(CACHE_NAME, build, io.read_model, io.write_model)
 
 
+def load(source, side="right") -> shape_model.ShapeModel:
+    """The shape model a command or an operator names: ``"builtin"`` (or None) the built-in model of ``side``,
+    anything else a model file (:func:`.io.read_model`, of whatever side it was built for)."""
+    if source is None or str(source) == "builtin":
+        return model(side)
+    return io.read_model(source)
+
+
 def ship(folder) -> list:
     """Write this code's reference hand, built-in model and the finger-control drivers of both built-in hands
     (``control_drivers.fitted``) into ``folder`` as cache entries (what the extension zip and the wheel carry

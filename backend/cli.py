@@ -412,19 +412,12 @@ def build_model(out, fit_dirs=(), side="right", modes=None, variance=None, synth
 cmd_model = handler(build_model)
 
 
-def read_model(arg, side="right"):
-    """The shape model a command names: ``builtin`` (the built-in model of ``side``) or a model file."""
-    from . import builtin, io
-
-    return builtin.model(side) if str(arg) == "builtin" else io.read_model(arg)
-
-
 def cmd_model_report(args):
-    from . import model_report
+    from . import builtin, model_report
 
     model_report.check_matplotlib()                     # at the door: before the model is read
     outputs.check_folder(args.out, args.overwrite, "model-report")
-    model = read_model(args.model)
+    model = builtin.load(args.model)
     with outputs.output_folder(args.out, "model-report", args.overwrite) as tmp:
         rep = model_report.write_report(model, tmp)
     q = rep["quality"]
@@ -440,10 +433,10 @@ def cmd_model_report(args):
 
 
 def cmd_model_sample(args):
-    from . import io, shape_model
+    from . import builtin, io, shape_model
 
     outputs.check_folder(args.out, args.overwrite, "model-sample")
-    model = read_model(args.model)
+    model = builtin.load(args.model)
     _check_modes(args.modes, model)
     per_hand = 12 * len(model.mean) + 13 * len(model.faces) + 200
     outputs.check_space(args.out, args.count * per_hand, f"{args.count} hands")
@@ -458,10 +451,10 @@ def cmd_model_sample(args):
 
 
 def cmd_model_project(args):
-    from . import io, shape_model
+    from . import builtin, io, shape_model
 
     outputs.check_file(args.out, ".json", "model-project", args.overwrite, inputs=(args.model, args.mesh))
-    model = read_model(args.model)
+    model = builtin.load(args.model)
     _check_modes(args.modes, model)
     v, _ = io.read_mesh(args.mesh, args.units)
     p = shape_model.project(model, v, n_modes=args.modes, align=not args.no_align)

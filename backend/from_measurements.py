@@ -447,13 +447,11 @@ def measured_hand(asked: dict, side="right", source="builtin") -> tuple[Measured
 def load_model(source, side) -> ShapeModel:
     """The shape model ``source`` names (``"builtin"``, or a ``model.npz``) for hands of ``side``: a model of
     the other side is mirrored (:func:`.shape_model.mirrored`)."""
-    from . import builtin, io, shape_model
+    from . import builtin, shape_model
 
     if side not in naming.SIDES:
         raise InputError(f"side must be right or left, not {side!r}")
-    if source in (None, "builtin"):
-        return builtin.model(side)
-    model = io.read_model(source)
+    model = builtin.load(source, side)
     return model if model.side == side else shape_model.mirrored(model)
 
 
