@@ -539,10 +539,12 @@ class Embedding:
         blend = sp.csr_matrix((b.ravel(), (np.repeat(np.arange(k), 3), faces[fid].ravel())), shape=(k, n_vertices))
         return cls(faces=faces, blend=blend, height=coords[:, 2].copy())
 
-    def positions(self, verts) -> np.ndarray:
-        """``sum_k b_k (v_k + h n_k)`` of every point on the mesh with vertices ``verts (n, 3)``."""
+    def positions(self, verts, normals=None) -> np.ndarray:
+        """``sum_k b_k (v_k + h n_k)`` of every point on the mesh with vertices ``verts (n, 3)``; ``normals
+        (n, 3)`` its unit vertex normals where the caller has them (else :func:`vertex_normals`)."""
         verts = np.asarray(verts, float)
-        return self.blend @ verts + self.height[:, None] * (self.blend @ vertex_normals(verts, self.faces))
+        normals = vertex_normals(verts, self.faces) if normals is None else normals
+        return self.blend @ verts + self.height[:, None] * (self.blend @ normals)
 
 
 def polygonise(sdf, lo, hi, spacing, offset=(0.0, 0.0, 0.0), relax_iterations=4):

@@ -215,8 +215,7 @@ class Simulator:
         """The high-res skin ``(n_high, 3)`` on the mechanical one ``low (n, 3)``: ``Embedding.positions`` with
         the mechanical skin's normals from :class:`_SurfaceMeasures` (the same values)."""
         normals = np.ascontiguousarray(self.measures.vertex_normals(np.ascontiguousarray(low.T)).T)
-        blend = self.embedding.blend
-        return blend @ low + self.embedding.height[:, None] * (blend @ normals)
+        return self.embedding.positions(low, normals)
 
     def __iter__(self):
         return self
