@@ -15,14 +15,16 @@ $(READY): pyproject.toml requirements-dev.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	touch $@
 
+# the suite runs on every core (pytest-xdist; tests/conftest.py keeps each module, and the modules that share
+# the MakeHuman fit, on one worker)
 test: $(READY)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n auto --dist loadgroup tests
 
 # the quick tier while working (under 2 minutes): no fits, no Blender, no extension build
 test-fast: $(READY)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -m "not slow and not blender" tests
+	$(PY) -m pytest -q -n auto --dist loadgroup -m "not slow and not blender" tests
 
 demo: $(READY)
 	$(PY) -m anatomic_hand.cli demo --out demo
@@ -41,6 +43,7 @@ extension: $(READY)
 
 eval: $(READY)
 	$(PY) tools/eval_registration.py --count 20 --workers 2 --out eval
+	$(PY) tools/eval_foreign.py --count 6 --workers 2 --out eval/foreign
 
 eval-model: $(READY)
 	$(PY) tools/eval_model.py --poses 5 --workers 2 --out eval_model

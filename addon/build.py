@@ -12,7 +12,7 @@ import bpy
 from mathutils import Matrix
 
 from ..backend import naming
-from .record import PROP_OWNER, SKELETON_PROP, TUNING_PROP
+from .record import CORRECTIVES_PROP, PROP_OWNER, SKELETON_PROP, TUNING_PROP
 
 
 def _matrix(rows):
@@ -110,7 +110,50 @@ def build_skin(plan, arm, collection):
     mod.object = arm
     mod.use_vertex_groups = True
     mod.use_deform_preserve_volume = False
+    if plan.correctives is not None:
+        build_correctives(ob, arm, plan.correctives)
     return ob
+
+
+def build_correctives(ob, arm, plan):
+    """The corrective shape keys of a :class:`~..backend.rig.CorrectiveKeyPlan` on the skin ``ob`` (a Basis
+    first if it has none), each driven by its bone's local rotation channel through an F-curve of linear
+    segments: a plain driver (no Python expression), so the rig deforms the same with the add-on disabled and
+    in any tool that reads shape keys and drivers. Their names are kept on the armature (``CORRECTIVES_PROP``)."""
+    import numpy as np
+
+    me = ob.data
+    if me.shape_keys is None:
+        ob.shape_key_add(name="Basis", from_mix=False)
+    basis = np.empty(3 * len(me.vertices), np.float32)
+    me.shape_keys.reference_key.data.foreach_get("co", basis)
+    basis = basis.reshape(-1, 3).astype(float)
+    for key in plan.keys:
+        kb = ob.shape_key_add(name=key.name, from_mix=False)
+        kb.data.foreach_set("co", (basis + key.deltas).astype(np.float32).ravel())
+        kb.slider_min, kb.slider_max = 0.0, 1.0
+        kb.value = 0.0
+        fc = kb.driver_add("value")
+        driver = fc.driver
+        driver.type = "SUM"
+        var = driver.variables.new()
+        var.type = "TRANSFORMS"
+        target = var.targets[0]
+        target.id = arm
+        target.bone_target = key.bone
+        target.transform_type = "ROT_" + "XYZ"[key.channel]
+        target.transform_space = "LOCAL_SPACE"
+        target.rotation_mode = "YXZ"
+        for m in list(fc.modifiers):      # a new driver's F-curve maps through a Generator; the points do instead
+            fc.modifiers.remove(m)
+        fc.keyframe_points.add(len(key.points))
+        for point, (angle, value) in zip(fc.keyframe_points, key.points):
+            point.co = (angle, value)
+        fc.update()                       # sorts the points (and resets their interpolation): set it after
+        for point in fc.keyframe_points:
+            point.interpolation = "LINEAR"
+        fc.extrapolation = "CONSTANT"
+    arm[CORRECTIVES_PROP] = [key.name for key in plan.keys]
 
 
 def _parent_to_bone(ob, arm, bp):

@@ -42,7 +42,7 @@ def cmd_blend(args):
     t0 = time.perf_counter()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = make_hand(bpy.context, args.side, with_bones=not args.no_bones, with_landmarks=args.landmarks,
-                    folder=getattr(args, "reference", None))
+                    folder=getattr(args, "reference", None), correctives=args.correctives)
     model = getattr(args, "shape_model", None)
     if model:
         from .shape import add_shape_model
@@ -98,6 +98,8 @@ def add_commands(sub):
     add_side(b)
     b.add_argument("--no-bones", action="store_true", help="leave out the bone meshes")
     b.add_argument("--landmarks", action="store_true", help="add the 22 landmarks as empties")
+    b.add_argument("--correctives", action="store_true",
+                   help="experimental: add the pose correctives as bone-driven shape keys (docs/correctives.md)")
     b.add_argument("--reference", default=None, metavar="DIR",
                    help="a personal hand (warp --out) or reference folder instead of the built-in reference")
     b.add_argument("--shape-model", default=None, metavar="MODEL",

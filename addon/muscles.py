@@ -16,7 +16,8 @@ import bpy
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from ..backend.muscles import table
-from .record import BAKE_PROP, CACHE_FOLDER, GRIDS_PROP, MUSCLE_PROP, hand_reference, refuse_rigged_mesh
+from .record import (BAKE_PROP, CACHE_FOLDER, CORRECTIVES_PROP, GRIDS_PROP, MUSCLE_PROP, hand_reference,
+                     refuse_rigged_mesh)
 
 GROUPS = ("Wrist",) + tuple(naming.DIGIT_NAMES[d].capitalize() for d in naming.DIGITS)
 CACHE_MODIFIER = "Muscle Skin Cache"
@@ -156,8 +157,14 @@ class MuscleBake:
             raise AnatomicHandError("the skin's vertex count differs from the reference's: bake needs the hand's "
                                     "own skin")
         # the simulation starts at rest at the scene's first frame
+        # a hand built with pose correctives bakes with them (the point cache replaces the keys' deformation)
+        corr = None
+        if arm.get(CORRECTIVES_PROP):
+            from ..backend.correctives import for_hand
+
+            corr = for_hand(self.ref)
         self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
-                                     grids=muscle_grids(arm, self.ref, grids))
+                                     grids=muscle_grids(arm, self.ref, grids), correctives=corr)
         self.frames = []
 
     @property

@@ -76,14 +76,18 @@ def poll_hand(cls, context, **kw) -> bool:
     return reason is None
 
 
-def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None):
+def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None,
+              correctives=False):
     """Build the reference hand, or the hand of a reference folder (``reference --out``, ``warp --out``), into
-    the scene (the operator and ``anatomic-hand blend`` both call this)."""
+    the scene (the operator and ``anatomic-hand blend`` both call this); ``correctives``: with the pose
+    correctives as bone-driven shape keys (backend ``correctives.for_hand``), else plain linear blend skinning."""
+    from ..backend import correctives as C
     from ..backend import rig
     from ..backend.reference_files import resolve_reference
 
     ref, _ = resolve_reference(folder or None, None if folder else side)    # a folder's hand has its own side
-    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=with_landmarks)
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=with_landmarks,
+                          correctives=C.for_hand(ref) if correctives else None)
     arm = build_hand(context, plan, progress=progress)
     if folder:
         arm[REFERENCE_PROP] = str(Path(folder).resolve())
@@ -105,12 +109,17 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
     folder: bpy.props.StringProperty(name="Hand Folder", subtype="DIR_PATH", default="",
                                      description="A personal hand (anatomic-hand warp --out) or a reference folder; "
                                                  "empty for the built-in reference")
+    correctives: bpy.props.BoolProperty(name="Pose Correctives", default=False,
+                                        description="Experimental: shape keys driven by the bones that keep the "
+                                                    "skin's volume at a bent joint (each joint alone; a fist folds "
+                                                    "more than without). The first use builds them, a few minutes")
 
     @reports_errors(ImportError, RuntimeError)
     def execute(self, context):
         with progress_bar(context) as step:
             arm = make_hand(context, self.side, self.with_bones, self.with_landmarks, progress=step,
-                            folder=bpy.path.abspath(self.folder) if self.folder else None)
+                            folder=bpy.path.abspath(self.folder) if self.folder else None,
+                            correctives=self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         return {"FINISHED"}
 
@@ -625,11 +634,10 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
 
         with progress_bar(context):
             arm, rigged = rig_selected(context, context.object, self.side)
-        outside = rigged.report["joints_outside_skin"]
+        warnings = rigged.report.get("fit_warnings", [])
         short = preset_fit.short_of_limits(rigged.report["presets"])
-        if outside:
-            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {len(outside)} joint centres lie outside "
-                                     f"the skin ({', '.join(outside[:4])}): check the fit there")
+        if warnings:
+            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {'; '.join(warnings)}")
         elif short:
             self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but its {', '.join(short)} preset leaves a digit "
                                      "inside another or away from where it should rest: check it")

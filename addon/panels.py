@@ -69,7 +69,17 @@ class ANATOMIC_HAND_PT_main(_Sidebar, bpy.types.Panel):
 class ANATOMIC_HAND_UL_shape_modes(bpy.types.UIList):
     """The shape sliders: each mode's key with what it does (its label, from the backend's
     ``from_measurements.mode_labels``) and its share of the model's variance; the Basis and any other key
-    with their names (and the others' sliders) as Blender's own list draws them."""
+    with their names (and the others' sliders) as Blender's own list draws them. The pose correctives (driven
+    by the bones, not sliders) are left out."""
+
+    def filter_items(self, context, data, propname):
+        from .record import CORRECTIVES_PROP
+
+        blocks = getattr(data, propname)
+        arm = shaped_hand(context)
+        hidden = set(arm.get(CORRECTIVES_PROP, ())) if arm is not None else set()
+        flags = [0 if kb.name in hidden else self.bitflag_filter_item for kb in blocks]
+        return flags, []
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
         from .shape import SHAPE_PROP

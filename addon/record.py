@@ -21,6 +21,7 @@ MEASURED_PROP = "anatomic_hand_measured"      # Hand from Measurements: the colu
 SKELETON_PROP = "anatomic_hand_skeleton"      # the hand's own skeleton (backend io.skeleton_record, JSON text)
 CONTROLS_PROP = "anatomic_hand_controls"      # the finger controls' driven channels (properties.py), JSON text
 TUNING_PROP = "anatomic_hand_preset_tuning"   # the presets fitted to a rigged mesh's skin (JSON text)
+CORRECTIVES_PROP = "anatomic_hand_correctives"  # the names of the skin's pose-corrective shape keys
 # the finger controls themselves are plain custom properties: curl_thumb ... curl_little, spread, pinch
 # --- on other objects -------------------------------------------------------------------------------------
 PHOTO_PROP = "anatomic_hand_photo"            # an image empty holding a photo to personalise from

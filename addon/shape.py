@@ -40,18 +40,41 @@ def hand_parts(arm):
     return skin, bones, landmarks
 
 
-def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None):
-    """Replace the object's shape keys by Basis + one key per mode; with ``driver_key`` the mode keys are
+def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None, replaces=()):
+    """Give the object the model's basis and one shape key per mode (``names``), replacing the keys named in
+    ``replaces`` (a previous model's) or ``names``; every other key (the pose correctives, an artist's own) is
+    kept, with its drivers, at the same offset from the new basis. With ``driver_key`` the mode keys are
     driven by the keys of the same name there (a bone mesh following the skin)."""
+    import numpy as np
+
     from ..backend import rig
 
     me = ob.data
+    n = len(me.vertices)
     positions = rig.key_positions(basis, deltas)
+    kept = {}
     if me.shape_keys is not None:
-        ob.shape_key_clear()
-    me.vertices.foreach_set("co", basis.astype("float32").ravel())
+        gone = set(names) | set(replaces)
+        reference = me.shape_keys.reference_key
+        old = np.empty(3 * n, np.float32)
+        reference.data.foreach_get("co", old)
+        for kb in list(me.shape_keys.key_blocks):
+            if kb == reference:
+                continue
+            if kb.name in gone:
+                ob.shape_key_remove(kb)
+            else:
+                co = np.empty(3 * n, np.float32)
+                kb.data.foreach_get("co", co)
+                kept[kb.name] = co.astype(float) - old
+    flat = basis.astype("float32").ravel()
+    me.vertices.foreach_set("co", flat)
     me.update()
-    ob.shape_key_add(name="Basis", from_mix=False)
+    if me.shape_keys is None:
+        ob.shape_key_add(name="Basis", from_mix=False)
+    me.shape_keys.reference_key.data.foreach_set("co", flat)
+    for name, offset in kept.items():
+        me.shape_keys.key_blocks[name].data.foreach_set("co", (flat + offset).astype(np.float32))
     for k, name in enumerate(names):
         kb = ob.shape_key_add(name=name, from_mix=False)
         kb.data.foreach_set("co", positions[k].ravel())
@@ -81,12 +104,13 @@ def add_shape_model(context, arm, model_path=None, model=None):
     plan = rig.shape_key_plan(model, reference(side))
     labels = from_measurements.labels_of(model)      # kept in the built-in model; measured for another
     skin, bone_obs, lm_obs = hand_parts(arm)
-    _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range)
+    previous = tuple(arm[SHAPE_PROP]["key_names"]) if SHAPE_PROP in arm else ()
+    _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range, replaces=previous)
     key = skin.data.shape_keys
     for name, ob in bone_obs.items():
         if name in plan.bone_mesh_basis:
             _set_keys(ob, plan.key_names, plan.bone_mesh_basis[name], plan.bone_mesh_deltas[name],
-                      plan.slider_range, driver_key=key)
+                      plan.slider_range, driver_key=key, replaces=previous)
     lm_names = [n for n in plan.landmark_basis if n in lm_obs]
     arm[SHAPE_PROP] = {
         "source": str(model_path or "built-in synthetic population"),

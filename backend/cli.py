@@ -514,9 +514,12 @@ def write_animation(ref, anim, out: Path):
 ANIMATION_FPS_ESTIMATE = 60     # frames simulated per second on one core (make bench), for the estimate
 
 
-def animate_keys(keys, out, frames=None, reference=None, side=None, overwrite=False):
-    """Simulate a keyframe file of muscle contractions into ``out`` (``anatomic-hand animate``)."""
+def animate_keys(keys, out, frames=None, reference=None, side=None, overwrite=False, correctives=False):
+    """Simulate a keyframe file of muscle contractions into ``out`` (``anatomic-hand animate``); with
+    ``correctives`` the skin follows the pose correctives (:mod:`.correctives`), as a Blender hand built with
+    them bakes."""
     from . import io
+    from .correctives import for_hand
     from .muscles import animate, table
     from .muscles import keys as keyframes
     from .reference_files import resolve_reference
@@ -532,7 +535,7 @@ def animate_keys(keys, out, frames=None, reference=None, side=None, overwrite=Fa
     ref, grids = resolve_reference(reference, side)
     outputs.check_space(out, n_frames * len(ref.skin_vertices) * 12, f"a point cache of {n_frames} frames")
     anim = animate.simulate(ref, k, frames=frames, progress=lambda i, n: Progress.show(i, n, "frames"),
-                            grids=grids)
+                            grids=grids, correctives=for_hand(ref) if correctives else None)
     anim.report["interpenetration"] = animate.interpenetration(ref, anim.frames, anim.skin)
     out = Path(out)
     inputs = (keys, *_reference_files(reference))
@@ -667,10 +670,10 @@ def cmd_rig(args, also=None):
         print(f"warning: the {', '.join(short)} preset{'s' if len(short) > 1 else ''} leave a digit inside another "
               "or apart from where it should rest (rig_report.json, presets): check them in Blender", file=sys.stderr)
     outside = rigged.report["joints_outside_skin"]
-    if outside:
-        print(f"warning: {len(outside)} joint centres lie outside the skin ({', '.join(outside[:6])}"
-              f"{', ...' if len(outside) > 6 else ''}): the fit is poor there; check the result, or give landmarks",
-              file=sys.stderr)
+    for warning in rigged.report.get("fit_warnings", ()):     # a hand found but fitted badly says so
+        if outside and warning.startswith(f"{len(outside)} joint centres"):
+            warning += f" ({', '.join(outside[:6])}{', ...' if len(outside) > 6 else ''}); check it, or give landmarks"
+        print(f"warning: {warning}", file=sys.stderr)
     return rigged, factor
 
 
@@ -934,6 +937,8 @@ def build_parser():
     an.add_argument("--frames", type=count(1, MAX_ANIMATION_FRAMES), default=None,
                     help="number of frames (default: first to last key)")
     add_side(an, default=None, help="right or left (default: the reference's, right for the built-in one)")
+    an.add_argument("--correctives", action="store_true",
+                    help="experimental: the skin follows the pose correctives (docs/correctives.md)")
     an.set_defaults(func=cmd_animate)
 
     sc = sub.add_parser("solve-contractions", help="minimal-effort contractions that hold a target pose")

@@ -578,3 +578,81 @@ def polygonise(sdf, lo, hi, spacing, offset=(0.0, 0.0, 0.0), relax_iterations=4)
 def points_on(vertices, faces, fid, bary) -> np.ndarray:
     """``(k, 3)`` points at barycentric coordinates ``bary (k, 3)`` of triangles ``fid (k,)`` of a mesh."""
     return np.einsum("ni,nij->nj", bary, vertices[faces[fid]])
+
+
+def mesh_volume(verts, faces) -> float:
+    """Volume enclosed by a closed, outward-wound triangle mesh (divergence theorem: the sum over faces of
+    ``a . (b x c) / 6``), in the cube of the vertices' unit; negative for an inward-wound one. A
+    self-intersecting mesh counts a region its surface wraps twice twice."""
+    v = np.asarray(verts, float)
+    f = np.asarray(faces)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def plane_sections(verts, faces, point, normal) -> list:
+    """The section of a triangle mesh by the plane through ``point`` with ``normal``: its loops (and, for an
+    open mesh, open chains) as ``(k, 3)`` point arrays in walking order. A vertex exactly on the plane counts
+    as on its positive side."""
+    v = np.asarray(verts, float)
+    f = np.asarray(faces, np.int64)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    side = (v - np.asarray(point, float)) @ n
+    above = side >= 0.0
+    crossing = f[above[f].any(axis=1) & ~above[f].all(axis=1)]
+    if not len(crossing):
+        return []
+    # each crossing face meets the plane on two of its edges: the section's nodes are those edges
+    ends = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        e = np.sort(crossing[:, [a, b]], axis=1)
+        ends.append(np.where((above[e[:, 0]] != above[e[:, 1]])[:, None], e, -1))
+    ends = np.stack(ends, axis=1)                                    # (m, 3, 2): -1 where the edge stays on a side
+    pairs = np.array([row[row[:, 0] >= 0] for row in ends])          # (m, 2, 2)
+    keys, inv = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
+    inv = inv.reshape(-1, 2)
+    t = side[keys[:, 0]] / (side[keys[:, 0]] - side[keys[:, 1]])
+    pts = v[keys[:, 0]] + t[:, None] * (v[keys[:, 1]] - v[keys[:, 0]])
+    links = [[] for _ in range(len(keys))]
+    for s, (i, j) in enumerate(inv):
+        links[i].append((j, s))
+        links[j].append((i, s))
+    used = np.zeros(len(inv), bool)
+    out = []
+    for startnode in sorted(range(len(keys)), key=lambda i: len(links[i])):     # chains start at their ends
+        if all(used[s] for _, s in links[startnode]):
+            continue
+        chain, node = [startnode], startnode
+        while True:
+            nxt = [(j, s) for j, s in links[node] if not used[s]]
+            if not nxt:
+                break
+            j, s = nxt[0]
+            used[s] = True
+            if j == startnode:
+                break
+            chain.append(j)
+            node = j
+        out.append(pts[chain])
+    return out
+
+
+def section_area(verts, faces, point, normal) -> float:
+    """Area of the plane section of a closed mesh around ``point``: the smallest closed loop of
+    :func:`plane_sections` that encloses ``point`` in the plane (0 when none does)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(n, u)
+    best = 0.0
+    for loop in plane_sections(verts, faces, point, n):
+        q = np.column_stack([(loop - point) @ u, (loop - point) @ w])
+        if len(q) < 3:
+            continue
+        x, y = q[:, 0], q[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        crosses = ((y > 0) != (yn > 0)) & (x + (0 - y) * (xn - x) / np.where(yn != y, yn - y, 1.0) > 0)
+        if crosses.sum() % 2 == 1:
+            area = 0.5 * abs(np.dot(x, yn) - np.dot(xn, y))
+            best = area if best == 0.0 else min(best, area)
+    return best

@@ -92,6 +92,7 @@ class RigPlan:
     landmarks: dict = field(default_factory=dict)     # landmark name -> (position m, bone name)
     skeleton_record: str = ""         # the hand's own skeleton (:func:`..io.skeleton_record`), kept on the armature
     preset_tuning: dict = field(default_factory=dict)   # the presets fitted to its skin (control_drivers.Tuning)
+    correctives: "CorrectiveKeyPlan | None" = None      # pose-space corrective shape keys (:func:`corrective_key_plan`)
 
 
 def channels(skel: Skeleton, b: int):
@@ -218,8 +219,9 @@ def bone_plans(skel: Skeleton, side: str) -> tuple[list, list]:
     return bones, list(rest.twist_names)
 
 
-def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
-    """The whole plan for "Add > Anatomic Hand"."""
+def build_plan(ref: Reference, with_bones=True, with_landmarks=True, correctives=None) -> RigPlan:
+    """The whole plan for "Add > Anatomic Hand"; ``correctives`` (a :class:`..correctives.Correctives` of the
+    reference's skin) become shape keys driven by the bones (None: plain linear blend skinning)."""
     skel = ref.skeleton
     names = skel.names
     bones, twist_names = bone_plans(skel, ref.side)
@@ -238,7 +240,45 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True) -> RigPlan:
         side=ref.side, armature_name=naming.full_name(naming.ARMATURE, ref.side),
         skin_name=naming.full_name(naming.SKIN, ref.side), skin_vertices=to_blender(ref.skin_vertices),
         skin_faces=ref.skin_faces, bones=tuple(bones), vertex_groups=groups, bone_meshes=bone_meshes,
-        landmarks=landmarks, skeleton_record=io.skeleton_record(ref.skeleton))
+        landmarks=landmarks, skeleton_record=io.skeleton_record(ref.skeleton),
+        correctives=None if correctives is None else corrective_key_plan(skel, correctives))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Pose-space correctives in Blender: shape keys driven by the bones' rotations (issue 19)
+# ---------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class CorrectiveKey:
+    """One corrective shape key: ``deltas (n, 3)`` Blender metres (rest frame, added before the Armature
+    modifier), driven by Euler channel ``channel`` (0, 1, 2: x, y, z; the local rotation after constraints)
+    of ``bone`` through the piecewise-linear map ``points`` ((channel angle in radians, key value), sorted by
+    angle, constant beyond the ends): plain drivers and an F-curve, so the rig works without the add-on."""
+
+    name: str
+    bone: str
+    channel: int
+    points: tuple
+    deltas: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class CorrectiveKeyPlan:
+    keys: tuple          # CorrectiveKey, in the order of the correctives' keys
+
+
+def corrective_key_plan(skel: Skeleton, corr) -> CorrectiveKeyPlan:
+    """Shape keys for correctives ``corr`` (:class:`..correctives.Correctives`): each key's DOF found on its bone's
+    Euler channel (:func:`channels`, the sign folded into the map's angles), its knots as F-curve points."""
+    where = {i: (b, k, s) for b in range(skel.n_bones) for i, k, s in channels(skel, b)}
+    n = corr.deltas.shape[1] // 3
+    keys = []
+    for j, name in enumerate(corr.names):
+        b, k, s = where[int(corr.dofs[j])]
+        left, peak, right = (float(x) for x in corr.knots[j])
+        points = [(s * a, v) for a, v in ((left, 0.0), (peak, 1.0), (right, 0.0)) if np.isfinite(a)]
+        deltas = to_blender(corr.deltas[j].toarray().reshape(n, 3))
+        keys.append(CorrectiveKey(name, skel.names[b], k, tuple(sorted(points)), deltas))
+    return CorrectiveKeyPlan(tuple(keys))
 
 
 def _vertex_groups(ref: Reference, twist_names) -> dict:

@@ -1,38 +1,47 @@
 """Rig an artist's own hand mesh: register the reference onto it (the articulated fit), carry the fitted
 skeleton into the mesh, and compute heat-diffusion weights on the mesh itself.
 
-Without landmarks the initialisation comes from the geometry (:func:`landmark_candidates`): the skin is the
-largest connected part; its longest axis runs from the fingers to the arm, and the finger end is the one
-whose cross-sections split into several loops (the digits); the middle fingertip is the farthest point
-along the axis; the wrist lies the reference's hand length per breadth times the breadth across the four
-fingers back from it, its radial side toward the thumb. Several wrist levels, both ways round, and both
-sides are scored by how well the merely placed and scaled reference lies on the mesh; the best start of
-each side gets the articulated fit, the better fit is refitted once from its own landmarks.
+Without landmarks the fit starts from the hand's geometry (:mod:`.hand_features`): the five digits are the
+geodesic extremities of the skin that are tubes, the wrist end is the cut (open or capped) or the forearm,
+the thumb is the digit whose base lies nearest the wrist end, and the fingers follow along the knuckle line;
+no pose, orientation or elongation is assumed. The wrist is the ring of the skin at the reference's palm
+length (scaled by the fingers' lengths) from the fingers' bases toward the wrist end. The reference, placed
+on the two wrist points and the knuckles' line (:func:`start_landmarks`) at a few wrist levels, and of the
+side the fingers' curl shows (both sides when the hand is flat), is scored by how well it lies on the
+mesh merely placed; the best start gets the articulated fit, the fingertips found held as soft landmark
+terms (:data:`TIP_TERMS`). A mesh without five digits is refused with what was found; a hand found but
+fitted badly says so in the report (``fit_warnings``: the share of the hand on the mesh, joint centres
+outside the skin, fingertip bones outside their digits).
 
 The rig's rest pose is the mesh as modelled: the fitted posed skeleton becomes the rest skeleton, and each
 joint's range is moved by the angle it was fitted at, so the anatomical range of motion is kept.
 """
 from __future__ import annotations
 
+import functools
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 
-from . import geometry, kinematics, naming, preset_fit, skinning
+from . import geometry, hand_features, kinematics, naming, preset_fit, skinning
 from .anatomy.reference import Reference
 from .control_drivers import Tuning
 from .skeleton import Skeleton
 from .errors import MeshError
 
-SLAB_FRACTION = 0.02        # thickness of a cross-section, as a fraction of the mesh's length
-MIN_DIGIT_LOOPS = 3         # cross-sections near the finger end show at least this many digits
-REFIT_LANDMARKS = ("wrist_radial", "wrist_ulnar", "tip3")
-REFITS = 1
 PLACEMENT_STRIDE = 4        # every fourth hand vertex scores a placement
 MIN_MATCH = 0.6             # a rigged hand lies within 3 mm of the mesh's surface over this share at least
-HAND_LENGTH_PER_BREADTH = 2.25   # the reference's wrist-to-tip3 length over its breadth at the knuckles
-WRIST_CANDIDATES = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.35)   # wrist levels tried, as fractions of the estimate
+# Wrist levels tried around the estimate, in the reference's palm lengths (scaled) along the surface: the
+# estimate lay 2-16 mm from the true wrist on the rigging family (docs/rigging.md), a palm is ~90 mm.
+WRIST_OFFSETS = (-0.3, -0.15, 0.0, 0.15, 0.3)
+SIDE_SURE = 0.5             # a side_from_shape confidence from which only that side is fitted
+# The fingertips found on the surface stay in the fit's energy as soft terms (each in its own digit's
+# levels): they hold a curled digit in its own basin (measured in docs/rigging.md).
+TIP_TERMS = True
+GEOMETRY_DIGIT_STARTS = 1   # candidates fitted in each digit's first search when the tips are held ...
+GEOMETRY_REFRESHES = 2      # ... and correspondence refreshes per level (the fit's default 3 gave the same joints)
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,131 +69,41 @@ class SkeletonFit:
 
 
 def largest_component(vertices, faces):
-    """Vertex ids and faces (renumbered) of the largest connected part (by area)."""
-    n = len(vertices)
-    comp = geometry.connected_components(faces, n)
-    area = np.bincount(comp[faces[:, 0]], weights=geometry.face_areas(vertices, faces), minlength=comp.max() + 1)
-    keep_c = int(np.argmax(area))
-    keep = np.flatnonzero(comp == keep_c)
-    remap = -np.ones(n, np.int64)
-    remap[keep] = np.arange(len(keep))
-    fk = faces[np.all(remap[faces] >= 0, axis=1)]
-    return keep, remap[fk]
+    """Vertex ids and faces (renumbered) of the skin: the largest connected part by area, split seams
+    joined (:func:`.hand_features.skin_part`)."""
+    return hand_features.skin_part(vertices, faces)
 
 
-def _slab_loops(v, faces, proj, level, thickness):
-    """Connected pieces of the mesh within a slab of the axis coordinate: (count, [vertex ids of each])."""
-    sel = np.abs(proj - level) < thickness
-    if sel.sum() < 3:
-        return 0, []
-    fsel = faces[np.all(sel[faces], axis=1)]
-    ids = np.flatnonzero(sel)
-    if not len(fsel):
-        return 0, []
-    A = geometry.adjacency(fsel, len(v))[ids][:, ids]
-    ncomp, lab = sp.csgraph.connected_components(A, directed=False)
-    pieces = [ids[lab == k] for k in range(ncomp) if (lab == k).sum() >= 3]
-    return len(pieces), pieces
+@functools.lru_cache(maxsize=2)
+def reference_proportions(side: str) -> hand_features.Proportions:
+    """The built-in reference's :class:`~.hand_features.Proportions` (memoised: half a second each side)."""
+    from .anatomy.reference import reference
+
+    return hand_features.proportions(reference(side))
 
 
-def _hand_geometry(vertices, faces) -> dict:
-    """The pieces of :func:`find_landmarks`: the skin's axis (toward the fingers), the middle fingertip and
-    the breadth across the fingers (module docstring)."""
-    import scipy.sparse.csgraph  # noqa: F401  (sp.csgraph)
-
-    keep, f = largest_component(np.asarray(vertices, float), np.asarray(faces, np.int64))
-    v = np.asarray(vertices, float)[keep]
-    if len(v) < 50:
-        raise MeshError("the mesh is too small to be a hand (fewer than 50 vertices in its largest part)")
-    c = v.mean(axis=0)
-    _, s, Vt = np.linalg.svd(v - c, full_matrices=False)
-    axis = Vt[0]
-    proj = (v - c) @ axis
-    lo, hi = proj.min(), proj.max()
-    length = hi - lo
-    if s[0] < 1.8 * s[1]:
-        raise MeshError("the mesh is not elongated like a hand or a hand with forearm (its two longest extents "
-                        "are alike): is it a hand?")
-    thick = SLAB_FRACTION * length
-
-    def loops_near(end_sign):
-        counts = []
-        for frac in (0.06, 0.09, 0.12, 0.15):
-            level = hi - frac * length if end_sign > 0 else lo + frac * length
-            counts.append(_slab_loops(v, f, proj, level, thick)[0])
-        return max(counts)
-
-    plus, minus = loops_near(+1), loops_near(-1)
-    if max(plus, minus) < MIN_DIGIT_LOOPS:
-        n = max(plus, minus)
-        raise MeshError("no fingers found: near either end the mesh's cross-sections show "
-                        + ("no separate pieces" if n <= 1 else f"only {n} separate pieces")
-                        + " (a hand's show its 3-5 digits); is it a hand?")
-    if minus > plus:
-        axis, proj = -axis, -proj
-        lo, hi = -hi, -lo
-    # the breadth of the hand across the four fingers just distal of the webs (the lowest cross-section that
-    # still shows four or more digits; the thumb's piece, the outermost with the wider gap, left out)
-    breadth = 0.0
-    for level in np.arange(hi - 0.03 * length, hi - 0.5 * length, -0.01 * length):
-        _, pieces = _slab_loops(v, f, proj, level, thick)
-        if len(pieces) < 4:
-            if breadth > 0:
-                break
-            continue
-        cs = np.array([v[ids].mean(axis=0) for ids in pieces])
-        q = cs - cs.mean(axis=0)
-        q -= np.outer(q @ axis, axis)
-        across = np.linalg.svd(q, full_matrices=False)[2][0]
-        pos = np.sort(q @ across)
-        if len(pieces) >= 5:                         # drop the thumb: the end piece with the wider gap
-            pos = pos[1:] if pos[1] - pos[0] > pos[-1] - pos[-2] else pos[:-1]
-        widths = [np.ptp((v[ids] - v[ids].mean(axis=0)) @ across) for ids in pieces]
-        breadth = float(pos[-1] - pos[0] + np.median(widths))
-    if breadth <= 0:
-        breadth = 0.35 * min(length, 250.0)          # fingers closed: a first guess, the candidates widen it
-    return {"v": v, "f": f, "c": c, "axis": axis, "proj": proj, "lo": lo, "hi": hi, "length": length,
-            "thick": thick, "tip3": v[int(np.argmax(proj))], "breadth": breadth}
+def start_landmarks(ref: Reference, found: hand_features.Digits, props: hand_features.Proportions,
+                    level: float) -> dict:
+    """The initialisation's three landmarks for a wrist ``level`` (mm from the wrist end along the surface):
+    the wrist ring's radial and ulnar points, and the reference's middle fingertip where the similarity that
+    maps the reference's wrist points and finger bases onto the mesh's puts it. That tip stands for the
+    hand's length and direction (what the initialisation takes from it), not for the mesh's fingertip,
+    which a curled finger carries anywhere."""
+    _, radial, ulnar = hand_features.wrist_at(found, level, props)
+    src = np.vstack([ref.landmarks["wrist_radial"], ref.landmarks["wrist_ulnar"], props.bases])
+    dst = np.vstack([radial, ulnar] + [found.digits[d].base for d in naming.FINGERS])
+    s, R, t = geometry.similarity(src, dst)
+    return {"wrist_radial": radial, "wrist_ulnar": ulnar, "tip3": s * R @ ref.landmarks["tip3"] + t}
 
 
-def _landmarks_at(g, hand_length) -> dict:
-    """The three initialisation landmarks with the wrist ``hand_length`` back from the fingertip."""
-    v, axis, proj, thick = g["v"], g["axis"], g["proj"], g["thick"]
-    wrist_level = max(g["hi"] - hand_length, g["lo"] + 0.5 * thick)
-    sel = np.abs(proj - wrist_level) < thick
-    ring = v[sel]
-    ring_c = ring.mean(axis=0)
-    q = (ring - ring_c) - np.outer((ring - ring_c) @ axis, axis)
-    across = np.linalg.svd(q, full_matrices=False)[2][0]       # the wrist's radial-ulnar direction
-    w = q @ across
-    a, b = ring[int(np.argmin(w))], ring[int(np.argmax(w))]
-    # the thumb's side: the digit standing farthest off the axis, between the wrist and the fingertips
-    hand = (proj > wrist_level) & (proj < g["hi"] - 0.05 * g["length"])
-    c = g["c"]
-    off = (v[hand] - c) - np.outer((v[hand] - c) @ axis, axis)
-    thumb = off[int(np.argmax(np.linalg.norm(off, axis=1)))]
-    radial, ulnar = (a, b) if (a - b) @ thumb > 0 else (b, a)
-    return {"wrist_radial": radial, "wrist_ulnar": ulnar, "tip3": g["tip3"]}
-
-
-def find_landmarks(vertices, faces) -> dict:
-    """``wrist_radial``, ``wrist_ulnar`` and ``tip3`` of a hand mesh from its geometry (module docstring)."""
-    g = _hand_geometry(vertices, faces)
-    return _landmarks_at(g, HAND_LENGTH_PER_BREADTH * g["breadth"])
-
-
-def landmark_candidates(vertices, faces) -> list:
-    """Initialisation landmarks for several wrist levels around the breadth's estimate (the wrist is the
-    least certain of the three); :func:`rig_mesh` keeps the one the reference fits best."""
-    g = _hand_geometry(vertices, faces)
-    guess = HAND_LENGTH_PER_BREADTH * g["breadth"]
-    out = []
-    for k in WRIST_CANDIDATES:
-        lms = _landmarks_at(g, guess * k)
-        out.append(lms)
-        # the thumb's side is the least certain guess with bent fingers: try the wrist the other way round too
-        out.append({**lms, "wrist_radial": lms["wrist_ulnar"], "wrist_ulnar": lms["wrist_radial"]})
-    return out
+def find_landmarks(vertices, faces, side="right") -> dict:
+    """``wrist_radial``, ``wrist_ulnar`` and the fingertips ``tip1``-``tip5`` of a hand mesh from its
+    geometry (:mod:`.hand_features`; the wrist at the estimated level)."""
+    keep, fk = largest_component(vertices, faces)
+    found = hand_features.find_digits(np.asarray(vertices, float)[keep], fk)
+    props = reference_proportions(side)
+    _, radial, ulnar = hand_features.wrist_at(found, hand_features.wrist_level(found, props), props)
+    return {"wrist_radial": radial, "wrist_ulnar": ulnar, **found.tips()}
 
 
 def rest_skeleton(skel: Skeleton, pose: kinematics.Pose) -> Skeleton:
@@ -266,81 +185,239 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None, fitted=None
                   report={**fitted.report, "presets": presets}, tuning=tuning)
 
 
+
+
+@dataclass(frozen=True, eq=False)
+class _Start:
+    """One start of the fit: the reference of one ``side``, its initialisation ``landmarks`` and the soft
+    ``terms`` (name -> point) held in the fit (``None``: landmarks from a file, which are their own terms),
+    scored by its placement's median distance (mm)."""
+
+    score: float
+    side: str
+    landmarks: dict
+    terms: dict | None
+
+
+@dataclass(frozen=True, eq=False)
+class _Fitted:
+    """An articulated fit: its ``pose``, the posed reference skin (``articulated``), the reference's
+    landmarks on it, the share of the hand on the mesh (``match``) and the fit's ``report``."""
+
+    ref: Reference
+    pose: kinematics.Pose
+    articulated: np.ndarray
+    landmarks: dict
+    match: float
+    report: dict
+
+
+def _articulated_fit(ref, index, faces, start: _Start, digit_starts) -> _Fitted:
+    """The articulated fit from ``start``: for landmarks from a file, :func:`.registration.fit` (which checks
+    that they lie on the mesh and holds them as soft terms); for a start from the geometry, its hierarchy
+    (:func:`.registration.articulated.fit_articulated`) from the start's landmarks with its ``terms`` held,
+    without that check (the start's middle fingertip stands for the hand's length, off a curled finger)."""
+    from .registration import fit
+    from .registration.articulated import fit_articulated
+    from .registration.fit import hand_match_fraction
+
+    if start.terms is None:
+        res = fit(ref, index.vertices, faces, start.landmarks, elastic_stage=False, check_hand=False,
+                  landmark_term=True, digit_starts=digit_starts, side=None)
+        pose, posed, report = res.pose, res.articulated, res.report
+    else:
+        t0 = time.perf_counter()
+        state, levels = fit_articulated(ref, index, _initial_state(ref, index, faces, start), has_elbow=False,
+                                        landmarks=start.terms or None, digit_starts=digit_starts,
+                                        outer_iterations=GEOMETRY_REFRESHES)
+        pose = state.pose(ref.skeleton)
+        posed = skinning.pose_vertices(kinematics.forward(ref.skeleton, pose), ref.binding, ref.skin_vertices)
+        seconds = round(time.perf_counter() - t0, 3)
+        report = {"stages": {"articulated": {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
+                                             "rms_mm": levels[-1]["rms_mm"] if levels else None,
+                                             "seconds": seconds}}}
+    return _Fitted(ref, pose, posed, ref.landmarks_on(posed), hand_match_fraction(ref, index, posed, to_surface=True),
+                   report)
+
+
+def _initial_state(ref, index, faces, start: _Start):
+    """The articulated fit's first state: the initialisation (:func:`.registration.init.initial_pose`) of
+    the start's landmarks."""
+    from .registration.articulated import State
+    from .registration.init import initial_pose
+    from .rotations import rotvec_to_matrix
+
+    pose0, groups0 = initial_pose(ref, start.landmarks, index.vertices, index.normals, faces)
+    return State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
+                 translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
+
+
+def _palm_distance(ref, index, faces, start: _Start) -> float:
+    """Median distance (mm) of the reference's palm to the mesh after the hierarchy's first group (the
+    wrist's search and the palm) from ``start``: about a second. A mirror-image start's palm ends about
+    twice as far as the right side's on a flat hand, whose shape cannot tell (docs/rigging.md)."""
+    from .registration.articulated import fit_articulated
+
+    st, _ = fit_articulated(ref, index, _initial_state(ref, index, faces, start), outer_iterations=1, max_nfev=10,
+                            groups_run=1)
+    v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding,
+                               ref.skin_vertices)
+    names = ref.skeleton.base_names
+    palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
+    _, d, _, _ = index.query.closest(v[palm])
+    return float(np.median(d))
+
+
+def _geometry_starts(skin_v, fk, index, sides, log):
+    """The starts from the hand's geometry, per side the best-placed of the wrist levels tried. ``sides``: the
+    sides to try (``None``: what the shape says, both when it cannot tell). Returns ``(the digits found,
+    starts, the side the shape says, how surely)``."""
+    from .anatomy.reference import reference
+    from .registration.articulated import hand_vertices
+
+    found = hand_features.find_digits(skin_v, fk)
+    props = reference_proportions("right")
+    level = hand_features.wrist_level(found, props)
+    palm = props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
+    shape_side, sure = hand_features.side_from_shape(found, hand_features.wrist_at(found, level, props)[0])
+    if log:
+        log(f"found five digits and the wrist end ({found.end}); the fingers' curl says a {shape_side} hand "
+            f"({100 * sure:.0f}% sure)")
+    if sides is None:
+        other = "left" if shape_side == "right" else "right"
+        sides = (shape_side,) if sure >= SIDE_SURE else (shape_side, other)
+    levels = [level + k * palm for k in WRIST_OFFSETS]
+    terms = found.tips() if TIP_TERMS else {}
+    best = {}
+    for s in sides:
+        ref = reference(s)
+        props_s = reference_proportions(s)
+        hand = np.flatnonzero(hand_vertices(ref))[::PLACEMENT_STRIDE]
+        hand_binding = skinning.subset(ref.binding, hand)
+        for lv in levels:
+            try:
+                lms = start_landmarks(ref, found, props_s, lv)
+                score = _placement_score(ref, index, lms, hand, hand_binding)
+            except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a start
+                continue
+            if s not in best or score < best[s].score:
+                best[s] = _Start(score, s, lms, terms)
+    return found, [best[s] for s in sides if s in best], shape_side, sure
+
+
+def _landmark_starts(index, landmarks, sides):
+    """The starts from given landmarks: one per side, scored by its placement."""
+    from .anatomy.reference import reference
+    from .registration.articulated import hand_vertices
+
+    out = []
+    for s in sides:
+        ref = reference(s)
+        hand = np.flatnonzero(hand_vertices(ref))[::PLACEMENT_STRIDE]
+        try:
+            score = _placement_score(ref, index, landmarks, hand, skinning.subset(ref.binding, hand))
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        out.append(_Start(score, s, dict(landmarks), None))
+    return sorted(out, key=lambda st: st.score)
+
+
 def fit_skeleton(vertices, faces, landmarks=None, side="auto", log=None) -> SkeletonFit:
     """The reference's skeleton fitted into a hand mesh (millimetres; the articulated fit, its rest the mesh's
-    pose), without weights: what :func:`rig_mesh` and ``measure`` start from."""
+    pose), without weights: what :func:`rig_mesh` and ``measure`` start from. Without ``landmarks`` the
+    start comes from the geometry (module docstring); ``side`` "auto" fits the side the shape shows (both
+    when it cannot tell, the better fit kept)."""
     from .anatomy.reference import reference
-    from .registration import fit
-    from .registration.articulated import DIGIT_STARTS, hand_vertices
-    from .registration.fit import HAND_MATCH_MM, hand_match_fraction
+    from .registration.articulated import DIGIT_STARTS
     from .registration.correspond import ScanIndex
+    from .registration.fit import SIDE_PROBE_RATIO
 
+    t0 = time.perf_counter()
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
     keep, fk = largest_component(v, f)
     skin_v = v[keep]
+    if len(skin_v) < 100 or len(fk) < 100:
+        raise MeshError(f"the mesh's largest part has only {len(skin_v)} vertices and {len(fk)} triangles: too "
+                        f"little to fit a hand to")
     index = ScanIndex.build(skin_v, fk)
-    sides = ("right", "left") if side == "auto" else (side,)
-    candidates = [dict(landmarks)] if landmarks else landmark_candidates(skin_v, fk)
-    # score every (side, wrist) start by how well the reference, merely placed and scaled, lies on the mesh
-    starts = []
-    for s in sides:
-        ref: Reference = reference(s)
-        hand = np.flatnonzero(hand_vertices(ref))[::PLACEMENT_STRIDE]
-        hand_binding = skinning.subset(ref.binding, hand)
-        for lms in candidates:
-            try:
-                starts.append((_placement_score(ref, index, lms, hand, hand_binding), s, lms))
-            except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a candidate
-                continue
+    found = None
+    if landmarks:
+        starts = _landmark_starts(index, landmarks, ("right", "left") if side == "auto" else (side,))
+        digit_starts, shape = DIGIT_STARTS, {}
+    else:
+        found, starts, shape_side, sure = _geometry_starts(skin_v, fk, index, None if side == "auto" else (side,),
+                                                           log)
+        digit_starts, shape = GEOMETRY_DIGIT_STARTS, {"side_from_shape": shape_side, "side_sureness": round(sure, 3)}
     if not starts:
-        raise MeshError("no placement of the reference hand fits the mesh: is it a hand?")
-    starts.sort(key=lambda t: t[0])
-    per_side = {}
-    for t in starts:                                 # the best-placed start of each side gets the full fit
-        per_side.setdefault(t[1], t)
-    best = None
-    # with both sides to try, each side gets the quicker fit (one start per digit) and the winner a full one
-    quick = len(per_side) > 1
-    for _, s, lms in per_side.values():
-        ref = reference(s)
-        try:
-            res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=bool(landmarks),
-                      digit_starts=1 if quick else DIGIT_STARTS, side=None)
-        except MeshError as e:
-            if log:
-                log(f"{s} hand: {e}")
-            continue
-        score = hand_match_fraction(ref, index, res.articulated, to_surface=True)
+        raise MeshError("no placement of the reference hand fits the mesh: is it a hand? (or give landmarks)")
+    if not landmarks and len(starts) > 1:
+        # a flat hand: the side whose palm, after a short fit, lies clearly nearer; else both are fitted
+        palms = [_palm_distance(reference(st.side), index, fk, st) for st in starts]
+        shape["palm_probe_mm"] = dict(zip((st.side for st in starts), np.round(palms, 2).tolist()))
         if log:
-            log(f"{s} hand: {100 * score:.0f}% of the fitted hand within 3 mm of the mesh")
-        if best is None or score > best[0]:
-            best = (score, s, ref, res, lms)
-    if best is None or best[0] < MIN_MATCH:
-        got = f" (at best {100 * best[0]:.0f}% of the fitted hand lies within 3 mm of it)" if best else ""
-        raise MeshError(f"the mesh does not fit a right or a left hand{got}: check that it is a hand, or give "
-                        f"landmarks")
-    score, found, ref, res, lms = best
-    if landmarks and quick:
-        res = fit(ref, skin_v, fk, lms, elastic_stage=False, check_hand=False, landmark_term=True, side=None)
-        score = hand_match_fraction(ref, index, res.articulated, to_surface=True)
-    if not landmarks:
-        # the landmarks the geometry gave are rough (the wrist's level, its radial-ulnar line): fit again from
-        # the first fit's own landmarks, which sit on a whole fitted hand
-        for _ in range(REFITS):
-            again = fit(ref, skin_v, fk, {k: res.landmarks[k] for k in REFIT_LANDMARKS}, elastic_stage=False,
-                        check_hand=False, landmark_term=False, side=None)
-            score2 = hand_match_fraction(ref, index, again.articulated, to_surface=True)
-            if log:
-                log(f"refit: {100 * score2:.0f}% of the hand within {HAND_MATCH_MM:g} mm (was {100 * score:.0f}%)")
-            if score2 < score:
-                break
-            score, res = score2, again
-    skel = rest_skeleton(ref.skeleton, res.pose)
-    report = {**res.report, "side": found, "hand_match_fraction": score,
+            log("the palm after a short fit: " + ", ".join(f"{st.side} {p:.1f} mm" for st, p in zip(starts, palms)))
+        k = int(np.argmin(palms))
+        if palms[k] <= SIDE_PROBE_RATIO * palms[1 - k]:
+            starts = [starts[k]]
+    # with both sides to try, each gets the quicker fit (one start per digit); the winner a full one
+    quick = len(starts) > 1 and digit_starts > 1
+    best = None
+    for st in starts:
+        ref = reference(st.side)
+        res = _articulated_fit(ref, index, fk, st, 1 if quick else digit_starts)
+        if log:
+            log(f"{st.side} hand: {100 * res.match:.0f}% of the fitted hand within 3 mm of the mesh")
+        if best is None or res.match > best[1].match:
+            best = (st, res)
+    st, res = best
+    if quick:
+        res = _articulated_fit(res.ref, index, fk, st, digit_starts)
+    if landmarks and res.match < MIN_MATCH:
+        raise MeshError(f"the mesh does not fit a right or a left hand (at best {100 * res.match:.0f}% of the "
+                        f"fitted hand lies within 3 mm of it): check that it is a hand, and the landmarks")
+    skel = rest_skeleton(res.ref.skeleton, res.pose)
+    report = {**res.report, "side": st.side, **shape, "hand_match_fraction": res.match,
               "landmarks_from": "file" if landmarks else "geometry",
-              "joints_outside_skin": joints_outside_skin(skel, skin_v, fk)}
-    return SkeletonFit(skeleton=skel, landmarks=res.landmarks, side=found, report=report)
+              "joints_outside_skin": joints_outside_skin(skel, *hand_features.closed_skin(skin_v, fk))}
+    if found is not None:
+        report["wrist_end"] = found.end
+        report["distal_bones_off_their_digit"] = distal_bones_off(skel, found)
+    report["fit_warnings"] = fit_warnings(report)
+    report["seconds"] = round(time.perf_counter() - t0, 3)
+    for w in report["fit_warnings"]:
+        if log:
+            log(f"warning: {w}")
+    return SkeletonFit(skeleton=skel, landmarks=res.landmarks, side=st.side, report=report)
+
+
+def distal_bones_off(skel: Skeleton, found: hand_features.Digits) -> list:
+    """The distal phalanges whose tail (the fingertip's end of the bone) is nearer another digit's skin than
+    its own's (:func:`.hand_features.digit_regions`): a fingertip bone in the wrong finger."""
+    from scipy.spatial import cKDTree
+
+    region = hand_features.digit_regions(found)
+    on = np.flatnonzero(region > 0)
+    tree = cKDTree(found.surface.vertices[on])
+    off = []
+    for d in naming.DIGITS:
+        b = skel.bone(naming.distal(d))
+        if region[on[tree.query(skel.tails[b])[1]]] != d:
+            off.append(skel.names[b])
+    return off
+
+
+def fit_warnings(report: dict) -> list:
+    """What a rig report's fit quality says is wrong, as sentences a user can act on (empty: a good fit)."""
+    out = []
+    if report["hand_match_fraction"] < MIN_MATCH:
+        out.append(f"only {100 * report['hand_match_fraction']:.0f}% of the fitted hand lies within 3 mm of the mesh "
+                   f"(a good fit: {100 * MIN_MATCH:.0f}% or more): check the rig, or give landmarks")
+    if report.get("joints_outside_skin"):
+        out.append(f"{len(report['joints_outside_skin'])} joint centres lie outside the skin: the fit is poor there")
+    if report.get("distal_bones_off_their_digit"):
+        out.append(f"fingertip bones outside their own digit: {', '.join(report['distal_bones_off_their_digit'])}")
+    return out
 
 
 def _placement_score(ref, index, landmarks, hand, hand_binding) -> float:

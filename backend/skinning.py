@@ -45,6 +45,16 @@ class SkinBinding:
         return _blend_layout(self)
 
     @cached_property
+    def offset_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(indices, indptr, rows)`` of the matrix that poses rest-space offsets by the bones' share of the
+        blend (:func:`pose_vertices` with ``offsets``): three entries ``w_ib off_i`` per weight, at columns
+        ``4 b + (0 .. 2)``; ``rows`` the vertex of each weight."""
+        o = self.other
+        rows = np.repeat(np.arange(o.shape[0]), np.diff(o.indptr))
+        indices = (4 * o.indices[:, None] + np.arange(3)).ravel().astype(o.indices.dtype)
+        return indices, (3 * o.indptr).astype(o.indptr.dtype), rows
+
+    @cached_property
     def bound_plan(self) -> "PosePlan":
         """:func:`pose_plan` of the bound rest vertices, built on first use (posing them again and again is
         the common case: a fit, an animation, the add-on's controls)."""
@@ -196,26 +206,49 @@ def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
     return _twist(state, binding, rest) + state.heads[binding.ulna]
 
 
-def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices) -> np.ndarray:
-    """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist).
+def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices, offsets=None, moved=None) -> np.ndarray:
+    """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist), plus rest-space ``offsets
+    (n, 3)`` when given (shape keys: the posed ``rest_vertices + offsets``; ``moved`` the indices of the
+    vertices whose offsets are not zero, when the caller knows them).
 
     Same maps as :func:`blended_transforms`, applied to vectors rather than built as per-vertex matrices:
     ``sum_b w_ib (F_b v_i + t_b) = sum_(b, c) (w_ib [v_i, 1]_c) [F_b | t_b]_(:, c)``, so the posed skin is one
     sparse product, :func:`pose_plan`'s blend matrix times the ``(4 B, 3)`` stacked bone maps and the twisted
     forearm positions. The plan of the bound rest vertices is kept on the binding; other rest vertices get
-    theirs built for the call.
+    theirs built for the call. Offsets of the bound rest vertices are posed by the blend's linear part (LBS is
+    affine in the rest position: the forearm's share through its twisted rows, the other bones' by their maps
+    ``F_b``) and added to the kept plan's product, which costs far less than a plan of their own.
     """
     v = np.asarray(rest_vertices, float)
     bound = binding.rest is not None and v.shape == binding.rest.shape and np.array_equal(v, binding.rest)
+    if offsets is not None and not bound:
+        v = v + np.asarray(offsets, float)
     plan = binding.bound_plan if bound else pose_plan(binding, v)
+    blend, forearm_rows = plan.blend, plan.forearm_rows
+    shift = offsets is not None and bound
+    if shift:
+        off = np.asarray(offsets, float)
+        forearm_rows = forearm_rows + np.take(off, binding.forearm_idx, axis=0).T
     B4 = 4 * binding.other.shape[1]
-    stacked = np.empty((plan.blend.shape[1], 3))
+    stacked = np.empty((blend.shape[1], 3))
     stacked[:B4] = state.affine().transpose(0, 2, 1).reshape(-1, 3)       # row 4 b + c: column c of [F_b | t_b]
     if len(binding.forearm_idx):
-        twisted = _twist_rows(state, binding, plan.forearm_rows)
+        twisted = _twist_rows(state, binding, forearm_rows)
         twisted += state.heads[binding.ulna][:, None]
         stacked[B4:] = twisted.T
-    return plan.blend @ stacked
+    posed = blend @ stacked
+    if shift:
+        # the offsets' share of the bones' part, sum_b w_ib F_b off_i (the forearm's is in the twisted rows):
+        # for a few moved vertices their blended linear maps, else the blend's coordinate entries with
+        # w_ib off_i in place of w_ib v_i
+        if moved is not None:
+            M = (binding.other[moved] @ state.linear.reshape(-1, 9)).reshape(-1, 3, 3)
+            posed[moved] += np.einsum("nij,nj->ni", M, np.take(off, moved, axis=0))
+        else:
+            indices, indptr, rows = binding.offset_layout
+            data = (binding.other.data[:, None] * np.take(off, rows, axis=0)).ravel()
+            posed += sp.csr_matrix((data, indices, indptr), shape=(len(off), B4)) @ stacked[:B4]
+    return posed
 
 
 def unpose_vertices(state: PoseState, binding: SkinBinding, posed_vertices) -> np.ndarray:

@@ -303,14 +303,20 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
         for _ in range(int(rng.integers(2, 6))):
             c = rest_face[rng.integers(len(df))]
             keep_face &= np.linalg.norm(rest_face - c, axis=1) > rng.uniform(4.0, 9.0)
-    df = df[keep_face]
-    used = np.unique(df)
-    remap = -np.ones(len(dv), np.int64)
+    dv, df = finish_scan(dv, df[keep_face], rng, noise_mm, outliers)
+    names = list(INIT_LANDMARKS) + (["elbow_pit"] if has_elbow else [])
+    lms = {n: subject.landmarks[n] + rng.normal(0, landmark_noise_mm / np.sqrt(3), 3) for n in names}
+    return Scan(vertices=dv, faces=df, landmarks=lms, has_elbow=has_elbow)
+
+
+def finish_scan(vertices, faces, rng, noise_mm, outliers):
+    """A scanner's last steps on a kept surface: unused vertices dropped, noise along the normals, ``outliers``
+    small stray triangles a few millimetres off the surface, a new vertex order. ``(vertices, faces)``."""
+    used = np.unique(faces)
+    remap = -np.ones(len(vertices), np.int64)
     remap[used] = np.arange(len(used))
-    dv, df = dv[used], remap[df]
-    normals = geometry.vertex_normals(dv, df)
-    dv = dv + rng.normal(0.0, noise_mm, len(dv))[:, None] * normals
-    # outliers: small stray triangles a few millimetres off the surface
+    dv, df = np.asarray(vertices, float)[used], remap[faces]
+    dv = dv + rng.normal(0.0, noise_mm, len(dv))[:, None] * geometry.vertex_normals(dv, df)
     if outliers:
         at = dv[rng.choice(len(dv), outliers)]
         off = at + rng.normal(0, 1, (outliers, 3)) * rng.uniform(4.0, 15.0, (outliers, 1))
@@ -320,10 +326,7 @@ def simulate_scan(ref: Reference, subject: Subject, rng, noise_mm=0.2, holes=Tru
     order = rng.permutation(len(dv))           # scanners know nothing of our vertex order
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
-    dv, df = dv[order], inv[df]
-    names = list(INIT_LANDMARKS) + (["elbow_pit"] if has_elbow else [])
-    lms = {n: subject.landmarks[n] + rng.normal(0, landmark_noise_mm / np.sqrt(3), 3) for n in names}
-    return Scan(vertices=dv, faces=df, landmarks=lms, has_elbow=has_elbow)
+    return dv[order], inv[df]
 
 
 def _web_vertices(ref: Reference) -> np.ndarray:

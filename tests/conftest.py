@@ -39,7 +39,7 @@ def makehuman():
 
 @pytest.fixture(scope="session")
 def makehuman_fit(makehuman):
-    """The reference's skeleton fitted into the MakeHuman hand (``rigging.fit_skeleton``, about a minute), once
+    """The reference's skeleton fitted into the MakeHuman hand (``rigging.fit_skeleton``, 10-20 s), once
     for the modules that start from it (measure, rigging)."""
     from anatomic_hand.backend import rigging
 
@@ -74,9 +74,16 @@ BLENDER_MODULES = ("test_blender", "test_blender_context", "test_blender_control
 SLOW_MODULES = ("test_registration", "test_batch", "test_rigging", "test_extension")
 
 
+# `make test` spreads the suite over every core (pytest-xdist, ``--dist loadgroup``): one group per module, so that
+# a module's fixtures are built once, and one for the modules that start from the MakeHuman fit (10-20 s each
+# time a worker builds it).
+MAKEHUMAN_FIT_MODULES = ("test_measure", "test_registration", "test_rigging")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         module = item.module.__name__.rsplit(".", 1)[-1]
+        item.add_marker(pytest.mark.xdist_group("makehuman_fit" if module in MAKEHUMAN_FIT_MODULES else module))
         if module in BLENDER_MODULES:
             item.add_marker(pytest.mark.blender)
         if module in SLOW_MODULES:

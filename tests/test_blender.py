@@ -111,7 +111,9 @@ FOREARM_MATCH_MM = 0.2     # the forearm's twist bones approximate the SLERP twi
 
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_posing_matches_the_backend(side):
+    """Plain linear blend skinning (the default, Pose Correctives off) against the backend's."""
     arm, skin = fresh_hand(side=side, with_bones=False)
+    assert skin.data.shape_keys is None
     ref = reference(side)
     skel = ref.skeleton
     b = ref.binding
@@ -128,6 +130,94 @@ def test_posing_matches_the_backend(side):
         arm_err.append(err[forearm].max())
     assert max(hand) <= HAND_MATCH_MM, f"hand: {max(hand):.6f} mm"
     assert max(arm_err) <= FOREARM_MATCH_MM, f"forearm: {max(arm_err):.4f} mm"
+
+
+CORRECTED_MATCH_MM = 0.05   # the issue's bound for the corrected skin (the hand; the forearm keeps its twist bound)
+# the DOFs of the correctives these tests build (a few, so the build takes seconds; the keys' code is the same)
+CORRECTED_DOFS = (("proximal2", "flexion"), ("middle2", "flexion"), ("distal2", "flexion"), ("distal1", "flexion"))
+
+
+@pytest.fixture(scope="module")
+def some_correctives():
+    """``side -> Correctives`` of the index's three flexions and the thumb's IP (right built, left mirrored)."""
+    from anatomic_hand.backend import correctives as C
+
+    right = reference("right")
+    skel = right.skeleton
+    corr = C.build(right, dofs=[skel.dof_names.index(f"{naming.full_name(b, 'right')}:{d}") for b, d in CORRECTED_DOFS])
+    return {"right": corr, "left": C.mirrored(corr, reference("left").skeleton)}
+
+
+def corrected_hand(side, corr):
+    """A hand built as Add Hand builds it, with ``corr`` as its corrective keys."""
+    from anatomic_hand.addon.build import build_hand
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    plan = rig.build_plan(reference(side), with_bones=False, with_landmarks=False, correctives=corr)
+    arm = build_hand(bpy.context, plan)
+    return arm, bpy.data.objects[naming.full_name("HandSkin", side)]
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_corrected_posing_matches_the_backend(side, some_correctives):
+    """Pose correctives as shape keys driven by the bones (plain drivers, linear F-curves) under the Armature
+    modifier, against the backend's corrected skin, over random in-range poses."""
+    from anatomic_hand.addon.record import CORRECTIVES_PROP
+    from anatomic_hand.backend import correctives as C
+
+    corr = some_correctives[side]
+    arm, skin = corrected_hand(side, corr)
+    ref = reference(side)
+    blocks = skin.data.shape_keys.key_blocks
+    assert list(arm[CORRECTIVES_PROP]) == list(corr.names) and all(n in blocks for n in corr.names)
+    drivers = skin.data.shape_keys.animation_data.drivers
+    assert len(drivers) == len(corr.names)
+    assert all(d.driver.type == "SUM" and d.driver.variables[0].type == "TRANSFORMS" for d in drivers)
+    b = ref.binding
+    forearm = np.zeros(len(ref.skin_vertices), bool)
+    forearm[b.forearm_idx] = True
+    rng = np.random.default_rng(11)
+    hand, arm_err, moved = [], [], []
+    for _ in range(10):
+        pose = random_pose(ref.skeleton, rng)
+        pose_blender(arm, ref.skeleton, pose)
+        state = K.forward(ref.skeleton, pose)
+        ours = C.pose_corrected(state, b, ref.skin_vertices, corr, pose.angles)
+        err = np.linalg.norm(deformed(skin) - ours, axis=1)
+        hand.append(err[~forearm].max())
+        arm_err.append(err[forearm].max())
+        moved.append(np.abs(ours - skinning.pose_vertices(state, b, ref.skin_vertices)).max())
+    assert min(moved) > 0.1, "the correctives should move the skin in these poses"
+    assert max(hand) <= CORRECTED_MATCH_MM, f"hand: {max(hand):.6f} mm"
+    assert max(arm_err) <= FOREARM_MATCH_MM, f"forearm: {max(arm_err):.4f} mm"
+
+
+def test_correctives_deform_without_the_addon(tmp_path, some_correctives):
+    """A hand saved with its correctives deforms the same in a fresh Blender without the add-on (drivers that
+    run Python are blocked there: the correctives' are plain)."""
+    arm, skin = corrected_hand("right", some_correctives["right"])
+    ref = reference("right")
+    angles = np.zeros(ref.skeleton.n_dofs)
+    for bone in (naming.proximal(2), naming.middle(2)):
+        angles[ref.skeleton.dof_names.index(f"{naming.full_name(bone, 'right')}:flexion")] = np.radians(90)
+    pose = K.Pose.rest(ref.skeleton).with_(angles=angles)
+    pose_blender(arm, ref.skeleton, pose)
+    here = deformed(skin)
+    path = tmp_path / "corrected.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code = ("import bpy, sys, numpy as np; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]); "
+            "assert not hasattr(bpy.types.Object, 'anatomic_hand_muscles'); "
+            "assert not bpy.app.driver_namespace.get('anatomic'); "
+            "dg = bpy.context.evaluated_depsgraph_get(); "
+            "me = bpy.data.objects['HandSkin.R'].evaluated_get(dg).to_mesh(); "
+            "co = np.empty(3 * len(me.vertices)); me.vertices.foreach_get('co', co); np.save(sys.argv[2], co)")
+    out = tmp_path / "there.npy"
+    r = subprocess.run([sys.executable, "-c", code, str(path), str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    there = rig.from_blender(np.load(out).reshape(-1, 3))
+    assert np.abs(there - here).max() < 1e-4
+    assert np.abs(here - skinning.pose_vertices(K.forward(ref.skeleton, pose), ref.binding,
+                                                ref.skin_vertices)).max() > 0.5
 
 
 def test_left_and_right_are_mirror_images():

@@ -70,7 +70,8 @@ def test_the_sliders_carry_the_models_labels():
     assert list(arm[SHAPE_PROP]["labels"]) == [m.label for m in labels] and arm[SHAPE_PROP]["labels"][0] == "size"
     assert np.allclose(list(arm[SHAPE_PROP]["shares"]), [m.share for m in labels])
     # the keys keep their names (scripts and drivers find "Shape 01"); the panel's list draws the labels
-    assert skin.data.shape_keys.key_blocks[1].name == naming.shape_key(0)
+    names = [kb.name for kb in skin.data.shape_keys.key_blocks]
+    assert names[names.index(naming.shape_key(0)):][:3] == [naming.shape_key(k) for k in range(3)]
     assert hasattr(bpy.types, "ANATOMIC_HAND_UL_shape_modes")
 
 

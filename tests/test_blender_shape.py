@@ -161,7 +161,8 @@ def test_builtin_model_and_the_deferred_rebuild():
     arm, skin = fresh_hand(with_bones=False)
     bpy.context.view_layer.objects.active = arm
     assert bpy.ops.anatomic_hand.add_shape_model(builtin=True) == {"FINISHED"}
-    assert len(skin.data.shape_keys.key_blocks) == builtin.POPULATION
+    model_keys = [kb for kb in skin.data.shape_keys.key_blocks if kb.name.startswith("Shape ")]
+    assert len(model_keys) == builtin.POPULATION - 1    # the modes (a model of N shapes has N - 1)
     name = naming.full_name("proximal3", "right")
     before = np.array(arm.data.bones[name].head_local)
     skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 2.0

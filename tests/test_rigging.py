@@ -1,5 +1,9 @@
-"""Rig an artist's own hand mesh (the shared MakeHuman hand, without landmarks): joint centres, weights that
-keep fingers apart, any scale, a left hand wearing a loose ring, and clear refusals of non-hands."""
+"""Rig an artist's own hand mesh without landmarks (issue 20): the shared MakeHuman hand and a synthetic person
+of the reference family, as fists, spread, clawed, cut at the wrist (capped and open), turned, mirrored and
+coarse: every joint centre inside the skin, each fingertip bone in its own digit, the joints where the
+truth has them; weights that keep fingers apart, any scale, a loose ring, and clear refusals of non-hands.
+The whole family, with its table, is tools/eval_rigging.py; here a representative subset."""
+import dataclasses
 import json
 import subprocess
 import sys
@@ -7,17 +11,11 @@ import sys
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import geometry, io, kinematics, naming, rigging, skinning
+import shapes
+from anatomic_hand.backend import geometry, hand_features, io, kinematics, naming, rigging, skinning
 from anatomic_hand.backend.anatomy.tables import INIT_LANDMARKS
-from shapes import torus
+from shapes import MAKEHUMAN_JOINTS, torus
 from anatomic_hand.backend.errors import MeshError
-
-# MakeHuman bone whose head is the joint centre of each of our bones (its README: finger1 is the thumb and
-# finger1-1 its metacarpal)
-MAKEHUMAN_JOINTS = {"metacarpal1": "finger1-1.R", "proximal1": "finger1-2.R", "distal1": "finger1-3.R",
-                    **{naming.proximal(d): f"finger{d}-1.R" for d in (2, 3, 4, 5)},
-                    **{naming.middle(d): f"finger{d}-2.R" for d in (2, 3, 4, 5)},
-                    **{naming.distal(d): f"finger{d}-3.R" for d in (2, 3, 4, 5)}}
 
 
 @pytest.fixture(scope="module")
@@ -120,3 +118,140 @@ def test_non_hands_are_refused_with_the_reason(shape, tmp_path):
     r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "rig", str(tmp_path / "x.ply"), "--out",
                         str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2 and "hand" in r.stderr and "Traceback" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_a_rod_is_no_hand_and_says_how_many_digits_it_found():
+    v, f = shapes.rod(200.0, 8.0)
+    assert geometry.mesh_topology_report(v, f)["watertight"]
+    with pytest.raises(MeshError, match="found 2 digit-like extremities .* a hand has 5 digits"):
+        rigging.fit_skeleton(v, f)
+
+
+# --- The family, found without a fit (fast: the geometry alone) -----------------------------------------------
+def _family_without_fits(ref, makehuman_folder):
+    mh = lambda pose: shapes.makehuman_hand(makehuman_folder, pose)  # noqa: E731
+    rf = lambda pose: shapes.reference_hand(ref, pose)               # noqa: E731
+    out = []
+    for pose in shapes.FAMILY_POSES:
+        out += [rf(pose), mh(pose)]
+    out += [shapes.cut_at_wrist(mh("fist"), capped=True), shapes.cut_at_wrist(mh("claw"), capped=False),
+            shapes.cut_at_wrist(rf("spread"), capped=True), shapes.cut_at_wrist(rf("claw"), capped=False),
+            shapes.turned(shapes.mirrored(mh("fist")), seed=1), shapes.turned(shapes.mirrored(rf("claw")), seed=2),
+            shapes.with_loose_shells(mh("spread")), shapes.coarse(shapes.cut_at_wrist(mh("spread"), capped=True)),
+            shapes.cut_at_wrist(mh("spread"), capped=True, proximal_mm=-25.0)]
+    return out
+
+
+def test_every_digit_is_found_and_named_in_every_pose_cut_and_orientation(ref, makehuman):
+    """Geodesic extremities find the five digits of fists, claws, spread hands, cut or not, turned, mirrored,
+    wearing loose shells, coarse (1,000 vertices) or cut across the palm; the thumb, the order of the fingers,
+    the wrist end and (for curled fingers) the side come out right."""
+    from conftest import MAKEHUMAN
+
+    props = rigging.reference_proportions("right")
+    for hand in _family_without_fits(ref, MAKEHUMAN):
+        found = hand_features.find_digits(hand.vertices, hand.faces)
+        truth = hand.digit[found.keep]
+        assert [int(truth[found.digits[d].tip_vertex]) for d in naming.DIGITS] == list(naming.DIGITS), hand.name
+        # the reference's skin ends in a flat cap above the elbow, the MakeHuman hand's is open at the elbow
+        cut = ", cut " in hand.name
+        open_end = "(open)" in hand.name or ("makehuman" in hand.name and not cut)
+        assert found.end == ("open cut" if open_end else "flat cap"), (hand.name, found.end)
+        centre, radial, ulnar = hand_features.wrist_at(found, hand_features.wrist_level(found, props), props)
+        if "across the palm" not in hand.name:
+            assert np.linalg.norm(centre - hand.joints["_wrist"]) < 20.0, hand.name
+        side, sure = hand_features.side_from_shape(found, centre)
+        if any(p in hand.name for p in ("fist", "claw")):
+            assert side == hand.side and sure == 1.0, (hand.name, side, sure)
+
+
+# --- The family, rigged without landmarks (a fit each: share them) ---------------------------------------------
+FAMILY_FITS = {
+    "reference fist": lambda ref, mh: shapes.reference_hand(ref, "fist"),
+    "reference claw, cut open, turned": lambda ref, mh: shapes.turned(
+        shapes.cut_at_wrist(shapes.reference_hand(ref, "claw"), capped=False), seed=7),
+    "makehuman fist, cut capped": lambda ref, mh: shapes.cut_at_wrist(shapes.makehuman_hand(mh, "fist"), capped=True),
+    "makehuman claw, mirrored, turned": lambda ref, mh: shapes.turned(shapes.mirrored(
+        shapes.makehuman_hand(mh, "claw")), seed=8),
+    "makehuman spread, cut open, coarse": lambda ref, mh: shapes.coarse(
+        shapes.cut_at_wrist(shapes.makehuman_hand(mh, "spread"), capped=False)),
+}
+
+
+@pytest.fixture(scope="module")
+def family_fit(ref, makehuman):
+    """``name -> (hand, SkeletonFit)``, each fitted once for the module."""
+    from conftest import MAKEHUMAN
+
+    done = {}
+
+    def get(name):
+        if name not in done:
+            hand = FAMILY_FITS[name](ref, MAKEHUMAN)
+            done[name] = hand, rigging.fit_skeleton(hand.vertices, hand.faces)
+        return done[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", list(FAMILY_FITS))
+def test_fists_claws_and_cut_hands_are_rigged_inside_with_each_fingertip_in_its_digit(family_fit, name):
+    from scipy.spatial import cKDTree
+
+    hand, fitted = family_fit(name)
+    skel = fitted.skeleton
+    assert fitted.side == hand.side and fitted.report["fit_warnings"] == []
+    assert fitted.report["hand_match_fraction"] >= rigging.MIN_MATCH
+    joints = [b for b, base in enumerate(skel.base_names)
+              if skel.deform[b] and naming.collection_of(base) != "Arm" and base != naming.WRIST]
+    assert geometry.points_inside(skel.heads[joints], *hand.closed).all()
+    on = np.flatnonzero(hand.digit > 0)
+    tree = cKDTree(hand.vertices[on])
+    for d in naming.DIGITS:
+        assert hand.digit[on[tree.query(skel.tails[skel.bone(naming.distal(d))])[1]]] == d, (name, d)
+    err = [np.linalg.norm(skel.heads[skel.bone(k)] - p) for k, p in hand.joints.items() if not k.startswith("_")]
+    # the reference family's joints are the truth (0.4-0.6 mm measured, tools/eval_rigging.py); the MakeHuman
+    # hand's are the artist's placement (3.3-4.9 mm)
+    assert np.mean(err) < (2.0 if name.startswith("reference") else 6.0), (name, np.round(err, 1))
+
+
+def test_a_fingertip_bone_in_the_wrong_digit_is_reported(makehuman, makehuman_fit):
+    """A bad rig is never silent: the report names fingertip bones outside their digit (here the index's and
+    the middle finger's distal bones swapped by hand)."""
+    v, f, *_ = makehuman
+    keep, fk = rigging.largest_component(v, f)
+    found = hand_features.find_digits(v[keep], fk)
+    skel = makehuman_fit.skeleton
+    assert rigging.distal_bones_off(skel, found) == []
+    b2, b3 = skel.bone(naming.distal(2)), skel.bone(naming.distal(3))
+    tails = skel.tails.copy()
+    tails[[b2, b3]] = tails[[b3, b2]]
+    off = rigging.distal_bones_off(dataclasses.replace(skel, tails=tails), found)
+    assert off == [skel.names[b2], skel.names[b3]]
+    warnings = rigging.fit_warnings({"hand_match_fraction": 0.4, "joints_outside_skin": ["proximal2.R"],
+                                     "distal_bones_off_their_digit": off})
+    assert len(warnings) == 3 and "40%" in warnings[0] and "distal2" in warnings[2]
+
+
+def test_persistence_of_the_maxima_of_a_path():
+    """0-dimensional persistence on a path graph with two peaks (5 and 3) and a saddle (1) between them."""
+    import scipy.sparse as sp
+
+    values = np.array([0.0, 5.0, 1.0, 3.0, 0.0])
+    g = sp.diags([np.ones(4), np.ones(4)], [-1, 1]).tocsr()
+    found = hand_features.persistent_maxima(values, g)
+    assert [(e.vertex, e.persistence, e.saddle) for e in found] == [(1, np.inf, 1), (3, 2.0, 2)]
+
+
+def test_a_cut_skin_is_closed_for_the_inside_test_and_split_seams_are_welded(makehuman):
+    v, f, *_ = makehuman
+    cv, cf = hand_features.closed_skin(v, f)
+    assert geometry.mesh_topology_report(cv, cf)["watertight"] and len(cv) == len(v) + 1
+    # the same mesh with every face's vertices copied (a mesh split at every seam) is still one skin
+    split_v, split_f = v[f.ravel()], np.arange(3 * len(f)).reshape(-1, 3)
+    keep, fk = hand_features.skin_part(split_v, split_f)
+    assert len(fk) == len(f)
+    found = hand_features.find_digits(split_v, split_f)
+    assert found.end == "open cut" and len(hand_features.boundary_loops(hand_features.welded_faces(
+        split_v[found.keep], fk))) == 1
+    assert geometry.mesh_topology_report(*hand_features.closed_skin(split_v, split_f))["watertight"]

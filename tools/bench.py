@@ -1,11 +1,13 @@
 """Benchmarks (`make bench`): prints figures, asserts nothing about speed.
 
 * reference hand build (cold, no cache) - target under 10 s
-* one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 1 ms
+* one pose of the high-res skin (forward kinematics + LBS + twist) - target at most 1 ms; with the pose
+  correctives at most twice that
 * the muscle animation's frames per second at 1,500 nodes / 4,500 springs (target >= 200) and at 4 and 16
   times the nodes (target >= 30 at 16 times), and a 250-frame bake on the reference hand (target < 2 s)
-* heat-diffusion weights on the MakeHuman hand subdivided once (10,997 vertices), against Blender's own
-  automatic weights on the same mesh when bpy is installed (ratio printed, target <= 0.1), and on the hand
+* heat-diffusion weights on the MakeHuman hand subdivided once (10,993 vertices), against Blender's own
+  automatic weights on the same mesh when bpy is installed (timed alternately, the ratio printed, target
+  <= 0.1), and on the hand
   subdivided to over 200,000 vertices (target under 3 s and 2 GB, in a process of its own for its peak memory)
 * the rest-skeleton rebuild of the add-on after a shape slider moves, in bpy (target under 50 ms)
 
@@ -57,6 +59,18 @@ def bench_pose():
 
     t = best_of(one, repeat=50)
     print(f"pose high-res skin ({len(ref.skin_vertices)} v):     {t * 1e3:7.2f} ms  (target <= 1 ms)")
+    # the same pose with the pose correctives (every DOF off rest, so most keys are active)
+    from anatomic_hand.backend import correctives as C
+
+    corr = C.of_reference(ref)
+
+    def corrected():
+        C.pose_corrected(K.forward(skel, pose), binding, ref.skin_vertices, corr, pose.angles)
+
+    tc = best_of(corrected, repeat=50)
+    active = int(np.count_nonzero(corr.values(pose.angles)))
+    print(f"  with the pose correctives ({active} of {len(corr.names)} keys active): {tc * 1e3:7.2f} ms, "
+          f"{tc / t:4.2f} x linear blend skinning  (target <= 2 x)")
 
 
 def makehuman_subdivided(large=False):
@@ -73,16 +87,12 @@ def makehuman_subdivided(large=False):
     return sv, sf, names, parents, heads, tails
 
 
-def bench_weights():
+def ours_weights():
+    """A callable that computes our heat weights on the once-subdivided MakeHuman hand, and its size."""
     from anatomic_hand.backend.weights import heat_weights
 
-    if not MAKEHUMAN.is_dir():
-        print("weights: skipped (shared MakeHuman hand not found)")
-        return None
     sv, sf, names, parents, heads, tails = makehuman_subdivided()
-    t = best_of(lambda: heat_weights(sv, sf, heads, tails, parents=parents), repeat=3)
-    print(f"heat weights, MakeHuman x1 subdiv ({len(sv)} v, {len(names)} bones): {t:6.3f} s")
-    return t
+    return (lambda: heat_weights(sv, sf, heads, tails, parents=parents)), len(sv), len(names)
 
 
 def large_weights_run():
@@ -114,12 +124,13 @@ def bench_large_weights():
           f"(targets < 3 s, < 2 GB)")
 
 
-def bench_blender_weights():
-    """Blender's automatic weights (Armature deform with automatic weights) on the same hand, 22 bones."""
+def blender_weights():
+    """A callable that runs Blender's automatic weights (Armature deform with automatic weights) on the same
+    hand, 22 bones (the vertex groups cleared first, so every call does the whole job), and the mesh object;
+    None without bpy."""
     try:
         import bpy
     except ImportError:
-        print("blender automatic weights: skipped (bpy not installed)")
         return None
     from anatomic_hand.backend import io
 
@@ -150,26 +161,54 @@ def bench_blender_weights():
         if parents[i] >= 0 and names[parents[i]] in ebones:
             ebones[names[i]].parent = ebones[names[parents[i]]]
     bpy.ops.object.mode_set(mode="OBJECT")
-    n_vertices = len(ob.data.vertices)
-    bpy.ops.object.select_all(action="DESELECT")
-    ob.select_set(True)
-    arm.select_set(True)
-    bpy.context.view_layer.objects.active = arm
-    t0 = time.perf_counter()
-    bpy.ops.object.parent_set(type="ARMATURE_AUTO")
-    t = time.perf_counter() - t0
-    weighted = sum(1 for vx in ob.data.vertices if any(g.weight > 0 for g in vx.groups))
-    print(f"blender automatic weights ({n_vertices} v, {len(keep)} bones): {t:6.3f} s, "
-          f"{n_vertices - weighted} vertices unweighted")
-    return t
+
+    def run():
+        ob.vertex_groups.clear()
+        for m in list(ob.modifiers):
+            ob.modifiers.remove(m)
+        ob.parent = None
+        bpy.ops.object.select_all(action="DESELECT")
+        ob.select_set(True)
+        arm.select_set(True)
+        bpy.context.view_layer.objects.active = arm
+        bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+
+    return run, ob, len(keep)
 
 
-def bench_all_weights():
-    """The heat-weights figures: ours and Blender's on the once-subdivided hand, their ratio, the large mesh."""
-    ours = bench_weights()
-    theirs = bench_blender_weights() if MAKEHUMAN.is_dir() else None
-    if ours and theirs:
-        print(f"ours / blender time ratio:         {ours / theirs:7.2f}  (target <= 0.1)")
+def bench_all_weights(rounds=5):
+    """The heat-weights figures: ours and Blender's on the once-subdivided hand, timed alternately (one of
+    ours, one of Blender's, ``rounds`` times, after one warm-up each) so that both see the same machine, the
+    ratio of the two best times and the median of the per-round ratios; then the large mesh."""
+    if not MAKEHUMAN.is_dir():
+        print("weights: skipped (shared MakeHuman hand not found)")
+        return
+    ours, n, n_bones = ours_weights()
+    theirs = blender_weights()
+    ours()
+    if theirs is not None:
+        theirs[0]()
+    t_ours, t_theirs = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        ours()
+        t_ours.append(time.perf_counter() - t0)
+        if theirs is not None:
+            t0 = time.perf_counter()
+            theirs[0]()
+            t_theirs.append(time.perf_counter() - t0)
+    print(f"heat weights, MakeHuman x1 subdiv ({n} v, {n_bones} bones): best {min(t_ours):6.3f} s, "
+          f"median {sorted(t_ours)[rounds // 2]:6.3f} s")
+    if theirs is None:
+        print("blender automatic weights: skipped (bpy not installed)")
+    else:
+        run, ob, n_kept = theirs
+        weighted = sum(1 for vx in ob.data.vertices if any(g.weight > 0 for g in vx.groups))
+        print(f"blender automatic weights ({len(ob.data.vertices)} v, {n_kept} bones): best {min(t_theirs):6.3f} s, "
+              f"median {sorted(t_theirs)[rounds // 2]:6.3f} s, {len(ob.data.vertices) - weighted} vertices unweighted")
+        ratios = sorted(a / b for a, b in zip(t_ours, t_theirs))
+        print(f"ours / blender time ratio: best-to-best {min(t_ours) / min(t_theirs):5.3f}, median of the rounds "
+              f"{ratios[rounds // 2]:5.3f}  (target <= 0.1)")
     bench_large_weights()
 
 

@@ -32,15 +32,19 @@ class MechanicalSkin:
     weights: sp.csr_matrix
 
 
+def _closest_rows(ref: Reference, points) -> sp.csr_matrix:
+    """``(len(points), n_skin)``: the barycentric coordinates of each point's closest point on the reference
+    skin, as a row over the skin's vertices (what interpolates per-vertex values there)."""
+    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(points)
+    tri = ref.skin_faces[fid]
+    n = len(points)
+    return sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(n), 3), tri.ravel())), shape=(n, len(ref.skin_vertices)))
+
+
 def transfer_weights(ref: Reference, points) -> sp.csr_matrix:
     """Skin weights at points on (or near) the reference skin: the high-res weights blended barycentrically at
     each point's closest point."""
-    _, _, fid, bary = geometry.MeshQuery(ref.skin_vertices, ref.skin_faces).closest(points)
-    W = ref.weights.tocsr()
-    tri = ref.skin_faces[fid]
-    n = len(points)
-    rows = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(n), 3), tri.ravel())), shape=(n, W.shape[0]))
-    out = (rows @ W).tocsr()
+    out = (_closest_rows(ref, points) @ ref.weights.tocsr()).tocsr()
     out.data[out.data < 1e-6] = 0.0
     out.eliminate_zeros()
     return sp.diags(1.0 / np.asarray(out.sum(axis=1)).ravel()) @ out
@@ -48,6 +52,18 @@ def transfer_weights(ref: Reference, points) -> sp.csr_matrix:
 
 def mechanical_skin(ref: Reference) -> MechanicalSkin:
     return MechanicalSkin(ref.low_vertices, ref.low_faces, transfer_weights(ref, ref.low_vertices))
+
+
+def transfer_correctives(ref: Reference, corr, points):
+    """The pose correctives of the reference skin (:class:`..correctives.Correctives`) at points on (or near)
+    it, the mechanical skin's nodes: each key's rest-space offsets interpolated barycentrically at each point's
+    closest point, so that the simulated skin's anchors follow the corrected skin."""
+    from dataclasses import replace
+
+    rows = sp.kron(_closest_rows(ref, points), sp.identity(3), format="csr")     # xyz interleaved, as the keys
+    deltas = (corr.deltas @ rows.T).tocsr()
+    deltas.eliminate_zeros()
+    return replace(corr, deltas=deltas)
 
 
 class _SurfaceMeasures:
@@ -136,10 +152,12 @@ class Simulator:
 
     def __init__(self, ref: Reference, keys: ContractionKeys, frames=None, mech: MechanicalSkin | None = None,
                  grids=None, attach_hz=spring_skin.ATTACH_HZ, edge_hz=spring_skin.EDGE_HZ, start=None,
-                 collisions=True):
+                 collisions=True, correctives=None):
         """Frames run from ``start`` (default: the first key) for ``frames`` frames (default: to the last key);
         the hand is at rest at the first frame. ``collisions``: the digits meet instead of passing through
-        each other (:mod:`.collide`; False: paper 2's model)."""
+        each other (:mod:`.collide`; False: paper 2's model). ``correctives``: the pose correctives of the
+        reference's skin (:class:`..correctives.Correctives`), which the mechanical skin's anchors then follow
+        (None: linear blend skinning, paper 2's model)."""
         self.ref = ref
         self.skel = ref.skeleton
         self.keys = keys
@@ -150,6 +168,8 @@ class Simulator:
         self.embedding = (geometry.Embedding.of(len(ref.low_vertices), ref.low_faces, ref.embedding_faces,
                                                 ref.embedding_coords) if self.is_reference_mesh else None)
         self.binding = skinning.bind(self.skel, self.mech.vertices, self.mech.weights)
+        self.correctives = (None if correctives is None
+                            else transfer_correctives(ref, correctives, self.mech.vertices))
         grids = grids if grids else geometric.reference_grids(self.skel, self.mech.vertices,
                                                                           self.mech.faces)
         self.muscles = geometric.fit_muscles(grids, self.skel, self.mech.vertices, self.mech.faces, self.mech.weights,
@@ -185,7 +205,13 @@ class Simulator:
     def _anchors(self, angles, contraction):
         pose = kinematics.Pose.rest(self.skel).with_(angles=angles)
         self.posed = kinematics.forward(self.skel, pose)      # the next frame's contacts start from it
-        lbs = np.ascontiguousarray(skinning.pose_vertices(self.posed, self.binding, self.mech.vertices).T)
+        if self.correctives is None:
+            lbs = skinning.pose_vertices(self.posed, self.binding, self.mech.vertices)
+        else:
+            from ..correctives import pose_corrected
+
+            lbs = pose_corrected(self.posed, self.binding, self.mech.vertices, self.correctives, angles)
+        lbs = np.ascontiguousarray(lbs.T)
         geo_c = np.where(self.geo_index >= 0, contraction[np.maximum(self.geo_index, 0)], 0.0)
         push = self.muscles.push(geo_c)
         normals = self.measures.vertex_normals(lbs)
@@ -292,9 +318,10 @@ def interpenetration(ref: Reference, frame_numbers, skins, most=CONTACT_FRAMES) 
 
 
 def simulate(ref: Reference, keys: ContractionKeys, frames=None, progress=None, grids=None,
-             collisions=True) -> Animation:
-    """Run every frame; ``progress(k, n)`` is called after each (``collisions``: see :class:`Simulator`)."""
-    sim = Simulator(ref, keys, frames, grids=grids, collisions=collisions)
+             collisions=True, correctives=None) -> Animation:
+    """Run every frame; ``progress(k, n)`` is called after each (``collisions``, ``correctives``: see
+    :class:`Simulator`)."""
+    sim = Simulator(ref, keys, frames, grids=grids, collisions=collisions, correctives=correctives)
     t0 = time.perf_counter()
     out = []
     for k, fr in enumerate(sim, 1):
