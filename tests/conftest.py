@@ -71,7 +71,7 @@ def blender_addon():
 # tests with ``@pytest.mark.slow`` where they are.
 BLENDER_MODULES = ("test_blender", "test_blender_context", "test_blender_controls", "test_blender_muscles",
                    "test_blender_photo", "test_blender_rig", "test_blender_shape", "test_render", "test_extension")
-SLOW_MODULES = ("test_registration", "test_batch", "test_rigging", "test_extension")
+SLOW_MODULES = ("test_registration", "test_batch", "test_rigging", "test_extension", "test_correctives")
 
 
 # `make test` spreads the suite over every core (pytest-xdist, ``--dist loadgroup``): one group per module, so that

@@ -576,9 +576,17 @@ def _cases():
         "units-parsec": ({"units": "parsec", "handlength": 190}, "expected mm, cm or m"),
         "contradicting": ({"handlength": 235, "palmlength": 92}, "together"),
     }
+    def measurements_file(w, name, doc):
+        # the built-in model's measured modes are built (cached) first: a checkout's first use builds the model,
+        # which is not the refusal's time (the zip and the wheel ship it)
+        from anatomic_hand.backend.from_measurements import builtin_measured
+
+        builtin_measured("right")
+        write_json(w / "bad" / f"m_{name}.json", doc)
+
     for name, (doc, expect) in measurements.items():
         case(f"from-measurements-{name}", ["from-measurements", f"{{w}}/bad/m_{name}.json", "--out", "{w}/o"],
-             lambda w, n=name, d=doc: write_json(w / "bad" / f"m_{n}.json", d), expect)
+             lambda w, n=name, d=doc: measurements_file(w, n, d), expect)
     case("from-measurements-missing", ["from-measurements", "{w}/nothing.json", "--out", "{w}/o"], None,
          "does not exist")
     case("from-measurements-side-middle", ["from-measurements", "{w}/bad/m.json", "--side", "middle", "--out",
