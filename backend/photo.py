@@ -632,20 +632,14 @@ def makehuman_laid_flat(folder):
     """The shared MakeHuman hand in ``folder`` (its README's files) laid flat by its own skeleton and skin
     weights (:func:`lay_flat`): ``(flat vertices, faces, joints, rig)``, ``rig`` its rest ``(vertices, heads,
     tails, parents, chains, wrist)``; None when the folder lacks the hand."""
-    from pathlib import Path
+    from .foreign import makehuman
 
-    from . import io
-
-    folder = Path(folder)
-    if not (folder / "right_hand_mm.ply").is_file():
+    hand = makehuman(folder)
+    if hand is None:
         return None
-    v, f = io.read_mesh(folder / "right_hand_mm.ply")
-    names, parents, heads, tails = io.read_skeleton_segments(folder / "right_arm_skeleton.json")
-    weights = weights_from_groups(io.read_json(folder / "right_hand_weights.json")["weights"], names, len(v))
-    index = {n: i for i, n in enumerate(names)}
-    chains = {d: tuple(index[b + ".R"] for b in c) for d, c in MAKEHUMAN_CHAINS.items()}
-    wrist = index[MAKEHUMAN_WRIST + ".R"]
-    flat, h, t = lay_flat(v, weights, heads, tails, parents, chains, wrist)
+    v, f, heads, tails, parents, chains, wrist = (hand.vertices, hand.faces, hand.heads, hand.tails, hand.parents,
+                                                  hand.chains, hand.wrist)
+    flat, h, t = lay_flat(v, hand.weights, heads, tails, parents, chains, wrist)
     return flat, f, hand_joints(h, t, chains, wrist), (v, heads, tails, parents, chains, wrist)
 
 

@@ -60,11 +60,6 @@ def shown_vertices(ref, digit):
 PALM_MM = 22.0
 
 
-def closed_volume(v, f):
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
 def camera_along(points, axis, up, aspect=1.0, margin=1.12):
     """A 4x4 orthographic camera looking along ``-axis`` (from the ``axis`` side) with ``up`` up, framing the
     points, and its ortho scale (Blender metres)."""
@@ -87,7 +82,7 @@ def render_row(correctives: bool, size: int, out_dir: Path):
     from anatomic_hand.addon import render as R
     from anatomic_hand.addon.properties import switch_controls
     from anatomic_hand.addon.shape import hand_parts
-    from anatomic_hand.backend import naming, rig
+    from anatomic_hand.backend import geometry, naming, rig
     from anatomic_hand.backend.anatomy.reference import reference
 
     ref = reference("right")
@@ -111,7 +106,7 @@ def render_row(correctives: bool, size: int, out_dir: Path):
     group = skin.vertex_groups.new(name="shown")
     mask = skin.modifiers.new("shown", "MASK")
     mask.vertex_group = group.name
-    rest_volume = closed_volume(ref.skin_vertices, ref.skin_faces)
+    rest_volume = geometry.mesh_volume(ref.skin_vertices, ref.skin_faces)
     pictures = []
     for k, (label, angles, digit) in enumerate(poses(skel)):
         for pb in arm.pose.bones:
@@ -124,7 +119,7 @@ def render_row(correctives: bool, size: int, out_dir: Path):
         mask.show_viewport = mask.show_render = False
         bpy.context.view_layer.update()
         posed = rig.from_blender(R.evaluated_points([skin]))
-        change = (closed_volume(posed, ref.skin_faces) - rest_volume) / 1000.0
+        change = (geometry.mesh_volume(posed, ref.skin_faces) - rest_volume) / 1000.0
         mask.show_viewport = mask.show_render = True
         bpy.context.view_layer.update()
         points = rig.to_blender(posed[shown_vertices(ref, digit)])
