@@ -279,8 +279,7 @@ def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):
     other = binding.other.tocoo()
     rows, bones, w = other.row, other.col, other.data
     x = np.einsum("kij,kj->ki", state.linear[bones], v_rest[rows]) + state.offsets[bones]
-    v = np.zeros_like(v_rest)
-    np.add.at(v, rows, w[:, None] * x)
+    v = np.stack([np.bincount(rows, w * x[:, a], len(v_rest)) for a in range(3)], axis=1)
     idx = binding.forearm_idx
     x_twist = np.zeros((len(idx), 3))
     if len(idx):

@@ -21,7 +21,6 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 
 from .errors import MeshError, SkeletonError
-from .geometry import _sum_at_corners, face_normal_rows
 
 HEAT_C = 1.0              # Baran & Popovic's constant
 VISIBILITY_COS = -0.2     # a bone is "visible" when it lies behind the surface (normal check)
@@ -39,7 +38,8 @@ SIZE_RATIO = (0.05, 20.0)  # skeleton extent over mesh extent: outside, one of t
 NEAR_BOX = 0.1            # bones within this share of the mesh's size of its bounding box are solved for
 INDEX = np.int32          # vertex indices of the welded mesh, as scipy.sparse stores them (no conversions)
 SUPERLU_PANEL = 1         # SuperLU's panel size: single columns factor these sparse surface matrices 1.5 x faster
-LOCAL_CUT = max(NEAR_FACTOR + 1.0, ADJACENT_FACTOR + 1.5)   # every locality fall-off is 0 from this ratio on
+NEAR_CUT = NEAR_FACTOR + 1.0          # the near bones' locality fall-off is 0 from this ratio on ...
+ADJACENT_CUT = ADJACENT_FACTOR + 1.5  # ... and the adjacent bones' from this one (not below NEAR_CUT)
 SOLVE_BLOCK = 6           # right-hand sides per SuperLU solve: blocks of a few solve 1.5 x faster than all at once
 CHUNK = 8192              # points per block of the bone distances (a block's arrays stay in cache)
 
@@ -108,31 +108,38 @@ def _bone_distances(points, normals, heads, tails, floor=0.0):
         np.subtract(p, heads[b][:, None], out=r)
         np.dot(ab[b], r, out=t)
         t *= inv_len2[b]
-        np.clip(t, 0.0, 1.0, out=t)
+        np.maximum(t, 0.0, out=t)                           # np.clip, without its wrapper's checks
+        np.minimum(t, 1.0, out=t)
         r -= ab[b][:, None] * t                             # point minus its closest point on the bone
         np.maximum(np.sqrt(np.einsum("in,in->n", r, r)), floor, out=dist[b])
         np.einsum("in,in->n", r, nrm, out=dot[b])
     return dist, dot
 
 
-def _bone_fields(points, normals, heads, tails, floor):
+def _bone_fields(points, normals, heads, tails, floor, adj=None):
     """What the weights need of the distances from every point to every bone (:func:`_bone_distances`, at least
-    ``floor``), computed ``CHUNK`` points at a time so that no ``(B, n)`` distance array is made:
+    ``floor`` > 0), computed ``CHUNK`` points at a time so that no ``(B, n)`` distance array is made:
     ``(dvis, P, nearest, candidates)``, the distance to the nearest visible bone (inf if none) and the bones'
     shares ``P (B, n)`` in it (:func:`_nearest_bones`), the nearest bone regardless of visibility, and the
-    entries ``(vertex, bone, ratio)`` in vertex order of the bones nearer than ``LOCAL_CUT`` times the nearest
-    bone's distance, with that ratio."""
+    entries ``(vertex, bone, ratio)`` in vertex order where :func:`_localised` may keep weight, with the ratio
+    of the bone's distance to the nearest bone's: bones nearer than ``NEAR_CUT`` times the nearest bone's
+    distance and, given the bones' tree adjacency ``adj (B, B)``, the nearest bone's neighbours nearer than
+    ``ADJACENT_CUT`` times (half the entries of all bones nearer than ``ADJACENT_CUT`` times)."""
     n, B = len(points), len(heads)
     dvis, nearest, P = np.empty(n), np.empty(n, np.intp), np.empty((B, n))
     vertex, bone, ratio = [], [], []
     for lo in range(0, n, CHUNK):
         block = slice(lo, lo + CHUNK)
         dist, dot = _bone_distances(points[block], normals[block], heads, tails, floor)
-        dvis[block], P[:, block] = _nearest_bones(dist, dot / dist >= VISIBILITY_COS)
+        visible = np.divide(dot, dist, out=dot) >= VISIBILITY_COS
+        dvis[block] = _nearest_bones(dist, visible, out=P[:, block])[0]
         dmin = dist.min(axis=0)
         for b in range(B - 1, -1, -1):                      # np.argmin(dist, axis=0), a row at a time
             nearest[block][dist[b] == dmin] = b
-        v, b = np.nonzero((dist < LOCAL_CUT * dmin).T)
+        near = dist < NEAR_CUT * dmin
+        if adj is not None:
+            near |= adj[nearest[block]].T & (dist < ADJACENT_CUT * dmin)
+        v, b = np.nonzero(near.T)
         vertex.append(v + lo)
         bone.append(b)
         ratio.append(dist[b, v] / dmin[v])
@@ -142,57 +149,79 @@ def _bone_fields(points, normals, heads, tails, floor):
 def _weld(key):
     """``(rep, inverse)`` of the distinct rows of a non-negative integer ``key (n, 3)`` below ``2**31``, as
     ``np.unique(key, axis=0, return_index=True, return_inverse=True)`` gives them (rows in lexicographic order,
-    each represented by its first occurrence): a stable sort by the last column, then by the first two packed
-    into one integer (two sorts where ``np.lexsort`` makes three)."""
-    order = np.argsort(key[:, 2], kind="stable")
+    each represented by its first occurrence): one unstable sort by the first two columns packed into one
+    integer (several times faster than a stable one), then, for the rows that share those two columns
+    (duplicates, rare otherwise), a sort by the last column and the row's index."""
     packed = (key[:, 0] << 31) | key[:, 1]
-    order = order[np.argsort(packed[order], kind="stable")]
-    sorted_key = key[order]
+    order = np.argsort(packed)
+    sorted_packed = packed[order]
+    tie = sorted_packed[1:] == sorted_packed[:-1]
+    if tie.any():
+        runs = np.zeros(len(key), bool)                     # the sorted positions of rows in a tie
+        runs[1:] = tie
+        runs[:-1] |= tie
+        at = np.flatnonzero(runs)
+        rows = order[at]
+        order[at] = rows[np.lexsort((rows, key[rows, 2], packed[rows]))]
+    sorted_last = key[order, 2]
     new = np.ones(len(key), bool)
-    new[1:] = (sorted_key[1:] != sorted_key[:-1]).any(axis=1)
+    new[1:] = (sorted_packed[1:] != sorted_packed[:-1]) | (sorted_last[1:] != sorted_last[:-1])
     group = np.cumsum(new) - 1
     inverse = np.empty(len(key), INDEX)
     inverse[order] = group
     return order[new], inverse
 
 
+def _face_geometry(v, f):
+    """``(e01, e02, rows, area2)``: the edges from every face's first corner to its second and third and the
+    faces' unnormalised normals ``e01 x e02`` (as :func:`geometry.face_normal_rows` computes them, to the bit),
+    all as coordinate rows ``(3, m)``, and the normals' lengths (twice the faces' areas). The normals, the
+    weld's degenerate-triangle test and the Laplacian all use these, computed once."""
+    p = np.ascontiguousarray(np.asarray(v, float).T)
+    a, e01, e02 = (np.take(p, f[:, k], axis=1) for k in range(3))
+    e01 -= a
+    e02 -= a
+    for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):       # a's rows are free for the normals
+        np.multiply(e01[j], e02[k], out=a[i])
+        a[i] -= e01[k] * e02[j]
+    return e01, e02, a, np.sqrt(np.einsum("im,im->m", a, a))
+
+
 def _welded_mesh(v, f, lo, size):
-    """``(wv, wf, face_rows, inverse)``: the mesh with duplicate vertices welded (``WELD_RELATIVE``) and
-    degenerate triangles dropped (faces as ``INDEX``), its faces' unnormalised normals as rows ``(3, m)``
-    (:func:`face_normal_rows`, twice the area long) and the welded vertex of every input vertex."""
+    """``(wv, wf, geometry, inverse)``: the mesh with duplicate vertices welded (``WELD_RELATIVE``) and
+    degenerate triangles dropped (faces as ``INDEX``), its faces' edges, normals and doubled areas
+    (:func:`_face_geometry`) and the welded vertex of every input vertex."""
     rep, inverse = _weld(np.round((v - lo) / (WELD_RELATIVE * size)).astype(np.int64))
     wv = v[rep]
     wf = inverse[f]
-    rows = face_normal_rows(wv, wf)
-    area2 = np.sqrt(np.einsum("im,im->m", rows, rows))
-    ok = (wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2]) & (area2 > DEGENERATE * size * size)
+    geometry = _face_geometry(wv, wf)
+    ok = ((wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2])
+          & (geometry[3] > DEGENERATE * size * size))
     if ok.all():
-        return wv, wf, rows, inverse
-    return wv, wf[ok], rows[:, ok], inverse
+        return wv, wf, geometry, inverse
+    return wv, wf[ok], tuple(x[..., ok] for x in geometry), inverse
 
 
 def _vertex_normals(faces, face_rows, n):
     """Area-weighted unit vertex normals ``(n, 3)`` from the faces' unnormalised normals ``(3, m)`` (as
-    :func:`geometry.vertex_normals` computes them from the mesh)."""
-    vn = _sum_at_corners(faces, face_rows.T, n)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    :func:`geometry.vertex_normals` computes them from the mesh, to the bit), on coordinate rows: the result is
+    the transpose of a ``(3, n)`` array."""
+    corners = faces.T.ravel()
+    vn = np.stack([np.bincount(corners, np.tile(row, 3), minlength=n) for row in face_rows])
+    vn /= np.maximum(np.sqrt(vn[0] * vn[0] + vn[1] * vn[1] + vn[2] * vn[2]), 1e-300)
+    return vn.T
 
 
-def cotangent_laplacian(v, f, face_rows=None):
+def cotangent_laplacian(v, f, faces=None):
     """Symmetric positive semi-definite Laplacian (CSC) with clamped cotangent weights, and lumped areas.
 
     Every triangle side once (from its start to its end corner) and half of every diagonal entry go into one
     COO matrix ``U``, summed into CSC once, and ``L = U + U^T``: exactly symmetric, from half the entries of
     an assembly of both directions. ``GRAPH_WEIGHT`` on every triangle side keeps pieces joined where every
-    cotangent is zero (needle triangles). ``face_rows``: the faces' unnormalised normals
-    (:func:`face_normal_rows`), if known."""
+    cotangent is zero (needle triangles). ``faces``: the faces' edges, normals and doubled areas
+    (:func:`_face_geometry`), if known."""
     n, m = len(v), len(f)
-    rows = face_normal_rows(v, f) if face_rows is None else face_rows
-    areas2 = np.sqrt(np.einsum("im,im->m", rows, rows))
-    p = np.ascontiguousarray(np.asarray(v, float).T)
-    a, e01, e02 = (np.take(p, f[:, k], axis=1) for k in range(3))
-    e01 -= a
-    e02 -= a
+    e01, e02, _, areas2 = _face_geometry(v, f) if faces is None else faces
     e12 = e02 - e01
     # the sides (0, 1), (1, 2), (2, 0) weigh half the cotangents of the angles at corners 2, 0, 1: the dot
     # product of the angle's edges over twice the triangle's area, clamped at 0
@@ -223,15 +252,20 @@ def _pieces(L):
                                 connection="strong")[1]
 
 
-def _nearest_bones(dist, mask=None):
-    """``(dmin, P)``: each vertex's distance to its nearest bone among ``mask (B, n)`` (all by default; inf
-    where there is none) and the share ``P (B, n)`` of each bone in it (1 for the nearest, split equally
-    between ties)."""
-    d = dist if mask is None else np.where(mask, dist, np.inf)
+def _nearest_bones(dist, visible=None, out=None):
+    """``(dmin, P)``: each vertex's distance to its nearest bone among the ``visible (B, n)`` ones (all by
+    default; inf where there is none) and the share ``P (B, n)`` of each bone in it (1 for the nearest, split
+    equally between ties), written to ``out`` if given. The distances are positive, so ``dist / visible`` is
+    the distance to a visible bone and inf to another (twice as fast as ``np.where``)."""
+    if visible is None:
+        d = dist
+    else:
+        with np.errstate(divide="ignore"):
+            d = dist / visible
     dmin = d.min(axis=0)
     P = d <= dmin * TIE_TOLERANCE
     P[:, np.isinf(dmin)] = False
-    return dmin, P / np.maximum(P.sum(axis=0), 1)
+    return dmin, np.divide(P, np.maximum(P.sum(axis=0), 1), out=out)
 
 
 def _blind(dvis, label, in_face):
@@ -248,14 +282,21 @@ def _solve_heat(L, screen, P):
     One sparse LU of the symmetric positive definite matrix in SuperLU's symmetric mode (a minimum-degree
     ordering of A + A^T, the diagonal as pivots: a fraction of the default ordering's fill) with panels of
     ``SUPERLU_PANEL`` columns, then the right-hand sides of the bones with a source (the others' heat is 0),
-    ``SOLVE_BLOCK`` at a time."""
-    lu = splu(L + sp.diags(screen, format="csc"), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-              panel_size=SUPERLU_PANEL, options={"SymmetricMode": True})
+    ``SOLVE_BLOCK`` at a time. ``screen`` is added where ``L`` (CSC) holds its diagonal, which every vertex of
+    a triangle has (its degree, at least ``GRAPH_WEIGHT``): no sparse sum to build."""
+    A = L.copy()
+    A.data[np.flatnonzero(L.indices == np.repeat(np.arange(len(screen), dtype=L.indices.dtype),
+                                                 np.diff(L.indptr)))] += screen
+    lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, panel_size=SUPERLU_PANEL,
+              options={"SymmetricMode": True})
     P *= screen
-    sources = np.flatnonzero(P.any(axis=1))
-    for lo in range(0, len(sources), SOLVE_BLOCK):
-        rows = sources[lo:lo + SOLVE_BLOCK]
-        P[rows] = lu.solve(P[rows].T).T                     # bone-major rows are the solver's columns
+    sources = np.flatnonzero(P.max(axis=1) > 0)             # (the sources are not negative)
+    heat = P if len(sources) == len(P) else P[sources]      # solved in blocks of rows, views where all are
+    for lo in range(0, len(heat), SOLVE_BLOCK):
+        block = heat[lo:lo + SOLVE_BLOCK]
+        block[:] = lu.solve(block.T).T                      # bone-major rows are the solver's columns
+    if heat is not P:
+        P[sources] = heat
     return P
 
 
@@ -293,19 +334,28 @@ def _localised(W, candidates, nearest, adj, prune_below):
     A bone keeps its heat where it is nearly as near as the nearest bone (``NEAR_FACTOR``) and, given the
     bones' tree adjacency ``adj (B, B)``, the nearest bone's parent and children a little farther out
     (``ADJACENT_FACTOR``), with a soft fall-off so weights stay continuous; each vertex's weights are
-    normalised, those below ``prune_below`` dropped and the rest normalised again. Every fall-off is 0 from
-    ``LOCAL_CUT`` on, so the candidates are all the entries there are."""
+    normalised, those below ``prune_below`` dropped and the rest normalised again. The candidates (with the
+    same ``adj``) are all the entries whose fall-off is not 0. The adjacent bones' fall-off starts where the
+    near one has ended, so it is the larger of the two wherever it applies: each entry takes one fall-off, in
+    one pass. Pruned entries are set to 0 (which leaves the sums as they were) and removed once, at the end."""
     B, n = W.shape
     vertex, bone, r = candidates
-    factor = _falloff(r, NEAR_FACTOR, NEAR_FACTOR + 1.0)
-    if adj is not None:
-        factor = np.maximum(factor, adj[nearest[vertex], bone] * _falloff(r, ADJACENT_FACTOR, ADJACENT_FACTOR + 1.5))
-    val = np.maximum(W[bone, vertex], 0.0) * factor
+    if adj is None:
+        factor = _falloff(r, NEAR_FACTOR, NEAR_CUT)
+    else:
+        adjacent = np.take(adj, nearest[vertex] * B + bone)
+        factor = _falloff(r, np.where(adjacent, ADJACENT_FACTOR, NEAR_FACTOR),
+                          np.where(adjacent, ADJACENT_CUT, NEAR_CUT))
+    val = np.take(W, bone * n + vertex)
+    np.maximum(val, 0.0, out=val)
+    val *= factor
     for _ in range(2):          # normalise, prune, normalise
         val /= np.maximum(np.bincount(vertex, val, minlength=n), 1e-300)[vertex]
-        keep = (val >= prune_below) & (val > 0)
-        vertex, bone, val = vertex[keep], bone[keep], val[keep]
-    return sp.csr_matrix((val, bone, np.searchsorted(vertex, np.arange(n + 1))), shape=(n, B))
+        val *= val >= prune_below
+    keep = np.flatnonzero(val > 0)
+    indptr = np.zeros(n + 1, keep.dtype)
+    np.cumsum(np.bincount(vertex[keep], minlength=n), out=indptr[1:])
+    return sp.csr_matrix((val[keep], bone[keep], indptr), shape=(n, B))
 
 
 def _bind_islands(v, f, label, in_face, W, size):
@@ -359,20 +409,22 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     :class:`MeshError` / :class:`SkeletonError` with a reason for unusable input.
     """
     v, f = _check_mesh(vertices, faces)
-    lo, hi = v.min(0), v.max(0)
+    rows = np.ascontiguousarray(v.T)                        # extremes along rows: 20 x faster than columns
+    lo, hi = rows.min(axis=1), rows.max(axis=1)
     size = float(np.linalg.norm(hi - lo))
     if size <= 0:
         raise MeshError("the mesh has zero size")
     heads, tails, deform, active = _check_skeleton(heads, tails, deform, lo, hi)
 
-    wv, wf, face_rows, inverse = _welded_mesh(v, f, lo, size)
+    wv, wf, face_geometry, inverse = _welded_mesh(v, f, lo, size)
     n = len(wv)
     in_face = np.zeros(n, bool)
     in_face[wf.ravel()] = True
-    normals, floor = _vertex_normals(wf, face_rows, n), MIN_DISTANCE * size
+    normals, floor = _vertex_normals(wf, face_geometry[2], n), MIN_DISTANCE * size
     bone_heads, bone_tails = heads[active], tails[active]
-    dvis, P, nearest, candidates = _bone_fields(wv, normals, bone_heads, bone_tails, floor)
-    L, mass = cotangent_laplacian(wv, wf, face_rows)
+    adj = None if parents is None else tree_adjacency(parents, deform)[np.ix_(active, active)]
+    dvis, P, nearest, candidates = _bone_fields(wv, normals, bone_heads, bone_tails, floor, adj)
+    L, mass = cotangent_laplacian(wv, wf, face_geometry)
     label = _pieces(L)
     blind = _blind(dvis, label, in_face)
     if blind.any():
@@ -384,7 +436,6 @@ def heat_weights(vertices, faces, heads, tails, deform=None, parents=None, prune
     else:
         W, solved = P.copy(), np.flatnonzero(in_face)
         W[:, solved] = _solve_heat(L[solved][:, solved], mass[solved] * HEAT_C / dvis[solved] ** 2, P[:, solved])
-    adj = None if parents is None else tree_adjacency(parents, deform)[np.ix_(active, active)]
     local = _bind_islands(wv, wf, label, in_face, _localised(W, candidates, nearest, adj, prune_below), size)
     # back to every input vertex (duplicates share their weld's row) and every bone
     return sp.csr_matrix((local.data, active[local.indices], local.indptr), shape=(n, len(heads)))[inverse]

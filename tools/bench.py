@@ -8,7 +8,9 @@
 * heat-diffusion weights on the MakeHuman hand subdivided once (10,993 vertices), against Blender's own
   automatic weights on the same mesh when bpy is installed (timed alternately, the ratio printed, target
   <= 0.1), and on the hand
-  subdivided to over 200,000 vertices (target under 3 s and 2 GB, in a process of its own for its peak memory)
+  subdivided to 263,209 vertices (target under 3 s and 2 GB, in a process of its own for its peak memory; the
+  targets are for 200,000 vertices, which no sequence of the two subdivisions gives: the nearest are 175,513
+  and 263,209, and the larger stands in)
 * the rest-skeleton rebuild of the add-on after a shape slider moves, in bpy (target under 50 ms)
 
 Timings are best-of-N wall times of this machine: compare figures only from one machine and one run.
@@ -74,7 +76,7 @@ def bench_pose():
 
 
 def makehuman_subdivided(large=False):
-    """The MakeHuman hand subdivided once (10,997 vertices), or with ``large`` to over 200,000 (twice into
+    """The MakeHuman hand subdivided once (10,993 vertices), or with ``large`` to over 200,000 (twice into
     quads, then once at the edge midpoints: 263,209 vertices)."""
     from anatomic_hand.backend import io
     from anatomic_hand.backend.geometry import subdivide_to_quads, subdivide_triangles
@@ -121,7 +123,7 @@ def bench_large_weights():
         best = t if best is None else min(best, t)
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024      # the largest child's peak
     print(f"heat weights, MakeHuman subdivided to {n} v: {best:6.2f} s, peak memory {peak_mb:5.0f} MB  "
-          f"(targets < 3 s, < 2 GB)")
+          f"(targets < 3 s, < 2 GB, set for 200,000 v: this mesh is larger)")
 
 
 def blender_weights():

@@ -69,6 +69,12 @@ MATCH_MAX_MM = 30.0
 # dropped as outliers before each LM run (holes, the neighbouring digit, the scan's cut).
 TRIM_MEDIANS = 4.0
 TRIM_FLOOR_MM = 4.0
+# Each LM run between two refreshes of the correspondences stops when a step changes the cost or the
+# parameters by less than this (relative; scipy's default is 1e-8): the next refresh moves the targets more
+# than the last digits an LM run polishes. Measured on two MakeHuman and two own-family posed scans (make
+# eval's foreign yardstick): 30% fewer evaluations, fingertips within 0.1 mm of scipy's default, 1e-3 lost
+# up to 0.16 mm on a thumb tip.
+LM_TOLERANCE = 1e-4
 # Fewer matches than this and the level stops (nothing of its bones is in the scan).
 MIN_MATCHES = 10
 # Distances of the coarse searches' scores are truncated here, so one far point cannot outweigh the rest.
@@ -459,7 +465,7 @@ def _fit_level(ctx: FitContext, state: State, level: Level) -> tuple[State, dict
             break
         method = "lm" if objective.n_data >= len(x0) else "trf"
         res = least_squares(objective.residuals, x0, jac=objective.jacobian, method=method, max_nfev=ctx.max_nfev,
-                            x_scale="jac")
+                            x_scale="jac", ftol=LM_TOLERANCE, xtol=LM_TOLERANCE)
         nfev += res.nfev
         state = objective.problem.apply(res.x)
         cost = float(np.sqrt(np.mean(res.fun[:objective.n_surface_rows] ** 2)))   # the surface's rms
@@ -563,6 +569,18 @@ class LevelObjective:
         r = surface.ravel() if self.point_to_point else np.einsum("ij,ij->i", surface, self.normals)
         return np.concatenate([r, LANDMARK_WEIGHT * marks_dv.ravel()])
 
+    def to_residuals(self, dv):
+        """:meth:`to_residual` of ``k`` displacement fields at once, given by coordinate ``(dx, dy, dz)``,
+        each ``(k, m)``; returns ``(k, n_data)``."""
+        ns = self.n_surface
+        if self.point_to_point:
+            r = np.stack([c[:, :ns] for c in dv], axis=2).reshape(len(dv[0]), -1)
+        else:
+            n = self.normals
+            r = dv[0][:, :ns] * n[:, 0] + dv[1][:, :ns] * n[:, 1] + dv[2][:, :ns] * n[:, 2]
+        marks = LANDMARK_WEIGHT * np.stack([c[:, ns:] for c in dv], axis=2).reshape(len(dv[0]), -1)
+        return np.concatenate([r, marks], axis=1)
+
     def prior(self, x):
         """The scale factors' prior: each log-scale over its standard deviation, weighted like the data."""
         nd = len(self.problem.dof_idx)
@@ -576,33 +594,44 @@ class LevelObjective:
 
     def jacobian(self, x):
         """Analytic columns for the joint angles (through the dummy variables), forward differences
-        for the few scale and rigid parameters."""
+        for the few scale and rigid parameters.
+
+        A DOF of bone j moves every weight entry of a bone below j about its world axis through j's head
+        (:func:`..kinematics.dof_world_axes`): its column is ``axis x (sum w x - (sum w) h_j)`` over those
+        entries. The sums are made once per bone of the level (``per_bone``) and each DOF's are the sums
+        over the bones it moves, one matrix product for every DOF together."""
         skel, below, prob, sub = self.ctx.skel, self.ctx.below, self.problem, self.sub
         st = prob.apply(x)
         pose = st.pose(skel)
         fk = kinematics.forward(skel, pose)
         v, prow, pbone, pw, px, xt = skinning.pose_parts(fk, sub, self.rest)
         axes = kinematics.dof_world_axes(skel, pose, fk)
-        nd = len(prob.dof_idx)
+        nd, m = len(prob.dof_idx), len(v)
         r0 = np.concatenate([self.to_residual(v - self.targets), self.prior(x)])
         J = np.zeros((len(r0), len(x)))          # the prior's rows do not depend on the angles
-        dtheta = kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
-        fi, fw, ft = sub.forearm_idx, sub.forearm_w, sub.twist_t[sub.forearm_idx]
-        for c, k in enumerate(prob.dof_idx):
-            j = skel.dof_bone[k]
-            sel = below[j][pbone]
-            r_sel, w_sel = prow[sel], pw[sel]
-            # (an empty bincount is integer: cast, the twist shares are added below)
-            W = np.bincount(r_sel, weights=w_sel, minlength=len(v)).astype(float)
-            P = np.stack([np.bincount(r_sel, weights=w_sel * px[sel, a], minlength=len(v)) for a in range(3)],
-                         axis=1).astype(float)
+        if nd:
+            bones, entry_bone = np.unique(pbone, return_inverse=True)
+            key = entry_bone * m + prow
+            size = len(bones) * m
+            per_bone = np.empty((len(bones), 4, m))              # sum w, then sum w x per axis, per bone
+            per_bone[:, 0] = np.bincount(key, pw, size).reshape(len(bones), m)
+            for a in range(3):
+                per_bone[:, 1 + a] = np.bincount(key, pw * px[:, a], size).reshape(len(bones), m)
+            joint = skel.dof_bone[prob.dof_idx]
+            moves = below[joint][:, bones].astype(float)                                     # (nd, nb)
+            sums = (moves @ per_bone.reshape(len(bones), 4 * m)).reshape(nd, 4, m)
+            fi, fw, ft = sub.forearm_idx, sub.forearm_w, sub.twist_t[sub.forearm_idx]
             if len(fi):
-                share = ft * fw if j == sub.ulna else (fw if below[j][sub.radius] else None)
-                if share is not None:
-                    P[fi] += share[:, None] * xt
-                    W[fi] += share
-            dv = np.cross(axes[k], P - W[:, None] * fk.heads[j])
-            J[:self.n_data, c] = self.to_residual(dv) * dtheta[c]
+                for c, j in enumerate(joint):
+                    share = ft * fw if j == sub.ulna else (fw if below[j][sub.radius] else None)
+                    if share is not None:
+                        sums[c, 0, fi] += share
+                        sums[c, 1:, fi] += share[:, None] * xt       # (indexed as (len(fi), 3))
+            arm = sums[:, 1:] - sums[:, :1] * fk.heads[joint][:, :, None]                   # (nd, 3, m)
+            a = axes[prob.dof_idx][:, :, None]
+            dv = (a[:, 1] * arm[:, 2] - a[:, 2] * arm[:, 1], a[:, 2] * arm[:, 0] - a[:, 0] * arm[:, 2],
+                  a[:, 0] * arm[:, 1] - a[:, 1] * arm[:, 0])                              # axis x arm
+            J[:self.n_data, :nd] = self.to_residuals(dv).T * kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
         for c in range(nd, len(x)):
             h = 1e-6 * max(1.0, abs(x[c]))
             xh = x.copy()

@@ -46,18 +46,36 @@ class ScanIndex:
 SCAN_SAMPLE = 15000
 
 
+def nearest_compatible(tree: cKDTree, points, point_normals, normals, cos_min, max_dist, k):
+    """For each point, the index of its nearest neighbour in ``tree`` (of the points whose normals are
+    ``normals``) among the ``k`` nearest within ``max_dist`` whose normal is within the angle of
+    ``cos_min`` of the point's own; -1 for none. The nearest neighbour alone is asked first, and only the
+    points whose nearest is incompatible ask for ``k``: most are settled by the first, and the answer is the
+    same as asking every point for ``k``."""
+    d, j = tree.query(points, k=1, distance_upper_bound=max_dist)
+    out = np.full(len(points), -1, dtype=np.intp)
+    found = np.isfinite(d)
+    ok = found.copy()
+    ok[found] = np.einsum("nc,nc->n", normals[j[found]], point_normals[found]) >= cos_min
+    out[ok] = j[ok]
+    again = np.flatnonzero(found & ~ok)
+    if len(again) and k > 1:
+        d, j = tree.query(points[again], k=k, distance_upper_bound=max_dist)
+        valid = np.isfinite(d)
+        jj = np.where(valid, j, 0)
+        good = valid & (np.einsum("nkc,nc->nk", normals[jj], point_normals[again]) >= cos_min)
+        has = good.any(axis=1)
+        out[again[has]] = jj[has, np.argmax(good[has], axis=1)]
+    return out
+
+
 def match(index: ScanIndex, points, normals, max_angle_deg=72.0, max_dist=20.0, k=12):
-    """For each point: the nearest normal-compatible scan vertex. Returns (model ids, targets, target
-    normals) of the accepted matches."""
-    d, j = index.tree.query(points, k=k, distance_upper_bound=max_dist)
-    valid = np.isfinite(d)
-    jj = np.where(valid, j, 0)
-    cos = np.einsum("nkc,nc->nk", index.normals[jj], normals)
-    ok = valid & (cos >= np.cos(np.radians(max_angle_deg)))
-    has = ok.any(axis=1)
-    first = np.argmax(ok, axis=1)
-    rows = np.flatnonzero(has)
-    tgt = jj[rows, first[rows]]
+    """For each point: the nearest normal-compatible scan vertex among its ``k`` nearest. Returns (model ids,
+    targets, target normals) of the accepted matches (not on a hole's border)."""
+    tgt = nearest_compatible(index.tree, points, normals, index.normals, np.cos(np.radians(max_angle_deg)),
+                             max_dist, k)
+    rows = np.flatnonzero(tgt >= 0)
+    tgt = tgt[rows]
     keep = ~index.border[tgt]
     rows, tgt = rows[keep], tgt[keep]
     return rows, index.vertices[tgt], index.normals[tgt]
@@ -87,13 +105,8 @@ def reverse_match(index: ScanIndex, model_points, model_normals, rows_of, max_an
     # and only model vertices within max_dist of those points can be their nearest (exact, and a far smaller
     # tree than the whole model's for a finger's level)
     near = np.flatnonzero(np.all((model_points >= lo - 2 * max_dist) & (model_points <= hi + 2 * max_dist), axis=1))
-    d, j = cKDTree(model_points[near]).query(pts, k=k, distance_upper_bound=max_dist)
-    j = near[np.minimum(j, len(near) - 1)]           # (misses, j = len(near), are masked below)
-    valid = np.isfinite(d)
-    jj = np.where(valid, j, 0)
-    cos = np.einsum("nkc,nc->nk", model_normals[jj], nrm)
-    ok = valid & (cos >= np.cos(np.radians(max_angle_deg)))
-    has = ok.any(axis=1)
-    vert = jj[np.arange(len(jj)), np.argmax(ok, axis=1)]
-    keep = has & (rows_of[vert] >= 0)
+    local = nearest_compatible(cKDTree(model_points[near]), pts, nrm, model_normals[near],
+                               np.cos(np.radians(max_angle_deg)), max_dist, k)
+    vert = np.where(local >= 0, near[np.maximum(local, 0)], 0)
+    keep = (local >= 0) & (rows_of[vert] >= 0)
     return rows_of[vert[keep]], pts[keep], nrm[keep]

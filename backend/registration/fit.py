@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import geometry, kinematics, naming, skinning
+from ..hand_features import find_digits
 from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
@@ -127,10 +128,24 @@ def other_side(ref: Reference) -> Reference:
     return reference(other) if ref is reference(ref.side) else ref.mirrored()
 
 
+def _has_five_digits(index: ScanIndex) -> bool:
+    """Whether the scan's own geometry shows a hand's five digits (:func:`..hand_features.find_digits`, about
+    0.6 s on a 37k-vertex scan). Asked only when the palm probe finds no hand: a palm probe placed by the
+    landmarks alone misses a hand whose middle finger is flexed (its tip landmark pulls the palm's start
+    toward the palm), as two of six posed MakeHuman scans showed (35% of the palm matched against the line's
+    45%), while a sphere or a rod has no five digits. A scan let through here is still checked after the fit
+    (:func:`_check_is_a_hand`)."""
+    try:
+        find_digits(index.vertices, index.faces)
+    except MeshError:
+        return False
+    return True
+
+
 def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> Reference:
     """The reference of the scan's side: ``ref``, or with ``follow`` its other side when the scan is clearly
     of that side (without ``follow`` that is an error naming the side). A scan that neither side's palm
-    fits is refused here, before the long fit."""
+    fits and that shows no five digits is refused here, before the long fit."""
     mine = _palm_probe(ref, index, landmarks, faces)
     mirror = other_side(ref)
     try:
@@ -138,10 +153,10 @@ def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
         theirs = (0.0, np.inf)
     best = max(mine, theirs)
-    if best[0] < NOT_A_HAND_PALM[0] and best[1] > NOT_A_HAND_PALM[1]:
+    if best[0] < NOT_A_HAND_PALM[0] and best[1] > NOT_A_HAND_PALM[1] and not _has_five_digits(index):
         raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most {100 * best[0]:.0f}% "
-                        f"of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it (check the landmarks and "
-                        f"--units)")
+                        f"of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it, and no five digits are "
+                        f"found on its surface (check the landmarks and --units)")
     if theirs[0] > mine[0] + SIDE_PROBE_MARGIN and theirs[1] < SIDE_PROBE_RATIO * mine[1]:
         if not follow:
             raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
