@@ -765,11 +765,12 @@ def test_output_files_the_tool_did_not_write_are_kept(ws, tmp_path):
 def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
     out = tmp_path / "many"
     p = subprocess.Popen([sys.executable, "-m", "anatomic_hand.cli", "model-sample", str(ws / "model.npz"), "--count",
-                          "3000", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "10000", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # stopped while it writes: once its hidden folder holds a few hands (a fixed wait after the folder appears
+    # let the whole batch finish on a quiet machine first)
     deadline = time.time() + 60
-    while time.time() < deadline and not any(tmp_path.glob(".many.*")):
-        time.sleep(0.05)
-    time.sleep(1.0)
+    while time.time() < deadline and sum(len(list(d.iterdir())) for d in tmp_path.glob(".many.*")) < 20:
+        time.sleep(0.02)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + sig, err
