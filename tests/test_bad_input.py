@@ -765,7 +765,9 @@ def test_output_files_the_tool_did_not_write_are_kept(ws, tmp_path):
 def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
     out = tmp_path / "many"
     p = subprocess.Popen([sys.executable, "-m", "anatomic_hand.cli", "model-sample", str(ws / "model.npz"), "--count",
-                          "10000", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "10000", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # an xdist worker ignores SIGINT and a child would inherit that: give it a user's default
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # stopped while it writes: once its hidden folder holds a few hands (a fixed wait after the folder appears
     # let the whole batch finish on a quiet machine first)
     deadline = time.time() + 60
