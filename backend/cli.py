@@ -669,10 +669,7 @@ def cmd_rig(args, also=None):
     if short:
         print(f"warning: the {', '.join(short)} preset{'s' if len(short) > 1 else ''} leave a digit inside another "
               "or apart from where it should rest (rig_report.json, presets): check them in Blender", file=sys.stderr)
-    outside = rigged.report["joints_outside_skin"]
     for warning in rigged.report.get("fit_warnings", ()):     # a hand found but fitted badly says so
-        if outside and warning.startswith(f"{len(outside)} joint centres"):
-            warning += f" ({', '.join(outside[:6])}{', ...' if len(outside) > 6 else ''}); check it, or give landmarks"
         print(f"warning: {warning}", file=sys.stderr)
     return rigged, factor
 

@@ -268,19 +268,18 @@ def _fit(shape, skin: Skin, state, region, free, start):
     L_free, L_fixed = L[:, f_idx], L[:, np.flatnonzero(~free)]
     rhs_smooth = carried + outside / deg[:, None]
     LtL = (L_free.T @ L_free).tocsc()
+    # what no step changes (only the free vertices move): the smoothness's normal matrix and right-hand side,
+    # the damping; unknown (k, c) at c * len(f_idx) + k, coordinates blocked
+    k = len(f_idx)
+    smooth = SMOOTHNESS * sp.block_diag([LtL] * 3)
+    D = sp.identity(3 * k) * FIT_DAMPING
+    b_smooth = L_free.T @ (rhs_smooth - L_fixed @ x[region][~free])     # L_free x_free should equal the ( )
     for k_step in range(1, FIT_STEPS_MARCHING + 1):
         g, grad, slack = _target_and_gradient(shape, skin, region, x[region])
-        fixed_part = L_fixed @ x[region][~free]
-        r_s = rhs_smooth - fixed_part                                  # L_free x_free should equal this
         gf, nf, xf = g[f_idx], grad[f_idx], x[region][f_idx]
-        # normal equations, coordinates blocked: unknown (k, c) at c * len(f_idx) + k
-        k = len(f_idx)
         N = sp.bmat([[sp.diags(nf[:, a] * nf[:, b]) for b in range(3)] for a in range(3)])
-        S = sp.block_diag([LtL] * 3)
-        D = sp.identity(3 * k) * FIT_DAMPING
-        lhs = (N + SMOOTHNESS * S + D).tocsr()
+        lhs = (N + smooth + D).tocsr()
         b_field = (np.einsum("ij,ij->i", nf, xf) - gf)[:, None] * nf              # N x0 - g n
-        b_smooth = (L_free.T @ r_s)
         rhs = (b_field + SMOOTHNESS * b_smooth + FIT_DAMPING * xf).T.ravel()
         # symmetric positive definite, well conditioned by the damping: conjugate gradients from the current
         # positions, Jacobi-preconditioned

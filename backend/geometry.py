@@ -590,36 +590,53 @@ def mesh_volume(verts, faces) -> float:
     return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
 
 
-def plane_sections(verts, faces, point, normal) -> list:
-    """The section of a triangle mesh by the plane through ``point`` with ``normal``: its loops (and, for an
-    open mesh, open chains) as ``(k, 3)`` point arrays in walking order. A vertex exactly on the plane counts
-    as on its positive side."""
+def plane_basis(normal) -> np.ndarray:
+    """``(2, 3)`` orthonormal directions spanning the plane of unit ``normal``."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    u = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(u) < 0.5:
+        u = np.cross(n, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    return np.array([u, np.cross(n, u)])
+
+
+def section_graph(verts, faces, point, normal):
+    """Where the plane through ``point`` with ``normal`` cuts a triangle mesh, as a graph: ``(points (k, 3),
+    segments (s, 2))``, one point on every crossed edge and, for every crossed triangle, the segment joining
+    its two crossed edges' points (node indices); ``None`` when the plane misses the mesh. A vertex on the
+    plane counts as lying on its positive side, so every crossed edge has one end on each side."""
     v = np.asarray(verts, float)
     f = np.asarray(faces, np.int64)
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    side = (v - np.asarray(point, float)) @ n
-    above = side >= 0.0
-    crossing = f[above[f].any(axis=1) & ~above[f].all(axis=1)]
-    if not len(crossing):
+    d = (v - np.asarray(point, float)) @ n
+    above = d >= 0
+    s = above[f]
+    f = f[s.any(axis=1) & ~s.all(axis=1)]
+    if not len(f):
+        return None
+    edges = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1)          # (m, 3, 2)
+    crossed = above[edges[..., 0]] != above[edges[..., 1]]                           # two per triangle
+    nodes, seg = np.unique(np.sort(edges[crossed], axis=1), axis=0, return_inverse=True)
+    a, b = nodes[:, 0], nodes[:, 1]
+    t = d[a] / (d[a] - d[b])
+    return v[a] + t[:, None] * (v[b] - v[a]), seg.reshape(-1, 2)
+
+
+def plane_sections(verts, faces, point, normal) -> list:
+    """The section of a triangle mesh by the plane through ``point`` with ``normal``: its loops (and, for an
+    open mesh, open chains) as ``(k, 3)`` point arrays in walking order (:func:`section_graph`'s segments
+    walked)."""
+    graph = section_graph(verts, faces, point, normal)
+    if graph is None:
         return []
-    # each crossing face meets the plane on two of its edges: the section's nodes are those edges
-    ends = []
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        e = np.sort(crossing[:, [a, b]], axis=1)
-        ends.append(np.where((above[e[:, 0]] != above[e[:, 1]])[:, None], e, -1))
-    ends = np.stack(ends, axis=1)                                    # (m, 3, 2): -1 where the edge stays on a side
-    pairs = np.array([row[row[:, 0] >= 0] for row in ends])          # (m, 2, 2)
-    keys, inv = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
-    inv = inv.reshape(-1, 2)
-    t = side[keys[:, 0]] / (side[keys[:, 0]] - side[keys[:, 1]])
-    pts = v[keys[:, 0]] + t[:, None] * (v[keys[:, 1]] - v[keys[:, 0]])
-    links = [[] for _ in range(len(keys))]
+    pts, inv = graph
+    links = [[] for _ in range(len(pts))]
     for s, (i, j) in enumerate(inv):
         links[i].append((j, s))
         links[j].append((i, s))
     used = np.zeros(len(inv), bool)
     out = []
-    for startnode in sorted(range(len(keys)), key=lambda i: len(links[i])):     # chains start at their ends
+    for startnode in sorted(range(len(pts)), key=lambda i: len(links[i])):     # chains start at their ends
         if all(used[s] for _, s in links[startnode]):
             continue
         chain, node = [startnode], startnode
@@ -641,9 +658,7 @@ def section_area(verts, faces, point, normal) -> float:
     """Area of the plane section of a closed mesh around ``point``: the smallest closed loop of
     :func:`plane_sections` that encloses ``point`` in the plane (0 when none does)."""
     n = np.asarray(normal, float) / np.linalg.norm(normal)
-    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    w = np.cross(n, u)
+    u, w = plane_basis(n)
     best = 0.0
     for loop in plane_sections(verts, faces, point, n):
         q = np.column_stack([(loop - point) @ u, (loop - point) @ w])

@@ -65,15 +65,14 @@ class Extremity:
 @dataclass(frozen=True, eq=False)
 class Digit:
     """One digit: its ``tip`` vertex and point, its ``base`` (the centre of its last narrow ring, inside the
-    digit where it meets the palm), its ``length`` (mm along the surface from the tip to the base), the
-    centres of its rings from the tip (``axis (k, 3)``) and their mean radius."""
+    digit where it meets the palm), its ``length`` (mm along the surface from the tip to the base) and the
+    centres of its rings from the tip (``axis (k, 3)``)."""
 
     tip_vertex: int
     tip: np.ndarray
     base: np.ndarray
     length: float
     axis: np.ndarray
-    radius: float
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -328,8 +327,7 @@ def _digit(surface: Surface, vertex, profile) -> Digit:
             end = k - 1
             break
     return Digit(tip_vertex=int(vertex), tip=surface.vertices[vertex].copy(), base=centres[end].copy(),
-                 length=float(levels[end]), axis=centres[:end + 1].copy(),
-                 radius=float(np.median(radii[start:end + 1])))
+                 length=float(levels[end]), axis=centres[:end + 1].copy())
 
 
 # --- The wrist end ------------------------------------------------------------------------------------------
@@ -382,17 +380,15 @@ def flat_cap(surface: Surface, avoid=None) -> np.ndarray | None:
 
 @dataclass(frozen=True, eq=False)
 class Digits:
-    """The first part of :func:`find_hand`: the skin (``keep``, ``surface``), its ``digits`` 1-5, the wrist
-    end (``end``, ``end_vertices``), ``to_end (n,)`` the geodesic distance from it, and every persistent
-    ``extremities`` with what each was taken for (``(Extremity, "digit" | "cut rim" | "blunt")``)."""
+    """What :func:`find_digits` finds: the skin (``keep``, ``surface``), its ``digits`` 1-5, what the
+    wrist end is (``end``: an open cut, a flat cap, a blunt end or the far side) and ``to_end (n,)`` the
+    geodesic distance from it."""
 
     keep: np.ndarray
     surface: Surface
     digits: dict
     end: str
-    end_vertices: np.ndarray
     to_end: np.ndarray
-    extremities: list
 
     def tips(self) -> dict:
         """``tip1`` ... ``tip5`` (the landmark names) -> the tips' points."""
@@ -434,17 +430,14 @@ def find_digits(vertices, faces) -> Digits:
         if perimeter >= MIN_CUT_PERIMETER_MM:
             cut = loop
     near_cut = geodesic(s.graph, cut, limit=CUT_CLEARANCE_MM) if cut is not None else np.full(len(keep), np.inf)
-    labelled, digits, blunt = [], [], []
+    digits, blunt = [], []
     for e in candidates:
-        if np.isfinite(near_cut[e.vertex]):
-            labelled.append((e, "cut rim"))
+        if np.isfinite(near_cut[e.vertex]):         # the cut's rim makes maxima of its own
             continue
         prof = _profile(s, e.vertex)
         if _is_digit(prof[1], prof[3]):
-            labelled.append((e, "digit"))
             digits.append(_digit(s, e.vertex, prof))
         else:
-            labelled.append((e, "blunt"))
             blunt.append(e)
     if len(digits) < 5:
         raise MeshError(f"found {len(digits)} digit-like extremit{'y' if len(digits) == 1 else 'ies'} on the mesh's "
@@ -478,7 +471,7 @@ def find_digits(vertices, faces) -> Digits:
         pos = -pos
     ordered = [fingers[k] for k in np.argsort(-pos)]          # from the thumb's side: index to little
     return Digits(keep=keep, surface=s, digits={1: thumb, **dict(zip((2, 3, 4, 5), ordered))}, end=end,
-                  end_vertices=np.asarray(sources), to_end=to_end, extremities=labelled)
+                  to_end=to_end)
 
 
 def _loop_length(surface: Surface, loop) -> float:

@@ -108,41 +108,17 @@ class Loop:
     closed: bool
 
 
-def plane_basis(normal) -> np.ndarray:
-    """``(2, 3)`` orthonormal directions spanning the plane of unit ``normal``."""
-    n = np.asarray(normal, float) / np.linalg.norm(normal)
-    u = np.cross(n, [1.0, 0.0, 0.0])
-    if np.linalg.norm(u) < 0.5:
-        u = np.cross(n, [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    return np.array([u, np.cross(n, u)])
-
-
 def plane_section(vertices, faces, origin, normal) -> list[Loop]:
     """The loops where the plane through ``origin`` with ``normal`` cuts the mesh ``(vertices (n, 3), faces
-    (m, 3))``. Each crossed edge gives one point; the two crossed edges of a triangle are joined by a
-    segment; the loops are the connected pieces of that graph. A vertex on the plane counts as lying on its
-    positive side, so every crossed edge has one end on each side."""
-    v = np.asarray(vertices, float)
-    f = np.asarray(faces, np.int64)
-    n = np.asarray(normal, float) / np.linalg.norm(normal)
-    d = (v - np.asarray(origin, float)) @ n
-    above = d >= 0
-    s = above[f]
-    f = f[s.any(axis=1) & ~s.all(axis=1)]
-    if not len(f):
+    (m, 3))``: the connected pieces of :func:`.geometry.section_graph` (a point on every crossed edge, a
+    segment across every crossed triangle)."""
+    graph = geometry.section_graph(vertices, faces, origin, normal)
+    if graph is None:
         return []
-    edges = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1)          # (m, 3, 2)
-    crossed = above[edges[..., 0]] != above[edges[..., 1]]                           # two per triangle
-    pairs = np.sort(edges[crossed], axis=1)                                          # (2m, 2) vertex ids
-    nodes, seg = np.unique(pairs, axis=0, return_inverse=True)
-    seg = seg.reshape(-1, 2)
-    a, b = nodes[:, 0], nodes[:, 1]
-    t = d[a] / (d[a] - d[b])
-    pts = v[a] + t[:, None] * (v[b] - v[a])
-    k = len(nodes)
-    graph = sp.coo_matrix((np.ones(len(seg)), (seg[:, 0], seg[:, 1])), shape=(k, k))
-    count, label = connected_components(graph, directed=False)
+    pts, seg = graph
+    k = len(pts)
+    adjacency = sp.coo_matrix((np.ones(len(seg)), (seg[:, 0], seg[:, 1])), shape=(k, k))
+    count, label = connected_components(adjacency, directed=False)
     degree = np.bincount(seg.ravel(), minlength=k)
     length = np.linalg.norm(pts[seg[:, 0]] - pts[seg[:, 1]], axis=1)
     per_loop = np.bincount(label[seg[:, 0]], weights=length, minlength=count)
@@ -163,14 +139,14 @@ def _hull(points_2d):
 def hull_perimeter(points, normal) -> float:
     """Perimeter (mm) of the convex hull of ``points (k, 3)`` lying in a plane of ``normal``: what a tape
     laid around them measures."""
-    hull = _hull(np.asarray(points, float) @ plane_basis(normal).T)
+    hull = _hull(np.asarray(points, float) @ geometry.plane_basis(normal).T)
     return float(hull.area) if hull is not None else 0.0      # a 2-D hull's "area" is its perimeter
 
 
 def loop_around(loops, point, normal) -> Loop | None:
     """The closed loop whose convex hull holds ``point`` (projected into the plane), the largest when several
     do (the skin around an inner part); None when no loop goes around it."""
-    basis = plane_basis(normal)
+    basis = geometry.plane_basis(normal)
     p = basis @ np.asarray(point, float)
     best, best_len = None, 0.0
     for loop in loops:

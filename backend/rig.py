@@ -270,7 +270,7 @@ def corrective_key_plan(skel: Skeleton, corr) -> CorrectiveKeyPlan:
     """Shape keys for correctives ``corr`` (:class:`..correctives.Correctives`): each key's DOF found on its bone's
     Euler channel (:func:`channels`, the sign folded into the map's angles), its knots as F-curve points."""
     where = {i: (b, k, s) for b in range(skel.n_bones) for i, k, s in channels(skel, b)}
-    n = corr.deltas.shape[1] // 3
+    n = corr.n_vertices
     keys = []
     for j, name in enumerate(corr.names):
         b, k, s = where[int(corr.dofs[j])]

@@ -219,7 +219,7 @@ def _articulated_fit(ref, index, faces, start: _Start, digit_starts) -> _Fitted:
     without that check (the start's middle fingertip stands for the hand's length, off a curled finger)."""
     from .registration import fit
     from .registration.articulated import fit_articulated
-    from .registration.fit import hand_match_fraction
+    from .registration.fit import hand_match_fraction, initial_state
 
     if start.terms is None:
         res = fit(ref, index.vertices, faces, start.landmarks, elastic_stage=False, check_hand=False,
@@ -227,8 +227,8 @@ def _articulated_fit(ref, index, faces, start: _Start, digit_starts) -> _Fitted:
         pose, posed, report = res.pose, res.articulated, res.report
     else:
         t0 = time.perf_counter()
-        state, levels = fit_articulated(ref, index, _initial_state(ref, index, faces, start), has_elbow=False,
-                                        landmarks=start.terms or None, digit_starts=digit_starts,
+        state, levels = fit_articulated(ref, index, initial_state(ref, index, start.landmarks, faces),
+                                        has_elbow=False, landmarks=start.terms or None, digit_starts=digit_starts,
                                         outer_iterations=GEOMETRY_REFRESHES)
         pose = state.pose(ref.skeleton)
         posed = skinning.pose_vertices(kinematics.forward(ref.skeleton, pose), ref.binding, ref.skin_vertices)
@@ -238,34 +238,6 @@ def _articulated_fit(ref, index, faces, start: _Start, digit_starts) -> _Fitted:
                                              "seconds": seconds}}}
     return _Fitted(ref, pose, posed, ref.landmarks_on(posed), hand_match_fraction(ref, index, posed, to_surface=True),
                    report)
-
-
-def _initial_state(ref, index, faces, start: _Start):
-    """The articulated fit's first state: the initialisation (:func:`.registration.init.initial_pose`) of
-    the start's landmarks."""
-    from .registration.articulated import State
-    from .registration.init import initial_pose
-    from .rotations import rotvec_to_matrix
-
-    pose0, groups0 = initial_pose(ref, start.landmarks, index.vertices, index.normals, faces)
-    return State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
-                 translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
-
-
-def _palm_distance(ref, index, faces, start: _Start) -> float:
-    """Median distance (mm) of the reference's palm to the mesh after the hierarchy's first group (the
-    wrist's search and the palm) from ``start``: about a second. A mirror-image start's palm ends about
-    twice as far as the right side's on a flat hand, whose shape cannot tell (docs/rigging.md)."""
-    from .registration.articulated import fit_articulated
-
-    st, _ = fit_articulated(ref, index, _initial_state(ref, index, faces, start), outer_iterations=1, max_nfev=10,
-                            groups_run=1)
-    v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding,
-                               ref.skin_vertices)
-    names = ref.skeleton.base_names
-    palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
-    _, d, _, _ = index.query.closest(v[palm])
-    return float(np.median(d))
 
 
 def _geometry_starts(skin_v, fk, index, sides, log):
@@ -330,7 +302,7 @@ def fit_skeleton(vertices, faces, landmarks=None, side="auto", log=None) -> Skel
     from .anatomy.reference import reference
     from .registration.articulated import DIGIT_STARTS
     from .registration.correspond import ScanIndex
-    from .registration.fit import SIDE_PROBE_RATIO
+    from .registration.fit import SIDE_PROBE_RATIO, palm_probe
 
     t0 = time.perf_counter()
     v = np.asarray(vertices, float)
@@ -353,7 +325,7 @@ def fit_skeleton(vertices, faces, landmarks=None, side="auto", log=None) -> Skel
         raise MeshError("no placement of the reference hand fits the mesh: is it a hand? (or give landmarks)")
     if not landmarks and len(starts) > 1:
         # a flat hand: the side whose palm, after a short fit, lies clearly nearer; else both are fitted
-        palms = [_palm_distance(reference(st.side), index, fk, st) for st in starts]
+        palms = [palm_probe(reference(st.side), index, st.landmarks, fk)[1] for st in starts]
         shape["palm_probe_mm"] = dict(zip((st.side for st in starts), np.round(palms, 2).tolist()))
         if log:
             log("the palm after a short fit: " + ", ".join(f"{st.side} {p:.1f} mm" for st, p in zip(starts, palms)))
@@ -413,8 +385,10 @@ def fit_warnings(report: dict) -> list:
     if report["hand_match_fraction"] < MIN_MATCH:
         out.append(f"only {100 * report['hand_match_fraction']:.0f}% of the fitted hand lies within 3 mm of the mesh "
                    f"(a good fit: {100 * MIN_MATCH:.0f}% or more): check the rig, or give landmarks")
-    if report.get("joints_outside_skin"):
-        out.append(f"{len(report['joints_outside_skin'])} joint centres lie outside the skin: the fit is poor there")
+    outside = report.get("joints_outside_skin")
+    if outside:
+        out.append(f"{len(outside)} joint centres lie outside the skin: the fit is poor there "
+                   f"({', '.join(outside[:6])}{', ...' if len(outside) > 6 else ''}); check it, or give landmarks")
     if report.get("distal_bones_off_their_digit"):
         out.append(f"fingertip bones outside their own digit: {', '.join(report['distal_bones_off_their_digit'])}")
     return out

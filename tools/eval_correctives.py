@@ -18,6 +18,7 @@ import json
 import time
 
 import numpy as np
+from bench import best_of
 
 
 def main(argv=None):
@@ -129,12 +130,7 @@ def main(argv=None):
         for label, call in (("lbs", lambda: skinning.pose_vertices(st, binding, rest)),
                             ("corrected", lambda: correctives.pose_corrected(st, binding, rest, corr, angles))):
             call()
-            times = []
-            for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                call()
-                times.append(time.perf_counter() - t0)
-            best[label] = 1000.0 * min(times)
+            best[label] = 1000.0 * best_of(call, args.repeat)
         figures["timing_ms"][name] = best
         print(f"{name:7s} LBS {best['lbs']:.2f}  corrected {best['corrected']:.2f}  "
               f"({best['corrected'] / best['lbs']:.2f} x)")

@@ -299,8 +299,9 @@ class SkinShape:
     CULL_MARGIN_POSED = 40.0
 
     def _part_boxes(self):
-        if self.pose is not None:
-            return self._posed_part_boxes()
+        return self._rest_part_boxes() if self.pose is None else self._posed_part_boxes()
+
+    def _rest_part_boxes(self):
         boxes = []
         for d in naming.DIGITS:
             j = np.array(self.digits[d][(0 if d == 1 else 1):])
@@ -319,7 +320,7 @@ class SkinShape:
         as the box around their rest box's corners moved by every map that carries a primitive of theirs (the
         forearm's twist: any turn about the pronation axis, bounded by a cylinder around it)."""
         pose = self.pose
-        rest = {key: (lo, hi) for key, lo, hi in SkinShape()._part_boxes()}
+        rest = {key: (lo, hi) for key, lo, hi in self._rest_part_boxes()}
         boxes = []
         for d in naming.DIGITS:
             bones = self.segment_bones(d)

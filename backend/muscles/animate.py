@@ -15,6 +15,7 @@ import scipy.sparse as sp
 
 from .. import geometry, kinematics, skinning
 from ..anatomy.reference import Reference
+from ..correctives import pose_corrected
 from . import collide, geometric, pseudo
 from . import skin as spring_skin
 from .keys import ContractionKeys
@@ -205,12 +206,7 @@ class Simulator:
     def _anchors(self, angles, contraction):
         pose = kinematics.Pose.rest(self.skel).with_(angles=angles)
         self.posed = kinematics.forward(self.skel, pose)      # the next frame's contacts start from it
-        if self.correctives is None:
-            lbs = skinning.pose_vertices(self.posed, self.binding, self.mech.vertices)
-        else:
-            from ..correctives import pose_corrected
-
-            lbs = pose_corrected(self.posed, self.binding, self.mech.vertices, self.correctives, angles)
+        lbs = pose_corrected(self.posed, self.binding, self.mech.vertices, self.correctives, angles)
         lbs = np.ascontiguousarray(lbs.T)
         geo_c = np.where(self.geo_index >= 0, contraction[np.maximum(self.geo_index, 0)], 0.0)
         push = self.muscles.push(geo_c)

@@ -105,14 +105,20 @@ SIDE_PROBE_RATIO = 0.8        # ... and lie this much nearer (median) to be take
 NOT_A_HAND_PALM = (0.45, 4.0)
 
 
-def _palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> tuple[float, float]:
+def initial_state(ref: Reference, index: ScanIndex, landmarks, faces) -> State:
+    """The articulated fit's first state: the initialisation (:func:`.init.initial_pose`) from the landmarks on
+    the scan (its points, normals and triangles)."""
+    pose0, groups0 = initial_pose(ref, landmarks, index.vertices, index.normals, faces)
+    return State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
+                 translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
+
+
+def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> tuple[float, float]:
     """(share of the palm within HAND_MATCH_MM of the scan, median palm distance) after the hierarchy's first
     group (the wrist's search and the palm) from the landmark start: 0.5-0.9 s. A mirror-image hand's palm
     ends 2-4 times farther than the right side's (on synthetic scans of both sides and the MakeHuman hand)."""
-    pose0, groups0 = initial_pose(ref, landmarks, index.vertices, index.normals, faces)
-    st = State(pose0.angles.copy(), dict(groups0), rotvec_to_matrix(pose0.root_rotation), pose0.root_translation,
-               pose0.global_scale)
-    st, _ = fit_articulated(ref, index, st, outer_iterations=1, max_nfev=10, groups_run=1)
+    st, _ = fit_articulated(ref, index, initial_state(ref, index, landmarks, faces), outer_iterations=1, max_nfev=10,
+                            groups_run=1)
     v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding, ref.skin_vertices)
     names = ref.skeleton.base_names
     palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
@@ -146,10 +152,10 @@ def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False)
     """The reference of the scan's side: ``ref``, or with ``follow`` its other side when the scan is clearly
     of that side (without ``follow`` that is an error naming the side). A scan that neither side's palm
     fits and that shows no five digits is refused here, before the long fit."""
-    mine = _palm_probe(ref, index, landmarks, faces)
+    mine = palm_probe(ref, index, landmarks, faces)
     mirror = other_side(ref)
     try:
-        theirs = _palm_probe(mirror, index, landmarks, faces)
+        theirs = palm_probe(mirror, index, landmarks, faces)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
         theirs = (0.0, np.inf)
     best = max(mine, theirs)
@@ -185,9 +191,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     if side is not None:
         ref = check_side(ref, index, landmarks, f, follow=side == "follow")
         skel = ref.skeleton
-    pose0, groups0 = initial_pose(ref, landmarks, v, index.normals, f)
-    state = State(angles=pose0.angles.copy(), groups=dict(groups0), rotation=rotvec_to_matrix(pose0.root_rotation),
-                  translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
+    state = initial_state(ref, index, landmarks, f)
     report = {"stages": {}}
     t0 = time.perf_counter()
     if articulated_stage:
