@@ -1,4 +1,6 @@
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -6,6 +8,7 @@ import pytest
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 MAKEHUMAN = SHARED / "data" / "makehuman_hand"
+MAKEHUMAN_ABSENT = f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder"
 # the tests never read or write the user's cache: the project's own, inside its virtual environment
 # (the commands the tests start as processes inherit it)
 os.environ["ANATOMIC_HAND_CACHE"] = str(Path(__file__).resolve().parents[1] / ".venv" / "cache")
@@ -29,7 +32,7 @@ def ref_left():
 def makehuman():
     """(vertices, faces, names, heads, tails) of the shared MakeHuman hand, or skip with the reason."""
     if not (MAKEHUMAN / "right_hand_mm.ply").is_file():
-        pytest.skip(f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder")
+        pytest.skip(MAKEHUMAN_ABSENT)
     from anatomic_hand.backend import io
 
     v, f = io.read_mesh(MAKEHUMAN / "right_hand_mm.ply")
@@ -45,6 +48,24 @@ def makehuman_fit(makehuman):
 
     v, f, *_ = makehuman
     return rigging.fit_skeleton(v, f)
+
+
+def makehuman_or_skip(loaded):
+    """``loaded`` (what a loader of the shared MakeHuman hand returned), or skip when it is None (absent)."""
+    if loaded is None:
+        pytest.skip(MAKEHUMAN_ABSENT)
+    return loaded
+
+
+def in_blender_without_addon(blend, body, *args):
+    """Run the Python statements ``body`` in a fresh process with ``bpy``, after it opened ``blend`` and
+    checked that the add-on is not there (none of its properties, no driver functions); ``sys.argv[2:]`` are
+    ``args``. What an artist without the add-on (or another tool reading the file) gets."""
+    code = ("import bpy, sys, numpy as np; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]); "
+            "assert not hasattr(bpy.types.Object, 'anatomic_hand'); "
+            "assert not hasattr(bpy.types.Object, 'anatomic_hand_muscles'); "
+            "assert not bpy.app.driver_namespace.get('anatomic'); " + body)
+    return subprocess.run([sys.executable, "-c", code, str(blend), *map(str, args)], capture_output=True, text=True)
 
 
 @pytest.fixture

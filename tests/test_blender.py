@@ -10,6 +10,7 @@ bpy = pytest.importorskip("bpy")
 from anatomic_hand.backend import kinematics as K  # noqa: E402
 from anatomic_hand.backend import naming, rig, skinning  # noqa: E402
 from anatomic_hand.backend.anatomy.reference import reference  # noqa: E402
+from conftest import in_blender_without_addon  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender_addon")
@@ -205,14 +206,11 @@ def test_correctives_deform_without_the_addon(tmp_path, some_correctives):
     here = deformed(skin)
     path = tmp_path / "corrected.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    code = ("import bpy, sys, numpy as np; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]); "
-            "assert not hasattr(bpy.types.Object, 'anatomic_hand_muscles'); "
-            "assert not bpy.app.driver_namespace.get('anatomic'); "
-            "dg = bpy.context.evaluated_depsgraph_get(); "
-            "me = bpy.data.objects['HandSkin.R'].evaluated_get(dg).to_mesh(); "
-            "co = np.empty(3 * len(me.vertices)); me.vertices.foreach_get('co', co); np.save(sys.argv[2], co)")
     out = tmp_path / "there.npy"
-    r = subprocess.run([sys.executable, "-c", code, str(path), str(out)], capture_output=True, text=True)
+    r = in_blender_without_addon(
+        path, "dg = bpy.context.evaluated_depsgraph_get(); "
+        "me = bpy.data.objects['HandSkin.R'].evaluated_get(dg).to_mesh(); "
+        "co = np.empty(3 * len(me.vertices)); me.vertices.foreach_get('co', co); np.save(sys.argv[2], co)", out)
     assert r.returncode == 0, r.stderr[-2000:]
     there = rig.from_blender(np.load(out).reshape(-1, 3))
     assert np.abs(there - here).max() < 1e-4

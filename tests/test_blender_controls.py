@@ -1,8 +1,6 @@
 """The finger controls are rig controls (issue 18): plain custom properties on the armature that drivers on
 the digit bones read, so that keying a control animates, a preset sets the controls, a control moves only its
 own digit, and the rig works with the add-on disabled."""
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,6 +11,7 @@ from anatomic_hand.addon.properties import CONTROL_PROPS, controls_on, set_contr
 from anatomic_hand.backend import control_drivers as CD  # noqa: E402
 from anatomic_hand.backend import controls, naming, rig  # noqa: E402
 from anatomic_hand.backend.anatomy.reference import reference  # noqa: E402
+from conftest import in_blender_without_addon  # noqa: E402
 
 from test_blender import fresh_hand  # noqa: E402
 
@@ -91,12 +90,9 @@ def test_keyed_controls_animate_and_the_rig_needs_no_add_on(tmp_path):
     path = tmp_path / "keyed.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     # a fresh Blender without the add-on (and with Python scripts in drivers blocked) plays it the same
-    code = ("import bpy, sys; bpy.ops.wm.open_mainfile(filepath=sys.argv[1]); "
-            "assert not hasattr(bpy.types.Object, 'anatomic_hand') and not bpy.app.driver_namespace.get('anatomic'); "
-            "s = bpy.context.scene; arm = bpy.data.objects['AnatomicHand.R']; pb = arm.pose.bones[sys.argv[2]]; "
-            "s.frame_set(1); a = pb.rotation_euler[2]; s.frame_set(20); b = pb.rotation_euler[2]; "
-            "print(a, b)")
-    r = subprocess.run([sys.executable, "-c", code, str(path), pip], capture_output=True, text=True)
+    r = in_blender_without_addon(
+        path, "s = bpy.context.scene; arm = bpy.data.objects['AnatomicHand.R']; pb = arm.pose.bones[sys.argv[2]]; "
+        "s.frame_set(1); a = pb.rotation_euler[2]; s.frame_set(20); b = pb.rotation_euler[2]; print(a, b)", pip)
     assert r.returncode == 0, r.stderr
     a, b = map(float, r.stdout.split()[-2:])
     assert np.isclose(a, start[2], atol=1e-5) and np.isclose(b, end[2], atol=1e-5)

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import MAKEHUMAN
+from conftest import MAKEHUMAN, makehuman_or_skip
 
 pytestmark = pytest.mark.slow
 
@@ -16,9 +16,7 @@ def hand():
     from anatomic_hand.backend import foreign
 
     h = foreign.makehuman(MAKEHUMAN)
-    if h is None:
-        pytest.skip(f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder")
-    return h
+    return makehuman_or_skip(h)
 
 
 def test_posing_by_its_own_weights_keeps_the_landmarks_on_the_skin(hand):

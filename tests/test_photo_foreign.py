@@ -13,7 +13,7 @@ import pytest
 
 from anatomic_hand.backend import naming, photo, warp
 from anatomic_hand.backend.errors import AnatomicHandError
-from conftest import MAKEHUMAN
+from conftest import MAKEHUMAN, makehuman_or_skip
 
 OUTLINE_TARGET_MM = 1.5
 TIP_TARGET_MM = 3.0
@@ -25,9 +25,7 @@ SUBSETS_16 = photo.SUBSETS_16
 def flat():
     """The MakeHuman hand laid flat by its own rig: ``(vertices, faces, joints, rig)``."""
     laid = photo.makehuman_laid_flat(MAKEHUMAN)
-    if laid is None:
-        pytest.skip(f"the shared MakeHuman hand is absent ({MAKEHUMAN}); it comes with the shared/ folder")
-    return laid
+    return makehuman_or_skip(laid)
 
 
 def _photographed(v, f, joints, seed=7):
