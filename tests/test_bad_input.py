@@ -760,22 +760,35 @@ def test_output_files_the_tool_did_not_write_are_kept(ws, tmp_path):
     assert cli("solve-contractions", "--preset", "rest", "--out", ours).returncode == 0   # its own: replaced
 
 
+def _as_from_a_shell():
+    """In a command's child process before it starts: SIGINT at its default and not blocked, as a user's shell
+    starts it (a test worker's own handling would be inherited otherwise)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["INT", "TERM", "HUP"])
 def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
     out = tmp_path / "many"
     p = subprocess.Popen([sys.executable, "-m", "anatomic_hand.cli", "model-sample", str(ws / "model.npz"), "--count",
                           "10000", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         # an xdist worker ignores SIGINT and a child would inherit that: give it a user's default
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                         preexec_fn=_as_from_a_shell)
     # stopped while it writes: once its hidden folder holds a few hands (a fixed wait after the folder appears
     # let the whole batch finish on a quiet machine first)
-    deadline = time.time() + 60
-    while time.time() < deadline and sum(len(list(d.iterdir())) for d in tmp_path.glob(".many.*")) < 20:
+    t0 = time.time()
+    seen = 0
+    while time.time() < t0 + 60 and seen < 20:
         time.sleep(0.02)
+        seen = sum(len(list(d.iterdir())) for d in tmp_path.glob(".many.*"))
+    try:        # what the child does with the signal, for the message if it is not stopped
+        disposition = [ln for ln in Path(f"/proc/{p.pid}/status").read_text().splitlines() if ln.startswith("Sig")]
+    except OSError as e:
+        disposition = [str(e)]
     p.send_signal(sig)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 128 + sig, err
+    stdout, err = p.communicate(timeout=60)
+    assert p.returncode == 128 + sig, (f"exit {p.returncode} after {time.time() - t0:.1f} s, {seen} hands seen "
+                                       f"when signalled, {disposition}; stdout {stdout[-300:]!r}; stderr {err!r}")
     assert "nothing partial was left" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert sorted(os.listdir(tmp_path)) == [], os.listdir(tmp_path)
 
