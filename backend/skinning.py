@@ -268,24 +268,62 @@ def subset(binding: SkinBinding, idx) -> SkinBinding:
                        other.tocsr(), keep, forearm[keep], None if binding.rest is None else binding.rest[idx])
 
 
-def pose_parts(state: PoseState, binding: SkinBinding, rest_vertices):
-    """Posed vertices and the pieces of the blend, for analytic derivatives.
+@dataclass(frozen=True, eq=False)
+class BoneSums:
+    """A fixed set of rest points laid out for posing them many times with derivatives (the registration's
+    LM): for each bone b that carries some of them (the forearm's twisted share apart), the weights ``w_ib``
+    and the weighted rest points ``(w v)_ib = w_ib v_i``, zero where b does not carry point i.
 
-    Returns ``(v, rows, bones, w, x, x_twist)``: ``v (n, 3)``; for every non-forearm weight entry its
-    vertex, bone, weight and the vertex moved rigidly with that bone ``x = F_b v^ + t_b``; and the twisted
-    forearm position ``x_twist (len(binding.forearm_idx), 3)`` (weighted by ``binding.forearm_w``).
+    Bone b's share of the blend, ``w_ib (F_b v_i + t_b) = F_b (w v)_ib + t_b w_ib``, is then one batched
+    3 x 4 product per pose (:meth:`parts`), the posed points one matrix product for many poses at once
+    (:meth:`posed`), and the sums over the bones below a joint that an analytic Jacobian needs are sums of
+    those shares.
     """
-    v_rest = np.asarray(rest_vertices, float)
-    other = binding.other.tocoo()
-    rows, bones, w = other.row, other.col, other.data
-    x = np.einsum("kij,kj->ki", state.linear[bones], v_rest[rows]) + state.offsets[bones]
-    v = np.stack([np.bincount(rows, w * x[:, a], len(v_rest)) for a in range(3)], axis=1)
-    idx = binding.forearm_idx
-    x_twist = np.zeros((len(idx), 3))
-    if len(idx):
-        x_twist = _twisted(state, binding, v_rest)
-        v[idx] += binding.forearm_w[:, None] * x_twist
-    return v, rows, bones, w, x, x_twist
+
+    binding: SkinBinding      # of the m points (:func:`subset`)
+    rest: np.ndarray          # (m, 3)
+    bones: np.ndarray         # (nb,) the bones with weight on the points, ascending
+    w: np.ndarray             # (nb, m)
+    stacked: np.ndarray       # (4 nb, m): per bone its weighted rest points (3 rows), then its weights: the
+    #                           rows that the columns of [F_b | t_b] multiply
+
+    @classmethod
+    def of(cls, binding: SkinBinding, rest_vertices) -> "BoneSums":
+        rest = np.asarray(rest_vertices, float)
+        other = binding.other.tocoo()
+        other.sum_duplicates()              # one entry per (point, bone)
+        bones, entry_bone = np.unique(other.col, return_inverse=True)
+        w = np.zeros((len(bones), len(rest)))
+        w[entry_bone, other.row] = other.data
+        wv = w[:, None, :] * rest.T[None]
+        stacked = np.concatenate([wv, w[:, None]], axis=1).reshape(4 * len(bones), len(rest))
+        return cls(binding, rest, bones, w, stacked)
+
+    def posed(self, states) -> np.ndarray:
+        """``(k, m, 3)``: the points posed by each of ``k`` pose states, their bones' shares in one matrix
+        product (what :func:`pose_vertices` gives, for many poses at once)."""
+        affine = np.stack([st.affine()[self.bones] for st in states])                 # (k, nb, 3, 4)
+        k, nb = affine.shape[:2]
+        v = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
+        v = v.transpose(0, 2, 1)
+        b = self.binding
+        if len(b.forearm_idx):
+            for out, st in zip(v, states):
+                out[b.forearm_idx] += b.forearm_w[:, None] * _twisted(st, b, self.rest)
+        return v
+
+    def parts(self, state: PoseState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(v (m, 3), share (nb, 3, m), x_twist (f, 3))``: the posed points; each bone's share of them (the
+        sum of its weight entries' ``w x`` with ``x = F_b v^ + t_b``, the point moved rigidly with the bone); and
+        the twisted forearm positions of ``binding.forearm_idx`` (weighted by ``binding.forearm_w`` in ``v``)."""
+        share = state.affine()[self.bones] @ self.stacked.reshape(len(self.bones), 4, -1)
+        v = share.sum(axis=0).T
+        b = self.binding
+        x_twist = np.zeros((len(b.forearm_idx), 3))
+        if len(b.forearm_idx):
+            x_twist = _twisted(state, b, self.rest)
+            v[b.forearm_idx] += b.forearm_w[:, None] * x_twist
+        return v, share, x_twist
 
 
 @dataclass(frozen=True, eq=False)

@@ -225,12 +225,22 @@ def test_closest_points_equal_a_search_over_every_triangle(ref, rng):
     pts = v[np.unique(keep)][::7]
     pts = pts + rng.normal(0.0, 2.0, pts.shape)
     pts = np.concatenate([pts, pts[:20] + rng.normal(0.0, 25.0, (20, 3))])
-    _, d, _, _ = geometry.MeshQuery(v, keep).closest(pts)
+    query = geometry.MeshQuery(v, keep)
+    _, d, _, _ = query.closest(pts)
     tri = v[keep]
     brute = np.array([np.linalg.norm(geometry.closest_on_triangles(np.repeat(p[None], len(tri), 0), tri[:, 0],
                                                                    tri[:, 1], tri[:, 2])[0] - p, axis=1).min()
                       for p in pts])
     assert np.allclose(d, brute, atol=1e-9)
+    # with max_dist the answers within it are the same, the others a point of the mesh farther than it
+    cp, d3, fid, bary = query.closest(pts, max_dist=3.0)
+    near = brute <= 3.0
+    assert near.sum() > 20 and (~near).sum() > 20
+    assert np.allclose(d3[near], brute[near], atol=1e-9) and np.all(d3[~near] > 3.0)
+    assert np.allclose(np.linalg.norm(cp - pts, axis=1), d3) and np.allclose(np.einsum("ni,nij->nj", bary, tri[fid]), cp)
+    # without the wider search: never nearer than the closest, and the closest for nearly every point
+    _, dn, _, _ = query.closest(pts, widen=False)
+    assert np.all(dn >= brute - 1e-9) and np.mean(dn - brute < 1e-9) > 0.95
 
 
 def test_wrist_search_moves_the_hand_and_keeps_the_forearm(ref, rng):
@@ -289,3 +299,35 @@ def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
     err, err0, err_area = (np.abs(np.array(x) - 1.0) for x in (with_area, landmarks_only, area_cue))
     assert err_area.max() < 0.12, area_cue
     assert err.mean() < 0.7 * err0.mean(), (with_area, landmarks_only)
+
+
+def test_level_jacobian_matches_central_differences(ref, rng):
+    """The LM's Jacobian (joint columns analytic through the per-bone sums, the scale factors' and the
+    similarity's by forward differences of the skeleton) agrees with central differences of the residuals on
+    the second pass's whole-hand level: wrist, digit joints, every scale factor, placement and global scale."""
+    from anatomic_hand.backend import kinematics, skinning
+    from anatomic_hand.backend.registration import articulated as A
+    from anatomic_hand.backend.registration.correspond import ScanIndex
+
+    skel = ref.skeleton
+    span = skel.dof_max - skel.dof_min
+    angles = rng.uniform(skel.dof_min + 0.3 * span, skel.dof_max - 0.3 * span)
+    scan = skinning.pose_vertices(kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles)),
+                                  ref.binding, ref.skin_vertices)
+    ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
+    state = A.State(angles=np.clip(angles + rng.normal(0, 0.05, len(angles)), skel.dof_min, skel.dof_max),
+                    groups={}, rotation=np.eye(3), translation=np.zeros(3), global_scale=1.0)
+    level = next(g for g in A.hierarchy() if g.name == "whole").levels[0]
+    dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
+    sel = A._level_vertices(ctx, level)
+    objective = A.LevelObjective(ctx, A.LevelProblem(ref, state, level, dof_idx), sel,
+                                 A._correspondences(ctx, ctx.posed(state), sel, level))
+    x = objective.problem.x0() + rng.normal(0, 0.02, len(objective.problem.x0()))
+    J = objective.jacobian(x)
+    central = np.empty_like(J)
+    for c in range(len(x)):
+        e = np.zeros(len(x))
+        e[c] = 1e-6
+        central[:, c] = (objective.residuals(x + e) - objective.residuals(x - e)) / 2e-6
+    assert len(dof_idx) > 20 and len(level.scales) > 10 and J.shape[1] == len(dof_idx) + len(level.scales) + 7
+    assert np.abs(J - central).max() <= 1e-4 * np.abs(central).max()

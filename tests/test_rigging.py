@@ -76,16 +76,20 @@ def test_any_scale_and_the_mesh_units_in_the_files(makehuman, rigged, tmp_path):
     v, f, *_ = makehuman
     assert [rigging.auto_scale(v * s) for s in (0.01, 1.0, 100.0)] == [100.0, 1.0, 0.01]
     io.write_ply(tmp_path / "big.ply", v * 100, f)
-    # the landmarks in the file's units too (one fit, as the fixture's: finding them is the fixture's part)
-    io.write_json(tmp_path / "big.json", {"units": "mm", "landmarks": {k: (100 * rigged.landmarks[k]).tolist()
-                                                                      for k in INIT_LANDMARKS}})
+    # the landmarks in the file's units too (finding them is the fixture's part)
+    given = {k: np.asarray(rigged.landmarks[k], float) for k in INIT_LANDMARKS}
+    io.write_json(tmp_path / "big.json", {"units": "mm", "landmarks": {k: (100 * p).tolist() for k, p in given.items()}})
     r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "rig", str(tmp_path / "big.ply"), "--out",
                         str(tmp_path / "big"), "--landmarks", str(tmp_path / "big.json"), "--side", "right"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "big" / "skeleton.json").read_text())
-    head = np.array(doc["bones"][naming.full_name("proximal3", "right")]["head"])
-    assert np.linalg.norm(head - 100 * rigged.skeleton.heads[rigged.skeleton.bone("proximal3")]) < 100 * 1.0
+    # the same fit as in millimetres from the same landmarks (a fit from other starts, the fixture's from the
+    # geometry, may settle a digit in a basin a millimetre away: not what this test is about)
+    same = rigging.fit_skeleton(v, f, landmarks=given, side="right").skeleton
+    for bone in ("proximal3", "distal1", "metacarpal5"):
+        head = np.array(doc["bones"][naming.full_name(bone, "right")]["head"])
+        assert np.linalg.norm(head - 100 * same.heads[same.bone(bone)]) < 100 * 0.01, bone
     W, bones = io.read_weights(tmp_path / "big" / "weights.npz")
     assert W.shape[0] == len(v) and bones == list(rigged.skeleton.names)
 

@@ -111,3 +111,23 @@ def test_pose_matches_the_plain_formula(ref, rng):
         whole = skinning.pose_vertices(st, b, ref.skin_vertices)
         assert np.array_equal(whole, skinning.pose_vertices(st, b, ref.skin_vertices.copy()))
         assert np.abs(whole[keep] - reference_pose_vertices(st, sub, sub_rest)).max() < 1e-9
+
+
+def test_bone_sums_pose_as_the_blend_does(ref, rng):
+    """The registration's per-bone layout (``BoneSums``) poses a subset as ``pose_vertices`` does, one pose or
+    several at once, and its bones' shares add up to the posed points (the forearm's twisted share apart)."""
+    skel, b = ref.skeleton, ref.binding
+    keep = rng.choice(len(ref.skin_vertices), 3000, replace=False)
+    keep = np.concatenate([keep, keep[:50]])                  # a vertex twice, as two matches of one vertex
+    sub, rest = skinning.subset(b, keep), ref.skin_vertices[keep]
+    sums = skinning.BoneSums.of(sub, rest)
+    states = [K.forward(skel, random_pose(skel, rng)) for _ in range(3)]
+    many = sums.posed(states)
+    for st, got in zip(states, many):
+        want = skinning.pose_vertices(st, sub, rest)
+        assert np.abs(got - want).max() < 1e-9
+        v, share, twisted = sums.parts(st)
+        assert np.abs(v - want).max() < 1e-9
+        other = share.sum(axis=0).T
+        other[sub.forearm_idx] += sub.forearm_w[:, None] * twisted
+        assert np.abs(other - want).max() < 1e-9

@@ -56,8 +56,8 @@ from .init import ARM_LENGTH_RANGE
 MAX_VERTICES_PER_LEVEL = 2500
 # The coarse searches score each candidate on fewer points: at most SCORE_VERTICES of the group's vertices
 # and SCORE_SCAN_POINTS scan points around them (a coarse grid needs the score's shape, not its last decimal).
-SCORE_VERTICES = 1000
-SCORE_SCAN_POINTS = 2000
+SCORE_VERTICES = 750
+SCORE_SCAN_POINTS = 1500
 # The scan points that score a group lie within this multiple of the group's own radius of its centre.
 SCORE_REACH = 2.2
 
@@ -69,6 +69,9 @@ MATCH_MAX_MM = 30.0
 # dropped as outliers before each LM run (holes, the neighbouring digit, the scan's cut).
 TRIM_MEDIANS = 4.0
 TRIM_FLOOR_MM = 4.0
+# The scan-to-model pairs are sought within this multiple of the model-to-scan pairs' trim line (a smaller
+# search box: the scan points beyond it would be trimmed unless the two-sided median doubled).
+REVERSE_REACH = 2.0
 # Each LM run between two refreshes of the correspondences stops when a step changes the cost or the
 # parameters by less than this (relative; scipy's default is 1e-8): the next refresh moves the targets more
 # than the last digits an LM run polishes. Measured on two MakeHuman and two own-family posed scans (make
@@ -90,6 +93,10 @@ DISTINCT_START = np.radians(20.0)
 # it scores best): in the first pass a finger is searched while its neighbours are still straight, and may
 # settle on a flexed neighbour's scan; by the second pass its true pose scores better, after its LM.
 AGAIN_DIGIT_STARTS = 2
+# Most starts of a search fall into the same basin within a level or two (the grid's candidates differ by
+# DISTINCT_START, the basin is wider): a start that ends a level (but the last) within SAME_BASIN, on every
+# angle of the group, of where an earlier start ended that level is dropped there instead of fitted on.
+SAME_BASIN = np.radians(5.0)
 # The second pass searches the forearm's length and the elbow angle on a local grid, ARM_LENGTH_STEP
 # (relative) and ELBOW_STEP apart, ARM_TRADE_OFF_STEPS either way: along the forearm's tube the length and
 # the elbow angle trade off, and the closest-point energy holds both where the fit starts.
@@ -395,13 +402,31 @@ def _run_group(ctx: FitContext, state: State, group: Group, has_elbow: bool, lan
             adjust = _keep_forearm(ctx.skel, state)
         starts = _coarse_search(ctx.skel, state, group, score, has_elbow, keep=group.starts, adjust=adjust)
     every = range(1, len(group.levels) + 1)
-    # (a start's length factors, fitted in its last level, decide its score: each start runs every level)
-    tried = [_fit_group(ctx, st, group, every) for st in starts]
+    # (a start's length factors, fitted in its last level, decide its score: each start runs every level,
+    # but a start that ends a level in the basin where another start ended it goes no further)
+    tried, basins = [], {k: [] for k in every}
+    for st in starts:
+        rep = []
+        for k in every:
+            st, more = _fit_group(ctx, st, group, [k])
+            rep += more
+            if k < every[-1] and any(_same_basin(ctx.skel, group, st, b) for b in basins[k]):
+                break
+            basins[k].append(st)
+        else:
+            tried.append((st, rep))
     state, rep = tried[int(np.argmin([score(st) for st, _ in tried]))] if len(tried) > 1 else tried[0]
     if group.rescale and any(group.rescale[0] in lv.scales for lv in group.levels):
         state, rep = _trade_off_search(ctx.skel, state, rep, group.rescale, score,
                                        lambda st: _fit_group(ctx, st, group, every[-1:]))
     return state, rep
+
+
+def _same_basin(skel, group: Group, a: State, b: State) -> bool:
+    """Whether two fits of a group's level ended in one basin: every angle of the group within
+    :data:`SAME_BASIN` of each other (the group's later levels would take both to the same fit)."""
+    dofs = [skel.dof(bone, label) for lv in group.levels for bone, label in lv.dofs]
+    return bool(np.abs(a.angles[dofs] - b.angles[dofs]).max() < SAME_BASIN)
 
 
 def _fit_group(ctx: FitContext, state: State, group: Group, levels) -> tuple[State, list]:
@@ -537,7 +562,11 @@ def _correspondences(ctx: FitContext, posed, sel: LevelVertices, level: Level) -
     rows, tgt, tn = match(ctx.index, pts, normals_all[sel.idx], level.max_angle, max_dist=MATCH_MAX_MM)
     if len(rows) < MIN_MATCHES:
         return None
-    r2, t2, n2 = reverse_match(ctx.index, posed, normals_all, sel.rows_of, level.max_angle, max_dist=MATCH_MAX_MM)
+    # the scan-to-model pairs are sought only as far as the trim could keep them: REVERSE_REACH times the trim
+    # line of the model-to-scan pairs (the trim that follows takes the median of both together)
+    line = max(TRIM_MEDIANS * np.median(np.linalg.norm(pts[rows] - tgt, axis=1)), TRIM_FLOOR_MM)
+    r2, t2, n2 = reverse_match(ctx.index, posed, normals_all, sel.rows_of, level.max_angle,
+                               max_dist=min(REVERSE_REACH * line, MATCH_MAX_MM))
     rows, tgt, tn = np.concatenate([rows, r2]), np.concatenate([tgt, t2]), np.concatenate([tn, n2])
     d = np.linalg.norm(pts[rows] - tgt, axis=1)
     keep = d <= max(TRIM_MEDIANS * np.median(d), TRIM_FLOOR_MM)
@@ -559,6 +588,7 @@ class LevelObjective:
         rows = np.concatenate([matches.rows, sel.mark_rows])
         self.targets = np.concatenate([matches.targets, sel.mark_pts])
         self.sub, self.rest = skinning.subset(sel.sub, rows), sel.rest[rows]
+        self.blend = skinning.BoneSums.of(self.sub, self.rest)
         self.n_scales = len(level.scales)
         self.prior_w = PRIOR_MM * np.sqrt(self.n_surface) / np.array([scale_prior_sd(g) for g in level.scales])
 
@@ -589,7 +619,7 @@ class LevelObjective:
     def residuals(self, x):
         skel = self.ctx.skel
         st = self.problem.apply(x)
-        posed = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), self.sub, self.rest)
+        posed = self.blend.posed([kinematics.forward(skel, st.pose(skel))])[0]
         return np.concatenate([self.to_residual(posed - self.targets), self.prior(x)])
 
     def jacobian(self, x):
@@ -598,45 +628,41 @@ class LevelObjective:
 
         A DOF of bone j moves every weight entry of a bone below j about its world axis through j's head
         (:func:`..kinematics.dof_world_axes`): its column is ``axis x (sum w x - (sum w) h_j)`` over those
-        entries. The sums are made once per bone of the level (``per_bone``) and each DOF's are the sums
-        over the bones it moves, one matrix product for every DOF together."""
-        skel, below, prob, sub = self.ctx.skel, self.ctx.below, self.problem, self.sub
+        entries. The sums are kept per bone of the level (:class:`..skinning.BoneSums`) and each DOF's are
+        the sums over the bones it moves, one matrix product for every DOF together."""
+        skel, below, prob, sub, blend = self.ctx.skel, self.ctx.below, self.problem, self.sub, self.blend
         st = prob.apply(x)
         pose = st.pose(skel)
         fk = kinematics.forward(skel, pose)
-        v, prow, pbone, pw, px, xt = skinning.pose_parts(fk, sub, self.rest)
+        v, share, xt = blend.parts(fk)
         axes = kinematics.dof_world_axes(skel, pose, fk)
         nd, m = len(prob.dof_idx), len(v)
         r0 = np.concatenate([self.to_residual(v - self.targets), self.prior(x)])
         J = np.zeros((len(r0), len(x)))          # the prior's rows do not depend on the angles
         if nd:
-            bones, entry_bone = np.unique(pbone, return_inverse=True)
-            key = entry_bone * m + prow
-            size = len(bones) * m
-            per_bone = np.empty((len(bones), 4, m))              # sum w, then sum w x per axis, per bone
-            per_bone[:, 0] = np.bincount(key, pw, size).reshape(len(bones), m)
-            for a in range(3):
-                per_bone[:, 1 + a] = np.bincount(key, pw * px[:, a], size).reshape(len(bones), m)
+            nb = len(blend.bones)
+            per_bone = np.concatenate([blend.w[:, None], share], axis=1)        # sum w, then sum w x, per bone
             joint = skel.dof_bone[prob.dof_idx]
-            moves = below[joint][:, bones].astype(float)                                     # (nd, nb)
-            sums = (moves @ per_bone.reshape(len(bones), 4 * m)).reshape(nd, 4, m)
+            moves = below[joint][:, blend.bones].astype(float)                                # (nd, nb)
+            sums = (moves @ per_bone.reshape(nb, 4 * m)).reshape(nd, 4, m)
             fi, fw, ft = sub.forearm_idx, sub.forearm_w, sub.twist_t[sub.forearm_idx]
             if len(fi):
                 for c, j in enumerate(joint):
-                    share = ft * fw if j == sub.ulna else (fw if below[j][sub.radius] else None)
-                    if share is not None:
-                        sums[c, 0, fi] += share
-                        sums[c, 1:, fi] += share[:, None] * xt       # (indexed as (len(fi), 3))
+                    twisted = ft * fw if j == sub.ulna else (fw if below[j][sub.radius] else None)
+                    if twisted is not None:
+                        sums[c, 0, fi] += twisted
+                        sums[c, 1:, fi] += twisted[:, None] * xt     # (indexed as (len(fi), 3))
             arm = sums[:, 1:] - sums[:, :1] * fk.heads[joint][:, :, None]                   # (nd, 3, m)
             a = axes[prob.dof_idx][:, :, None]
             dv = (a[:, 1] * arm[:, 2] - a[:, 2] * arm[:, 1], a[:, 2] * arm[:, 0] - a[:, 0] * arm[:, 2],
                   a[:, 0] * arm[:, 1] - a[:, 1] * arm[:, 0])                              # axis x arm
             J[:self.n_data, :nd] = self.to_residuals(dv).T * kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
-        for c in range(nd, len(x)):
-            h = 1e-6 * max(1.0, abs(x[c]))
-            xh = x.copy()
-            xh[c] += h
-            J[:, c] = (self.residuals(xh) - r0) / h
+        if len(x) > nd:              # forward differences, the perturbed skins posed together
+            steps = [1e-6 * max(1.0, abs(x[c])) for c in range(nd, len(x))]
+            xs = [x + np.eye(len(x))[c] * h for c, h in zip(range(nd, len(x)), steps)]
+            posed = blend.posed([kinematics.forward(skel, prob.apply(xh).pose(skel)) for xh in xs])
+            for c, h, xh, vh in zip(range(nd, len(x)), steps, xs, posed):
+                J[:, c] = (np.concatenate([self.to_residual(vh - self.targets), self.prior(xh)]) - r0) / h
         return J
 
 
@@ -695,7 +721,7 @@ def _scorer(ctx: FitContext, state: State, group: Group):
 
     def score(st):
         v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub, rest)
-        d, _ = index.tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
+        d, _ = index.sample_tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
         e = float(np.minimum(d, TRUNCATE_MM).mean())
         if symmetric and len(near):
             d_own = cKDTree(v).query(near, k=1, distance_upper_bound=TRUNCATE_MM)[0]

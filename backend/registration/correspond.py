@@ -10,6 +10,7 @@ unexplained; the scan-to-model term makes every scanned point pull on the part o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -26,6 +27,11 @@ class ScanIndex:
     tree: cKDTree
     query: geometry.MeshQuery
     sample: np.ndarray      # scan vertex ids used for scan-to-model matches (a fixed, even subset)
+
+    @cached_property
+    def sample_tree(self) -> cKDTree:
+        """A k-d tree of the sampled scan points (:attr:`sample`): the coarse searches score on it."""
+        return cKDTree(self.vertices[self.sample])
 
     @classmethod
     def build(cls, vertices, faces):
@@ -82,8 +88,10 @@ def match(index: ScanIndex, points, normals, max_angle_deg=72.0, max_dist=20.0, 
 
 
 def surface_match(index: ScanIndex, points, normals, max_angle_deg=60.0, max_dist=10.0):
-    """Exact closest points on the scan surface (for the elastic stage), filtered like :func:`match`."""
-    cp, d, fid, bary = index.query.closest(points)
+    """Closest points on the scan surface (for the elastic stage), filtered like :func:`match`: the closest
+    on the faces of the nearest centroids (``MeshQuery.closest(widen=False)``; the stage refreshes its
+    matches every step, and a match a tenth of a millimetre short of the closest only shifts it a little)."""
+    cp, d, fid, bary = index.query.closest(points, max_dist=max_dist, widen=False)
     fn = geometry.face_normals(index.vertices, index.faces)[fid]
     ok = (d <= max_dist) & (np.einsum("ij,ij->i", fn, normals) >= np.cos(np.radians(max_angle_deg)))
     ok &= ~index.border[index.faces[fid]].any(axis=1)

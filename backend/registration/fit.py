@@ -67,7 +67,7 @@ def hand_match_fraction(ref, index, vertices, to_surface=False):
     (``to_surface``: fair to coarse meshes, whose vertices lie far apart, but lenient with a mirror image)."""
     hand = hand_vertices(ref)
     if to_surface:
-        _, d, _, _ = index.query.closest(vertices[hand])
+        _, d, _, _ = index.query.closest(vertices[hand], max_dist=HAND_MATCH_MM)
     else:
         d, _ = index.tree.query(vertices[hand], k=1)
     return float((d <= HAND_MATCH_MM).mean())
