@@ -416,10 +416,9 @@ def sample_angles(skel: Skeleton, dof: int) -> list[tuple[float, float, float]]:
 
 
 def key_name(skel: Skeleton, dof: int, angle: float) -> str:
-    """``"corrective middle2.R flexion +100"``: the bone's full name, the DOF's label and the sample's angle in
-    degrees."""
+    """The shape-key name of DOF ``dof``'s corrective at ``angle`` (radians): :func:`..naming.corrective_key`."""
     bone = naming.full_name(skel.base_names[skel.dof_bone[dof]], skel.side)
-    return f"corrective {bone} {skel.dof_labels[dof]} {np.degrees(angle):+.0f}"
+    return naming.corrective_key(bone, skel.dof_labels[dof], float(np.degrees(angle)))
 
 
 def build(ref, dofs=None, log=None) -> Correctives:

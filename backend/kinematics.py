@@ -228,17 +228,22 @@ def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
 
 def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:
     """Per-bone ``(B, 2)`` (s_perp, s_par) from scaling-group values (missing groups are 1)."""
-    groups = scale_groups(skel)
-    unknown = set(values) - set(groups)
+    slots = skel.scale_slots
+    unknown = set(values) - set(slots)
     if unknown:
         raise ValueError(f"unknown scaling groups: {sorted(unknown)}")
-    s = np.ones((skel.n_bones, 2))
-    for name, value in values.items():
-        bones, comp = groups[name]
-        if not np.isfinite(value) or value <= 0:
-            raise ValueError(f"scale {name} must be a positive number, got {value}")
-        s[bones, comp] *= value
-    return s
+    s = np.ones(2 * skel.n_bones)
+    if not values:
+        return s.reshape(-1, 2)
+    factors = np.array([float(v) for v in values.values()])
+    bad = ~(np.isfinite(factors) & (factors > 0))
+    if bad.any():
+        name = list(values)[int(np.argmax(bad))]
+        raise ValueError(f"scale {name} must be a positive number, got {values[name]}")
+    index = [slots[name] for name in values]
+    # in the dict's order, factor after factor, as the groups multiply
+    np.multiply.at(s, np.concatenate(index), np.repeat(factors, [len(i) for i in index]))
+    return s.reshape(-1, 2)
 
 
 def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:

@@ -153,6 +153,12 @@ def shape_key(k: int) -> str:
     return f"Shape {k + 1:02d}"
 
 
+def corrective_key(bone: str, dof_label: str, angle_deg: float) -> str:
+    """Name of the shape key of a pose corrective (:mod:`.correctives`): ``"corrective middle2.R flexion +100"``,
+    the bone's full name, its DOF's label and the sample's angle in whole degrees."""
+    return f"corrective {bone} {dof_label} {angle_deg:+.0f}"
+
+
 # Landmark and feature-point names (ANATOMY.md): a joint's landmark is named after the joint and its digit.
 def tip(d: int) -> str:
     """Fingertip landmark of digit ``d``: ``"tip2"``."""

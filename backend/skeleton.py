@@ -106,6 +106,11 @@ class Skeleton:
                 groups[along(p)] = (np.array([ix(p)]), 1)
         return groups
 
+    @cached_property
+    def scale_slots(self) -> dict[str, np.ndarray]:
+        """Per scaling group, the flat indices into a ``(B, 2)`` scale array that its factor multiplies."""
+        return {name: 2 * bones + comp for name, (bones, comp) in self.scale_groups.items()}
+
     @property
     def n_bones(self) -> int:
         return len(self.base_names)
