@@ -237,7 +237,8 @@ def test_closest_points_equal_a_search_over_every_triangle(ref, rng):
     near = brute <= 3.0
     assert near.sum() > 20 and (~near).sum() > 20
     assert np.allclose(d3[near], brute[near], atol=1e-9) and np.all(d3[~near] > 3.0)
-    assert np.allclose(np.linalg.norm(cp - pts, axis=1), d3) and np.allclose(np.einsum("ni,nij->nj", bary, tri[fid]), cp)
+    assert np.allclose(np.linalg.norm(cp - pts, axis=1), d3)
+    assert np.allclose(np.einsum("ni,nij->nj", bary, tri[fid]), cp)
     # without the wider search: never nearer than the closest, and the closest for nearly every point
     _, dn, _, _ = query.closest(pts, widen=False)
     assert np.all(dn >= brute - 1e-9) and np.mean(dn - brute < 1e-9) > 0.95

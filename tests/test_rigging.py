@@ -78,7 +78,8 @@ def test_any_scale_and_the_mesh_units_in_the_files(makehuman, rigged, tmp_path):
     io.write_ply(tmp_path / "big.ply", v * 100, f)
     # the landmarks in the file's units too (finding them is the fixture's part)
     given = {k: np.asarray(rigged.landmarks[k], float) for k in INIT_LANDMARKS}
-    io.write_json(tmp_path / "big.json", {"units": "mm", "landmarks": {k: (100 * p).tolist() for k, p in given.items()}})
+    io.write_json(tmp_path / "big.json", {"units": "mm",
+                                          "landmarks": {k: (100 * p).tolist() for k, p in given.items()}})
     r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "rig", str(tmp_path / "big.ply"), "--out",
                         str(tmp_path / "big"), "--landmarks", str(tmp_path / "big.json"), "--side", "right"],
                        capture_output=True, text=True)
