@@ -347,7 +347,8 @@ def closest_on_triangles(p, a, b, c):
 
 
 class MeshQuery:
-    """Exact closest-point queries against a fixed triangle mesh (KD-tree over face centroids)."""
+    """Closest-point queries against a fixed triangle mesh (KD-tree over face centroids): exact by default
+    (:meth:`closest`), or on the nearest centroids' faces only (``widen=False``)."""
 
     def __init__(self, verts, faces):
         self.verts = np.asarray(verts, float)

@@ -318,17 +318,26 @@ def test_level_jacobian_matches_central_differences(ref, rng):
     ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
     state = A.State(angles=np.clip(angles + rng.normal(0, 0.05, len(angles)), skel.dof_min, skel.dof_max),
                     groups={}, rotation=np.eye(3), translation=np.zeros(3), global_scale=1.0)
-    level = next(g for g in A.hierarchy() if g.name == "whole").levels[0]
-    dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
-    sel = A._level_vertices(ctx, level)
-    objective = A.LevelObjective(ctx, A.LevelProblem(ref, state, level, dof_idx), sel,
-                                 A._correspondences(ctx, ctx.posed(state), sel, level))
-    x = objective.problem.x0() + rng.normal(0, 0.02, len(objective.problem.x0()))
-    J = objective.jacobian(x)
-    central = np.empty_like(J)
-    for c in range(len(x)):
-        e = np.zeros(len(x))
-        e[c] = 1e-6
-        central[:, c] = (objective.residuals(x + e) - objective.residuals(x - e)) / 2e-6
-    assert len(dof_idx) > 20 and len(level.scales) > 10 and J.shape[1] == len(dof_idx) + len(level.scales) + 7
-    assert np.abs(J - central).max() <= 1e-4 * np.abs(central).max()
+    groups = {g.name: g for g in A.hierarchy()}
+    whole = groups["whole"].levels[0]
+    arm = groups["arm"].levels[0]             # the forearm's angles: the twisted forearm rows (the radius moves)
+    arm = A.Level(dofs=arm.dofs, bones=arm.bones, max_angle=arm.max_angle)
+    for level in (whole, arm):
+        dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
+        sel = A._level_vertices(ctx, level)
+        objective = A.LevelObjective(ctx, A.LevelProblem(ref, state, level, dof_idx), sel,
+                                     A._correspondences(ctx, ctx.posed(state), sel, level))
+        x = objective.problem.x0() + rng.normal(0, 0.02, len(objective.problem.x0()))
+        J = objective.jacobian(x)
+        central = np.empty_like(J)
+        for c in range(len(x)):
+            e = np.zeros(len(x))
+            e[c] = 1e-6
+            central[:, c] = (objective.residuals(x + e) - objective.residuals(x - e)) / 2e-6
+        assert J.shape[1] == len(dof_idx) + len(level.scales) + A.RIGID_PARAMETERS[level.rigid]
+        # column by column, each against its own size (the joint columns are analytic: far closer)
+        err = np.abs(J - central).max(axis=0) / np.abs(central).max(axis=0)
+        assert err[:len(dof_idx)].max() < 1e-6 and err.max() < 1e-4, err
+        if level is arm:
+            assert len(objective.sub.forearm_idx) > 100
+    assert len(whole.dofs) > 20 and len(whole.scales) > 10

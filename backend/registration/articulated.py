@@ -32,7 +32,8 @@ near the rest pose), each term named where it is defined; the measurements behin
   keep the best (:data:`DIGIT_STARTS`, :data:`AGAIN_DIGIT_STARTS`);
 - a second pass: placement, global scale, wrist, the digits' main angles and every scale factor over the
   whole posed hand, then the widths, the arm (with a local search of its length and elbow angle,
-  :data:`ARM_LENGTH_STEP`) and the digits again (:func:`hierarchy`).
+  :data:`ARM_LENGTH_STEP`) and the digits again, each finger with a local search of its length and curl
+  (:data:`FINGER_LENGTH_STEP`) (:func:`hierarchy`).
 """
 from __future__ import annotations
 
@@ -70,7 +71,8 @@ MATCH_MAX_MM = 30.0
 TRIM_MEDIANS = 4.0
 TRIM_FLOOR_MM = 4.0
 # The scan-to-model pairs are sought within this multiple of the model-to-scan pairs' trim line (a smaller
-# search box: the scan points beyond it would be trimmed unless the two-sided median doubled).
+# search box: the scan points beyond it would be trimmed unless the two-sided median doubled). Not exact:
+# without those far pairs the two-sided median, and with it the trim line, comes out a little lower.
 REVERSE_REACH = 2.0
 # Each LM run between two refreshes of the correspondences stops when a step changes the cost or the
 # parameters by less than this (relative; scipy's default is 1e-8): the next refresh moves the targets more
@@ -85,8 +87,9 @@ TRUNCATE_MM = 12.0
 
 # --- Several starts and local searches (measurements in docs/registration.md) ------------------------------
 # The digits' first searches keep this many of their best grid candidates (each differing from the others
-# by DISTINCT_START in some searched angle), fit each and keep the fit that scores best: a finger's grid
-# score before its LM cannot always tell the right basin from a neighbouring one.
+# by DISTINCT_START in some searched angle), fit each (until it joins another's basin, SAME_BASIN) and keep
+# the fit that scores best: a finger's grid score before its LM cannot always tell the right basin from a
+# neighbouring one.
 DIGIT_STARTS = 3
 DISTINCT_START = np.radians(20.0)
 # The second pass's digit searches fit this many distinct candidates too (the current pose among them when
@@ -107,6 +110,13 @@ ARM_TRADE_OFF_STEPS = 4
 # forearm's twist shows only in the upper arm's direction, and the best candidate before the LM need not
 # be the best after it.
 ARM_STARTS = 3
+# The same for a finger in the second pass: its length and its curl (the PIP and the DIP together) trade off
+# the same way, a finger fitted too short bending too little to cover its scan (one of our scans: a ring
+# finger fitted 11% short at PIP 27 / DIP 45 degrees against 52 / 64, its tip 18 mm off, though the true pose
+# scored better). FINGER_LENGTH_STEP relative, FINGER_CURL_STEPS (PIP, DIP) per step, either way.
+FINGER_LENGTH_STEP = 0.03
+FINGER_CURL_STEPS = (np.radians(8.0), np.radians(6.0))
+FINGER_TRADE_OFF_STEPS = 3
 # The wrist's flexion and deviation are each split between the hand's DOFs and the forearm's (paper 1's
 # radiocarpal and midcarpal joints; the synthetic scans split them at random, ``synth.WRIST_SPLIT``). The
 # two do not commute, so the wrist's search tries the whole angle in the hand's DOFs and in the forearm's.
@@ -151,8 +161,9 @@ class Group:
     levels: list = field(default_factory=list)
     search: bool = False         # coarse search of the group's main angles before its levels (_candidates)
     starts: int = 1              # the search's best candidates each fitted; the best fit (by its score) kept
-    rescale: tuple = ()          # (scaling group, (bone, dof), step, angle step, steps): a local grid over
-    #                              the factor and the angle after the fit (:func:`_trade_off_search`)
+    rescale: tuple = ()          # (scaling group, ((bone, dof), ...), step, (angle step, ...), steps): a
+    #                              local grid over the factor and the angles after the fit
+    #                              (:func:`_trade_off_search`)
 
 
 def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
@@ -218,9 +229,12 @@ def hierarchy(digit_starts=DIGIT_STARTS) -> list[Group]:
     first = [replace(hand, search=True), replace(arm, search=True), rigid, scaling, rigid, hand, arm]
     digits = [replace(g, search=True, starts=digit_starts) for g in [thumb] + fingers]
     arm_again = replace(arm, search=True, starts=ARM_STARTS,
-                        rescale=(along(naming.FOREARM), (HUMERUS, "elbow_flexion"), ARM_LENGTH_STEP, ELBOW_STEP,
+                        rescale=(along(naming.FOREARM), ((HUMERUS, "elbow_flexion"),), ARM_LENGTH_STEP, (ELBOW_STEP,),
                                  ARM_TRADE_OFF_STEPS))
-    again = [arm_again] + [replace(g, search=True, starts=AGAIN_DIGIT_STARTS) for g in [thumb] + fingers]
+    curl = lambda d: ((naming.middle(d), "flexion"), (naming.distal(d), "flexion"))  # noqa: E731
+    fingers_again = [replace(g, rescale=(along(naming.digit(d)), curl(d), FINGER_LENGTH_STEP, FINGER_CURL_STEPS,
+                                         FINGER_TRADE_OFF_STEPS)) for d, g in zip(finger_digits, fingers)]
+    again = [arm_again] + [replace(g, search=True, starts=AGAIN_DIGIT_STARTS) for g in [thumb] + fingers_again]
     return first + digits + [whole, scaling] + again
 
 
@@ -389,8 +403,9 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
 
 
 def _run_group(ctx: FitContext, state: State, group: Group, has_elbow: bool, landmarks) -> tuple[State, list]:
-    """One group: its coarse search (when it has one), its levels from each start kept, the best fit, then
-    its local trade-off search (when it has one). ``landmarks`` is given when it holds the elbow pit."""
+    """One group: its coarse search (when it has one), its levels from each start kept (a start that ends a
+    level in another's basin dropped there, :data:`SAME_BASIN`), the best fit, then its local trade-off search
+    (when it has one). ``landmarks`` is given when it holds the elbow pit."""
     starts = [state]
     score = None
     if group.search:
@@ -426,7 +441,7 @@ def _same_basin(skel, group: Group, a: State, b: State) -> bool:
     """Whether two fits of a group's level ended in one basin: every angle of the group within
     :data:`SAME_BASIN` of each other (the group's later levels would take both to the same fit)."""
     dofs = [skel.dof(bone, label) for lv in group.levels for bone, label in lv.dofs]
-    return bool(np.abs(a.angles[dofs] - b.angles[dofs]).max() < SAME_BASIN)
+    return bool(dofs) and bool(np.abs(a.angles[dofs] - b.angles[dofs]).max() < SAME_BASIN)
 
 
 def _fit_group(ctx: FitContext, state: State, group: Group, levels) -> tuple[State, list]:
@@ -448,17 +463,18 @@ def _fit_group(ctx: FitContext, state: State, group: Group, levels) -> tuple[Sta
 
 
 def _trade_off_search(skel, state, rep, rescale, score, refit):
-    """A local grid over a scale factor and the angle it trades off with, where the LM cannot slide (see
-    :data:`ARM_LENGTH_STEP`): the factor times 1 + k step and the angle plus l angle_step (|k|, |l| <= steps)
-    are scored without refitting, the best is refitted (the group's last level) and kept if it then scores
-    better than ``state``; returns (state, report)."""
-    name, (bone, dof), step, angle_step, steps = rescale
-    k_dof = skel.dof(bone, dof)
+    """A local grid over a scale factor and the angles it trades off with, where the LM cannot slide (see
+    :data:`ARM_LENGTH_STEP`, :data:`FINGER_LENGTH_STEP`): the factor times 1 + k step and each angle plus l
+    times its angle step (|k|, |l| <= steps) are scored without refitting, the best is refitted (the group's
+    last level) and kept if it then scores better than ``state``; returns (state, report)."""
+    name, dofs, step, angle_steps, steps = rescale
+    k_dofs = np.array([skel.dof(bone, dof) for bone, dof in dofs])
     value = state.groups.get(name, 1.0)
 
     def moved(k, m):
         angles = state.angles.copy()
-        angles[k_dof] = np.clip(angles[k_dof] + m * angle_step, skel.dof_min[k_dof], skel.dof_max[k_dof])
+        angles[k_dofs] = np.clip(angles[k_dofs] + m * np.asarray(angle_steps), skel.dof_min[k_dofs],
+                                 skel.dof_max[k_dofs])
         return replace(state, angles=angles, groups=dict(state.groups, **{name: value * (1 + k * step)}))
 
     offsets = range(-steps, steps + 1)
@@ -562,13 +578,14 @@ def _correspondences(ctx: FitContext, posed, sel: LevelVertices, level: Level) -
     rows, tgt, tn = match(ctx.index, pts, normals_all[sel.idx], level.max_angle, max_dist=MATCH_MAX_MM)
     if len(rows) < MIN_MATCHES:
         return None
-    # the scan-to-model pairs are sought only as far as the trim could keep them: REVERSE_REACH times the trim
-    # line of the model-to-scan pairs (the trim that follows takes the median of both together)
-    line = max(TRIM_MEDIANS * np.median(np.linalg.norm(pts[rows] - tgt, axis=1)), TRIM_FLOOR_MM)
+    # the scan-to-model pairs are sought about as far as the trim could keep them: REVERSE_REACH times the
+    # trim line of the model-to-scan pairs (the trim that follows takes the median of both together)
+    d1 = np.linalg.norm(pts[rows] - tgt, axis=1)
+    line = max(TRIM_MEDIANS * np.median(d1), TRIM_FLOOR_MM)
     r2, t2, n2 = reverse_match(ctx.index, posed, normals_all, sel.rows_of, level.max_angle,
                                max_dist=min(REVERSE_REACH * line, MATCH_MAX_MM))
+    d = np.concatenate([d1, np.linalg.norm(pts[r2] - t2, axis=1)])
     rows, tgt, tn = np.concatenate([rows, r2]), np.concatenate([tgt, t2]), np.concatenate([tn, n2])
-    d = np.linalg.norm(pts[rows] - tgt, axis=1)
     keep = d <= max(TRIM_MEDIANS * np.median(d), TRIM_FLOOR_MM)
     return Matches(rows[keep], tgt[keep], tn[keep])
 
@@ -659,7 +676,9 @@ class LevelObjective:
             J[:self.n_data, :nd] = self.to_residuals(dv).T * kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
         if len(x) > nd:              # forward differences, the perturbed skins posed together
             steps = [1e-6 * max(1.0, abs(x[c])) for c in range(nd, len(x))]
-            xs = [x + np.eye(len(x))[c] * h for c, h in zip(range(nd, len(x)), steps)]
+            xs = [x.copy() for _ in steps]
+            for c, h, xh in zip(range(nd, len(x)), steps, xs):
+                xh[c] += h
             posed = blend.posed([kinematics.forward(skel, prob.apply(xh).pose(skel)) for xh in xs])
             for c, h, xh, vh in zip(range(nd, len(x)), steps, xs, posed):
                 J[:, c] = (np.concatenate([self.to_residual(vh - self.targets), self.prior(xh)]) - r0) / h

@@ -5,8 +5,9 @@ model's vertices X minimise
 
     sum_i c_i |X_i - q_i|^2  +  lambda |L (X - X0)|^2  +  mu sum_l |X_l - p_l|^2
 
-with q_i the exact closest scan-surface points (normal-compatible, not on a hole's border, not far; c_i = 0
-otherwise, so vertices over holes follow the smoothness term), L the graph Laplacian of the reference
+with q_i the closest scan-surface points (on the faces of the nearest centroids, :func:`.correspond.surface_match`;
+normal-compatible, not on a hole's border, not far; c_i = 0 otherwise, so vertices over holes follow the
+smoothness term), L the graph Laplacian of the reference
 topology acting on the displacement from the articulated fit X0, and p_l the scan's landmarks. The
 stiffness lambda follows a decreasing schedule, correspondences are refreshed at every step, and each
 step is one sparse linear solve with three right-hand sides.
