@@ -110,10 +110,11 @@ ARM_TRADE_OFF_STEPS = 4
 # forearm's twist shows only in the upper arm's direction, and the best candidate before the LM need not
 # be the best after it.
 ARM_STARTS = 3
-# The same for a finger in the second pass: its length and its curl (the PIP and the DIP together) trade off
-# the same way, a finger fitted too short bending too little to cover its scan (one of our scans: a ring
-# finger fitted 11% short at PIP 27 / DIP 45 degrees against 52 / 64, its tip 18 mm off, though the true pose
-# scored better). FINGER_LENGTH_STEP relative, FINGER_CURL_STEPS (PIP, DIP) per step, either way.
+# A grid like ARM_LENGTH_STEP's for each finger in the second pass: its length and its curl (the PIP and the
+# DIP together) trade off as the forearm's length and the elbow do, a finger fitted too short bending too
+# little to cover its scan (one of our scans: a ring finger fitted 11% short at PIP 27 / DIP 45 degrees
+# against 52 / 64, its tip 18 mm off, though the true pose scored better). FINGER_LENGTH_STEP relative,
+# FINGER_CURL_STEPS (PIP, DIP) per step, FINGER_TRADE_OFF_STEPS either way.
 FINGER_LENGTH_STEP = 0.03
 FINGER_CURL_STEPS = (np.radians(8.0), np.radians(6.0))
 FINGER_TRADE_OFF_STEPS = 3
