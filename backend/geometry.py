@@ -357,8 +357,8 @@ class MeshQuery:
         self.centroids = tri.mean(axis=1)
         self.radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
         self.radius_p90 = float(np.percentile(self.radii, 90))
+        self.radius_max = float(self.radii.max())
         self.tree = cKDTree(self.centroids)
-        self.vtree = cKDTree(self.verts[np.unique(self.faces)])
 
     def closest(self, points, k=12, max_dist=np.inf, widen=True):
         """Closest points ``(n, 3)``, distances ``(n,)``, face ids ``(n,)`` and barycentrics ``(n, 3)``.
@@ -383,7 +383,7 @@ class MeshQuery:
         todo = np.arange(n)
         if np.isfinite(max_dist):
             dc, fi = self.tree.query(points, k=1)
-            far = dc - self.radii.max() > max_dist       # no face of the mesh is within max_dist
+            far = dc - self.radius_max > max_dist        # no face of the mesh is within max_dist
             if far.any():
                 far_f = fi[far]
                 tri = self.verts[self.faces[far_f]]
