@@ -34,6 +34,21 @@ def rotvec_to_matrix(rotvec) -> np.ndarray:
     return axis_angle(axis, angle)
 
 
+def left_jacobian(rotvec) -> np.ndarray:
+    """``(3, 3)`` left Jacobian of the rotation vector ``phi``: ``exp(phi + d) = exp(J d) exp(phi)`` to first
+    order in ``d``, so a change ``d`` of the vector turns what the rotation carries about ``J d``
+    (``I + (1 - cos a) / a^2 K + (a - sin a) / a^3 K^2``, ``K`` the cross-product matrix of ``phi``, ``a`` its
+    norm; its series below 1e-4 rad)."""
+    phi = np.asarray(rotvec, dtype=float)
+    a = float(np.linalg.norm(phi))
+    K = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
+    if a < 1e-4:
+        c1, c2 = 0.5 - a * a / 24.0, 1.0 / 6.0 - a * a / 120.0
+    else:
+        c1, c2 = (1.0 - np.cos(a)) / (a * a), (a - np.sin(a)) / a ** 3
+    return np.eye(3) + c1 * K + c2 * (K @ K)
+
+
 def matrix_to_rotvec(R) -> np.ndarray:
     """Matrix ``(..., 3, 3)`` -> rotation vector ``(..., 3)``, angle in [0, pi]."""
     from scipy.spatial.transform import Rotation

@@ -170,14 +170,25 @@ def _twist_rows(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
     ``((1 - t) S_r + t S_u) R_t = S_r R_t + t (S_u - S_r) R_t``. Rows ``(3, f)`` rather than ``(f, 3)``, so
     that every per-vertex product runs over long contiguous rows.
     """
+    Sr, Su = _twist_scalings(state, binding)
+    return _twist_blend(binding, Sr, Su, _twist_turned(state, binding, w))
+
+
+def _twist_scalings(state: PoseState, binding: SkinBinding) -> tuple[np.ndarray, np.ndarray]:
+    """``(S_r R_r, S_u R_r)``: the two bones' scalings in the radius' rotated frame (:func:`_twist_rows`)."""
     r, u = binding.radius, binding.ulna
-    t = np.take(binding.twist_t, binding.forearm_idx)
     R_r, R_u = state.rotations[r], state.rotations[u]
+    return state.linear[r], state.linear[u] @ R_u.T @ R_r
+
+
+def _twist_turned(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
+    """``R_t w`` of :func:`_twist_rows`, rows ``(3, f)``: the pronation's share of each forearm vertex (it
+    depends on the bones' rotations only, not on their scales)."""
+    t = np.take(binding.twist_t, binding.forearm_idx)
+    R_r, R_u = state.rotations[binding.radius], state.rotations[binding.ulna]
     rel = matrix_to_rotvec(R_r.T @ R_u)
     angle = np.linalg.norm(rel)
     a = rel / angle if angle > 1e-15 else np.array([1.0, 0.0, 0.0])
-    Sr = state.linear[r]                                                   # = S_r R_r
-    Su = state.linear[u] @ R_u.T @ R_r                                     # = S_u R_r
     K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     phi = t * angle
     one_minus_cos = np.cos(phi)
@@ -188,10 +199,17 @@ def _twist_rows(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
     Kw *= np.sin(phi)
     y += Kw
     y += w
+    return y
+
+
+def _twist_blend(binding: SkinBinding, Sr, Su, y) -> np.ndarray:
+    """``S_r y + t (S_u - S_r) y`` for turned rows ``y (3, f)`` (:func:`_twist_rows`); with ``Sr``, ``Su``
+    stacked ``(k, 3, 3)`` (derivatives of the scalings, say) it gives ``(k, 3, f)``."""
+    t = np.take(binding.twist_t, binding.forearm_idx)
     out = Sr @ y
-    y = (Su - Sr) @ y
-    y *= t
-    out += y
+    d = (Su - Sr) @ y
+    d *= t
+    out += d
     return out
 
 
@@ -311,6 +329,32 @@ class BoneSums:
             for out, st in zip(v, states):
                 out[b.forearm_idx] += b.forearm_w[:, None] * _twisted(st, b, self.rest)
         return v
+
+    @cached_property
+    def total(self) -> np.ndarray:
+        """``(m,)``: each point's weights summed, the forearm's share with them (1 for a normalised binding)."""
+        t = self.w.sum(axis=0)
+        t[self.binding.forearm_idx] += self.binding.forearm_w
+        return t
+
+    def derivatives(self, state: PoseState, dlinear, dheads, doffsets) -> np.ndarray:
+        """``(k, m, 3)``: the points' derivatives for ``k`` derivatives of the bone maps about ``state``,
+        ``dlinear (k, B, 3, 3)``, ``dheads`` and ``doffsets (k, B, 3)`` (:func:`..kinematics.scale_derivatives`)
+        with the rotations held: the blend is linear in the maps, and the twisted forearm map in its two
+        scalings and the ulna's head."""
+        k, nb = len(dlinear), len(self.bones)
+        affine = np.concatenate([dlinear[:, self.bones], doffsets[:, self.bones, :, None]], axis=3)
+        dv = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
+        dv = dv.transpose(0, 2, 1)
+        b = self.binding
+        if len(b.forearm_idx):
+            r, u = b.radius, b.ulna
+            turn = state.rotations[u].T @ state.rotations[r]
+            rows = np.ascontiguousarray((np.take(self.rest, b.forearm_idx, axis=0) - b.pivot).T)
+            d = _twist_blend(b, dlinear[:, r], dlinear[:, u] @ turn, _twist_turned(state, b, rows))
+            d += dheads[:, u][:, :, None]
+            dv[:, b.forearm_idx] += b.forearm_w[:, None] * d.transpose(0, 2, 1)
+        return dv
 
     def parts(self, state: PoseState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(v (m, 3), share (nb, 3, m), x_twist (f, 3))``: the posed points; each bone's share of them (the

@@ -303,12 +303,15 @@ def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
 
 
 def test_level_jacobian_matches_central_differences(ref, rng):
-    """The LM's Jacobian (joint columns analytic through the per-bone sums, the scale factors' and the
-    similarity's by forward differences of the skeleton) agrees with central differences of the residuals on
-    the second pass's whole-hand level: wrist, digit joints, every scale factor, placement and global scale."""
-    from anatomic_hand.backend import kinematics, skinning
+    """The LM's analytic Jacobian (joint columns through the per-bone sums, scale factors through the bone maps'
+    derivatives, the placement's turns, shifts and global scale) agrees with central differences of the
+    residuals, column by column, on every kind of level: the second pass's whole hand (wrist, digit joints,
+    every scale factor, similarity), the forearm's angles (its twisted rows), the elbow with the forearm's
+    length, the palm's roll and the rigid placement; about a state with scales, a turn and a shift of its own."""
+    from anatomic_hand.backend import kinematics, naming, skinning
     from anatomic_hand.backend.registration import articulated as A
     from anatomic_hand.backend.registration.correspond import ScanIndex
+    from anatomic_hand.backend.rotations import rotvec_to_matrix
 
     skel = ref.skeleton
     span = skel.dof_max - skel.dof_min
@@ -316,13 +319,16 @@ def test_level_jacobian_matches_central_differences(ref, rng):
     scan = skinning.pose_vertices(kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles)),
                                   ref.binding, ref.skin_vertices)
     ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
+    groups = {naming.along(naming.FOREARM): 1.04, naming.across(naming.digit(3)): 0.95}
     state = A.State(angles=np.clip(angles + rng.normal(0, 0.05, len(angles)), skel.dof_min, skel.dof_max),
-                    groups={}, rotation=np.eye(3), translation=np.zeros(3), global_scale=1.0)
-    groups = {g.name: g for g in A.hierarchy()}
-    whole = groups["whole"].levels[0]
-    arm = groups["arm"].levels[0]             # the forearm's angles: the twisted forearm rows (the radius moves)
-    arm = A.Level(dofs=arm.dofs, bones=arm.bones, max_angle=arm.max_angle)
-    for level in (whole, arm):
+                    groups=groups, rotation=rotvec_to_matrix([0.02, -0.03, 0.01]),
+                    translation=np.array([0.5, -0.3, 0.2]), global_scale=1.02)
+    hierarchy = {g.name: g for g in A.hierarchy()}
+    arm = hierarchy["arm"].levels
+    levels = {"whole": hierarchy["whole"].levels[0],
+              "forearm": A.Level(dofs=arm[0].dofs, bones=arm[0].bones, max_angle=arm[0].max_angle),
+              "elbow": arm[2], "roll": hierarchy["hand"].levels[2], "rigid": hierarchy["rigid"].levels[0]}
+    for name, level in levels.items():
         dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
         sel = A._level_vertices(ctx, level)
         objective = A.LevelObjective(ctx, A.LevelProblem(ref, state, level, dof_idx), sel,
@@ -334,10 +340,11 @@ def test_level_jacobian_matches_central_differences(ref, rng):
             e = np.zeros(len(x))
             e[c] = 1e-6
             central[:, c] = (objective.residuals(x + e) - objective.residuals(x - e)) / 2e-6
-        assert J.shape[1] == len(dof_idx) + len(level.scales) + A.RIGID_PARAMETERS[level.rigid]
-        # column by column, each against its own size (the joint columns are analytic: far closer)
+        assert J.shape[1] == len(dof_idx) + len(level.scales) + A.RIGID_PARAMETERS[level.rigid], name
+        # column by column, each against its own size
         err = np.abs(J - central).max(axis=0) / np.abs(central).max(axis=0)
-        assert err[:len(dof_idx)].max() < 1e-6 and err.max() < 1e-4, err
-        if level is arm:
+        assert err.max() < 1e-6, (name, err)
+        if name == "forearm":
             assert len(objective.sub.forearm_idx) > 100
-    assert len(whole.dofs) > 20 and len(whole.scales) > 10
+    assert len(levels["whole"].dofs) > 20 and len(levels["whole"].scales) > 10
+    assert levels["elbow"].scales and levels["roll"].rigid == "roll" and levels["rigid"].rigid == "full"

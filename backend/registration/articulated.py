@@ -6,9 +6,9 @@ are optimised cumulatively (A, then A-B, then A-B-C). Each level minimises eq. 7
 relevant bones: point-to-plane distances (point-to-point for pronation) to normal-compatible closest scan
 points (72 degrees; 37 for scaling and arm), correspondences refreshed between LM runs. Joint angles are
 optimised through the dummy variables of :func:`..kinematics.from_dummy`, so they never leave their
-ranges; scale factors through bounded logarithms. The LM is scipy's (MINPACK); the Jacobian is analytic for
-the joint angles (a DOF turns its subtree about its world axis through its joint centre,
-:func:`..kinematics.dof_world_axes`) and by forward differences for the few scale and rigid parameters.
+ranges; scale factors through bounded logarithms. The LM is scipy's (MINPACK); the Jacobian is analytic
+(a DOF turns its subtree about its world axis through its joint centre, :func:`..kinematics.dof_world_axes`;
+a scale factor changes its bones' maps and the heads below them, :func:`..kinematics.scale_derivatives`).
 
 Reading order, top down: :func:`fit_articulated` runs the groups of :func:`hierarchy`; each group may first
 search a coarse grid of its main angles (:func:`_coarse_search`, scored by :func:`_scorer`), then fits its
@@ -48,7 +48,7 @@ from scipy.spatial import cKDTree
 from .. import geometry, kinematics, naming, skinning
 from ..anatomy.reference import Reference
 from ..naming import HAND_ROOT, HUMERUS, RADIUS, ULNA, across, along
-from ..rotations import matrix_to_rotvec, rotvec_to_matrix
+from ..rotations import left_jacobian, matrix_to_rotvec, rotvec_to_matrix
 from .correspond import ScanIndex, match, reverse_match
 from .init import ARM_LENGTH_RANGE
 
@@ -608,6 +608,8 @@ class LevelObjective:
         self.sub, self.rest = skinning.subset(sel.sub, rows), sel.rest[rows]
         self.blend = skinning.BoneSums.of(self.sub, self.rest)
         self.n_scales = len(level.scales)
+        self.slots = [ctx.skel.scale_slots[g] for g in level.scales]
+        self.root = int(np.flatnonzero(ctx.skel.parents < 0)[0])     # the placement turns about its head
         self.prior_w = PRIOR_MM * np.sqrt(self.n_surface) / np.array([scale_prior_sd(g) for g in level.scales])
 
     def to_residual(self, dv):
@@ -641,23 +643,29 @@ class LevelObjective:
         return np.concatenate([self.to_residual(posed - self.targets), self.prior(x)])
 
     def jacobian(self, x):
-        """Analytic columns for the joint angles (through the dummy variables), forward differences
-        for the few scale and rigid parameters.
+        """Analytic: the joint angles' columns (through the dummy variables), the scale factors' and the
+        placement's.
 
         A DOF of bone j moves every weight entry of a bone below j about its world axis through j's head
         (:func:`..kinematics.dof_world_axes`): its column is ``axis x (sum w x - (sum w) h_j)`` over those
         entries. The sums are kept per bone of the level (:class:`..skinning.BoneSums`) and each DOF's are
-        the sums over the bones it moves, one matrix product for every DOF together."""
+        the sums over the bones it moves, one matrix product for every DOF together.
+
+        A scale factor changes the maps of its bones and the heads below them
+        (:func:`..kinematics.scale_derivatives`), which the blend carries to the points
+        (:meth:`..skinning.BoneSums.derivatives`). The placement moves the whole posed skin: a translation by
+        itself, a turn ``w`` (the roll's axis; the rotation vector's through its left Jacobian) by
+        ``w x (x - h)`` and the global scale by ``x - h``, about the root's head ``h``."""
         skel, below, prob, sub, blend = self.ctx.skel, self.ctx.below, self.problem, self.sub, self.blend
         st = prob.apply(x)
         pose = st.pose(skel)
         fk = kinematics.forward(skel, pose)
         v, share, xt = blend.parts(fk)
-        axes = kinematics.dof_world_axes(skel, pose, fk)
-        nd, m = len(prob.dof_idx), len(v)
+        nd, ns, m = len(prob.dof_idx), self.n_scales, len(v)
         r0 = np.concatenate([self.to_residual(v - self.targets), self.prior(x)])
         J = np.zeros((len(r0), len(x)))          # the prior's rows do not depend on the angles
         if nd:
+            axes = kinematics.dof_world_axes(skel, pose, fk)
             nb = len(blend.bones)
             per_bone = np.concatenate([blend.w[:, None], share], axis=1)        # sum w, then sum w x, per bone
             joint = skel.dof_bone[prob.dof_idx]
@@ -675,14 +683,26 @@ class LevelObjective:
             dv = (a[:, 1] * arm[:, 2] - a[:, 2] * arm[:, 1], a[:, 2] * arm[:, 0] - a[:, 0] * arm[:, 2],
                   a[:, 0] * arm[:, 1] - a[:, 1] * arm[:, 0])                              # axis x arm
             J[:self.n_data, :nd] = self.to_residuals(dv).T * kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
-        if len(x) > nd:              # forward differences, the perturbed skins posed together
-            steps = [1e-6 * max(1.0, abs(x[c])) for c in range(nd, len(x))]
-            xs = [x.copy() for _ in steps]
-            for c, h, xh in zip(range(nd, len(x)), steps, xs):
-                xh[c] += h
-            posed = blend.posed([kinematics.forward(skel, prob.apply(xh).pose(skel)) for xh in xs])
-            for c, h, xh, vh in zip(range(nd, len(x)), steps, xs, posed):
-                J[:, c] = (np.concatenate([self.to_residual(vh - self.targets), self.prior(xh)]) - r0) / h
+        fields = []                                  # (m, 3) derivatives of the points, column by column
+        if ns:
+            chain = kinematics.dummy_derivative(x[nd:nd + ns], *SCALE_RANGE)             # d log s / d x
+            fields += list(blend.derivatives(fk, *kinematics.scale_derivatives(skel, pose, fk, self.slots))
+                           * chain[:, None, None])
+            J[self.n_data + np.arange(ns), nd + np.arange(ns)] = self.prior_w * chain
+        rigid = prob.level.rigid
+        if rigid:
+            about = v - blend.total[:, None] * fk.heads[self.root]
+            if rigid == "roll":
+                fields.append(np.cross(prob.state.rotation @ skel.frames[0][1], about))
+            else:
+                r = x[nd + ns:]
+                fields += [blend.total[:, None] * e for e in np.eye(3)]
+                fields += [np.cross(w, about) for w in left_jacobian(r[3:6]).T]
+                if rigid == "similarity":
+                    fields.append(about * kinematics.dummy_derivative(r[6], *SCALE_RANGE))
+        if fields:
+            dv = np.stack(fields)
+            J[:self.n_data, nd:] = self.to_residuals((dv[..., 0], dv[..., 1], dv[..., 2])).T
         return J
 
 
