@@ -61,8 +61,12 @@ class PoseState:
     offsets: np.ndarray
 
     def affine(self) -> np.ndarray:
-        """``(B, 3, 4)`` matrices ``[F_b | t_b]``."""
-        return np.concatenate([self.linear, self.offsets[:, :, None]], axis=2)
+        """``(B, 3, 4)`` matrices ``[F_b | t_b]`` (``(k, B, 3, 4)`` for :func:`forward_many`'s states)."""
+        return np.concatenate([self.linear, self.offsets[..., None]], axis=-1)
+
+    def at(self, i: int) -> "PoseState":
+        """The ``i``-th of a :func:`forward_many` result."""
+        return PoseState(self.frames[i], self.rotations[i], self.linear[i], self.heads[i], self.offsets[i])
 
     def transform_points(self, b: int, points) -> np.ndarray:
         return np.asarray(points) @ self.linear[b].T + self.offsets[b]
@@ -75,15 +79,16 @@ def neutral_rotations(skel: Skeleton) -> np.ndarray:
 
 
 def joint_rotations(skel: Skeleton, angles) -> np.ndarray:
-    """``J_b (B, 3, 3)`` from the flat angle vector (identity for bones without DOFs)."""
+    """``J_b (B, 3, 3)`` from the flat angle vector (identity for bones without DOFs); for angles ``(k, D)``,
+    ``(k, B, 3, 3)``."""
     angles = np.asarray(angles, dtype=float)
-    if angles.shape != (skel.n_dofs,):
+    if angles.shape[-1:] != (skel.n_dofs,) or angles.ndim > 2:
         raise ValueError(f"expected {skel.n_dofs} joint angles, got shape {angles.shape}")
     per_dof = axis_angle(skel.dof_axis, angles)
-    J = np.tile(np.eye(3), (skel.n_bones, 1, 1))
+    J = np.tile(np.eye(3), angles.shape[:-1] + (skel.n_bones, 1, 1))
     for dofs in skel.dof_ranks:  # every bone's first DOF, then its second ...: the product in sequence order
         b = skel.dof_bone[dofs]
-        J[b] = J[b] @ per_dof[dofs]
+        J[..., b, :, :] = J[..., b, :, :] @ per_dof[..., dofs, :, :]
     return J
 
 
@@ -93,29 +98,39 @@ def forward(skel: Skeleton, pose: Pose) -> PoseState:
     scales = np.ones((B, 2)) if pose.scales is None else np.asarray(pose.scales, dtype=float)
     if scales.shape != (B, 2):
         raise ValueError(f"scales must have shape ({B}, 2), got {scales.shape}")
-    Q_rest = np.transpose(skel.frames, (0, 2, 1))
+    return _forward(skel, np.asarray(pose.angles, float), rotvec_to_matrix(pose.root_rotation),
+                    np.asarray(pose.root_translation, float), scales, np.asarray(pose.global_scale, float))
+
+
+def forward_many(skel: Skeleton, angles, rotations, translations, scales, global_scales) -> PoseState:
+    """:func:`forward` of ``k`` poses at once, given as arrays: ``angles (k, D)``, root rotation matrices
+    ``(k, 3, 3)``, root translations ``(k, 3)``, per-bone scales ``(k, B, 2)``, global scales ``(k,)``. The
+    result's arrays have a leading axis of ``k`` (:meth:`PoseState.at` gives one)."""
+    return _forward(skel, *(np.asarray(a, float) for a in (angles, rotations, translations, scales, global_scales)))
+
+
+def _forward(skel: Skeleton, angles, root_R, root_t, scales, g) -> PoseState:
+    """:func:`forward` over any leading axes ``(...)`` of the pose arrays (none for one pose)."""
+    batch, B = angles.shape[:-1], skel.n_bones
     N = neutral_rotations(skel)
-    J = joint_rotations(skel, pose.angles)
-    root_R = rotvec_to_matrix(pose.root_rotation)
+    J = joint_rotations(skel, angles)
     parents = skel.parents
     levels = skel.depth_levels          # a level at a time: its parents are done
-    Q = np.empty((B, 3, 3))
+    Q = np.empty(batch + (B, 3, 3))
     roots = levels[0]
-    Q[roots] = (root_R @ N[roots]) @ J[roots]
+    Q[..., roots, :, :] = (root_R[..., None, :, :] @ N[roots]) @ J[..., roots, :, :]
     for bs in levels[1:]:
-        Q[bs] = (Q[parents[bs]] @ N[bs]) @ J[bs]
-    T = Q @ np.transpose(Q_rest, (0, 2, 1))
-    D = np.zeros((B, 3, 3))
-    D[:, 0, 0] = D[:, 2, 2] = scales[:, 0]
-    D[:, 1, 1] = scales[:, 1]
-    F = pose.global_scale * (Q @ D @ np.transpose(Q_rest, (0, 2, 1)))
+        Q[..., bs, :, :] = (Q[..., parents[bs], :, :] @ N[bs]) @ J[..., bs, :, :]
+    T = Q @ skel.frames                                    # Q Q^T with Q^ = frames^T
+    QD = Q * scales[..., None, [0, 1, 0]]                  # Q diag(s_perp, s_par, s_perp)
+    F = g[..., None, None, None] * (QD @ skel.frames)
     h_rest = skel.heads
-    heads = np.empty((B, 3))
-    heads[roots] = h_rest[roots] + pose.root_translation
+    heads = np.empty(batch + (B, 3))
+    heads[..., roots, :] = h_rest[roots] + root_t[..., None, :]
     for bs in levels[1:]:
         ps = parents[bs]
-        heads[bs] = heads[ps] + (F[ps] @ (h_rest[bs] - h_rest[ps])[:, :, None])[:, :, 0]
-    offsets = heads - np.einsum("bij,bj->bi", F, h_rest)
+        heads[..., bs, :] = heads[..., ps, :] + (F[..., ps, :, :] @ (h_rest[bs] - h_rest[ps])[:, :, None])[..., 0]
+    offsets = heads - (F @ h_rest[:, :, None])[..., 0]
     return PoseState(frames=Q, rotations=T, linear=F, heads=heads, offsets=offsets)
 
 

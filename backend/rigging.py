@@ -325,7 +325,7 @@ def fit_skeleton(vertices, faces, landmarks=None, side="auto", log=None) -> Skel
         raise MeshError("no placement of the reference hand fits the mesh: is it a hand? (or give landmarks)")
     if not landmarks and len(starts) > 1:
         # a flat hand: the side whose palm, after a short fit, lies clearly nearer; else both are fitted
-        palms = [palm_probe(reference(st.side), index, st.landmarks, fk)[1] for st in starts]
+        palms = [palm_probe(reference(st.side), index, st.landmarks, fk).median_mm for st in starts]
         shape["palm_probe_mm"] = dict(zip((st.side for st in starts), np.round(palms, 2).tolist()))
         if log:
             log("the palm after a short fit: " + ", ".join(f"{st.side} {p:.1f} mm" for st, p in zip(starts, palms)))

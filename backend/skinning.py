@@ -318,9 +318,14 @@ class BoneSums:
         return cls(binding, rest, bones, w, stacked)
 
     def posed(self, states) -> np.ndarray:
-        """``(k, m, 3)``: the points posed by each of ``k`` pose states, their bones' shares in one matrix
-        product (what :func:`pose_vertices` gives, for many poses at once)."""
-        affine = np.stack([st.affine()[self.bones] for st in states])                 # (k, nb, 3, 4)
+        """``(k, m, 3)``: the points posed by each of ``k`` pose states (a list, or one
+        :func:`..kinematics.forward_many` result), their bones' shares in one matrix product (what
+        :func:`pose_vertices` gives, for many poses at once)."""
+        if isinstance(states, PoseState):
+            affine = states.affine()[:, self.bones]
+            states = [states.at(i) for i in range(len(affine))]
+        else:
+            affine = np.stack([st.affine()[self.bones] for st in states])              # (k, nb, 3, 4)
         k, nb = affine.shape[:2]
         v = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
         v = v.transpose(0, 2, 1)

@@ -381,10 +381,11 @@ class LevelProblem:
 
 def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterations=3, max_nfev=40,
                     log=None, has_elbow=True, landmarks=None, digit_starts=DIGIT_STARTS,
-                    groups_run=None) -> tuple[State, list]:
-    """Run the whole hierarchy (or its first ``groups_run`` groups); returns the final state and a per-level
-    report. ``landmarks`` (name -> scan point) add a soft point-to-point term for each named reference
-    landmark (see :data:`LANDMARK_WEIGHT`; the elbow pit only sets the arm's length in its searches)."""
+                    groups_run=None, groups_from=0) -> tuple[State, list]:
+    """Run the whole hierarchy (or its groups from ``groups_from`` up to ``groups_run``); returns the final
+    state and a per-level report. ``landmarks`` (name -> scan point) add a soft point-to-point term for each
+    named reference landmark (see :data:`LANDMARK_WEIGHT`; the elbow pit only sets the arm's length in its
+    searches)."""
     names = [n for n in (landmarks or {}) if n in ref.landmark_vertices]
     terms = [n for n in names if n not in NOT_IN_ENERGY]
     marks = (np.array([ref.landmark_vertices[n] for n in terms], int),
@@ -394,7 +395,7 @@ def fit_articulated(ref: Reference, index: ScanIndex, state: State, outer_iterat
     groups = hierarchy(digit_starts)
     if not has_elbow:
         groups = without_elbow(groups)
-    for group in groups[:groups_run]:
+    for group in groups[groups_from:groups_run]:
         state, rep = _run_group(ctx, state, group, has_elbow, landmarks if "elbow_pit" in names else None)
         for info in rep:
             report.append(info)
@@ -431,7 +432,7 @@ def _run_group(ctx: FitContext, state: State, group: Group, has_elbow: bool, lan
             basins[k].append(st)
         else:
             tried.append((st, rep))
-    state, rep = tried[int(np.argmin([score(st) for st, _ in tried]))] if len(tried) > 1 else tried[0]
+    state, rep = tried[int(np.argmin(score.many([st for st, _ in tried])))] if len(tried) > 1 else tried[0]
     if group.rescale and any(group.rescale[0] in lv.scales for lv in group.levels):
         state, rep = _trade_off_search(ctx.skel, state, rep, group.rescale, score,
                                        lambda st: _fit_group(ctx, st, group, every[-1:]))
@@ -478,8 +479,8 @@ def _trade_off_search(skel, state, rep, rescale, score, refit):
                                  skel.dof_max[k_dofs])
         return replace(state, angles=angles, groups=dict(state.groups, **{name: value * (1 + k * step)}))
 
-    offsets = range(-steps, steps + 1)
-    scores = {(k, m): score(moved(k, m)) for k in offsets for m in offsets}
+    grid = [(k, m) for k in range(-steps, steps + 1) for m in range(-steps, steps + 1)]
+    scores = dict(zip(grid, score.many([moved(k, m) for k, m in grid])))
     k, m = min(scores, key=scores.get)
     if (k, m) == (0, 0):
         return state, rep
@@ -736,18 +737,19 @@ def _candidates(skel, group_name):
     return [], []
 
 
-def _scorer(ctx: FitContext, state: State, group: Group):
+def _scorer(ctx: FitContext, state: State, group: Group) -> "Scores":
     """The coarse searches' score of a state (lower is better): the truncated model-to-scan distance of the
     group's vertices; for the hand (the wrist's search), the digits and the arm also the scan-to-model
     distance of the scan points around them, to the candidate or to the rest of the model (as posed in
     ``state``), so that a finger cannot hide on its neighbour's surface and leave its own uncovered, nor the
-    upper arm fold onto the forearm, nor the palm, its fingers still straight, lie along a flexed finger."""
+    upper arm fold onto the forearm, nor the palm, its fingers still straight, lie along a flexed finger.
+    Scores many states at once (:class:`Scores`): their skins are posed together."""
     skel, index = ctx.skel, ctx.index
     bones = tuple(dict.fromkeys(b for lv in group.levels for b in lv.bones))
     idx = _relevant_vertices(ctx, bones, SCORE_VERTICES)
-    sub = skinning.subset(ctx.binding, idx)
-    rest = ctx.ref.skin_vertices[idx]
+    blend = skinning.BoneSums.of(skinning.subset(ctx.binding, idx), ctx.ref.skin_vertices[idx])
     symmetric = _is_digit(group) or group.name in ("arm", "hand")
+    near = np.zeros((0, 3))
     if symmetric:
         full = ctx.posed(state)
         others = np.ones(len(full), bool)
@@ -759,16 +761,37 @@ def _scorer(ctx: FitContext, state: State, group: Group):
         near = near[np.linspace(0, len(near) - 1, min(len(near), SCORE_SCAN_POINTS)).astype(int)]
         d_rest = np.minimum(cKDTree(full[others]).query(near, k=1)[0], TRUNCATE_MM)
 
-    def score(st):
-        v = skinning.pose_vertices(kinematics.forward(skel, st.pose(skel)), sub, rest)
-        d, _ = index.sample_tree.query(v, k=1, distance_upper_bound=TRUNCATE_MM)
-        e = float(np.minimum(d, TRUNCATE_MM).mean())
-        if symmetric and len(near):
-            d_own = cKDTree(v).query(near, k=1, distance_upper_bound=TRUNCATE_MM)[0]
-            e += float(np.minimum(np.minimum(d_own, TRUNCATE_MM), d_rest).mean())
+    def many(states) -> np.ndarray:
+        posed = blend.posed(_forward_states(skel, states))                              # (k, m, 3)
+        d, _ = index.sample_tree.query(posed.reshape(-1, 3), k=1, distance_upper_bound=TRUNCATE_MM)
+        e = np.minimum(d, TRUNCATE_MM).reshape(len(states), -1).mean(axis=1)
+        if len(near):
+            for i, v in enumerate(posed):
+                d_own = cKDTree(v).query(near, k=1, distance_upper_bound=TRUNCATE_MM)[0]
+                e[i] += np.minimum(np.minimum(d_own, TRUNCATE_MM), d_rest).mean()
         return e
 
-    return score
+    return Scores(many)
+
+
+class Scores:
+    """A coarse search's score (:func:`_scorer`): ``scores(state)`` one state's, ``scores.many(states)``
+    ``(k,)`` for a list of them, posed together."""
+
+    def __init__(self, many):
+        self.many = many
+
+    def __call__(self, state: State) -> float:
+        return float(self.many([state])[0])
+
+
+def _forward_states(skel, states) -> kinematics.PoseState:
+    """:func:`..kinematics.forward_many` of fit states."""
+    return kinematics.forward_many(skel, np.array([st.angles for st in states]),
+                                   np.array([st.rotation for st in states]),
+                                   np.array([st.translation for st in states]),
+                                   np.array([kinematics.bone_scales(skel, st.groups) for st in states]),
+                                   np.array([st.global_scale for st in states]))
 
 
 def _is_digit(group):
@@ -788,14 +811,13 @@ def _coarse_search(skel, state, group, score, has_elbow=True, keep=1, adjust=Non
     adjust = adjust or (lambda st: st)
 
     def search(start, dofs, cands):
-        scored = [(score(start), -1, start)]
-        for k, values in enumerate(cands):
+        trials = [start]
+        for values in cands:
             angles = start.angles.copy()
             angles[dofs] = np.clip(values, skel.dof_min[dofs], skel.dof_max[dofs])
-            trial = adjust(State(angles, start.groups, start.rotation, start.translation, start.global_scale))
-            scored.append((score(trial), k, trial))
-        scored.sort(key=lambda t: (t[0], t[1]))
-        return [st for _, _, st in scored]
+            trials.append(adjust(State(angles, start.groups, start.rotation, start.translation, start.global_scale)))
+        order = np.argsort(score.many(trials), kind="stable")    # ties: the start, then the grid's order
+        return [trials[i] for i in order]
 
     best = []
     for st in search(state, dofs, cands):     # the best, then the next best that differ from those taken

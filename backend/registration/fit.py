@@ -113,17 +113,28 @@ def initial_state(ref: Reference, index: ScanIndex, landmarks, faces) -> State:
                  translation=pose0.root_translation.copy(), global_scale=pose0.global_scale)
 
 
-def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> tuple[float, float]:
-    """(share of the palm within HAND_MATCH_MM of the scan, median palm distance) after the hierarchy's first
-    group (the wrist's search and the palm) from the landmark start: 0.5-0.9 s. A mirror-image hand's palm
-    ends 2-4 times farther than the right side's (on synthetic scans of both sides and the MakeHuman hand)."""
-    st, _ = fit_articulated(ref, index, initial_state(ref, index, landmarks, faces), outer_iterations=1, max_nfev=10,
-                            groups_run=1)
+@dataclass(frozen=True, eq=False)
+class PalmProbe:
+    """The hierarchy's first group (the wrist's search and the palm) fitted briefly from the landmark start:
+    ``matched`` the share of the palm within HAND_MATCH_MM of the scan, ``median_mm`` the palm's median
+    distance, ``state`` and ``levels`` the fit's end and its per-level report."""
+
+    matched: float
+    median_mm: float
+    state: State
+    levels: list
+
+
+def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> PalmProbe:
+    """:class:`PalmProbe` of ``ref`` on the scan: 0.5-0.9 s. A mirror-image hand's palm ends 2-4 times farther
+    than the right side's (on synthetic scans of both sides and the MakeHuman hand)."""
+    st, levels = fit_articulated(ref, index, initial_state(ref, index, landmarks, faces), outer_iterations=1,
+                                 max_nfev=10, groups_run=1)
     v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding, ref.skin_vertices)
     names = ref.skeleton.base_names
     palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
     _, d, _, _ = index.query.closest(v[palm])
-    return float((d <= HAND_MATCH_MM).mean()), float(np.median(d))
+    return PalmProbe(float((d <= HAND_MATCH_MM).mean()), float(np.median(d)), st, levels)
 
 
 def other_side(ref: Reference) -> Reference:
@@ -148,26 +159,27 @@ def _has_five_digits(index: ScanIndex) -> bool:
     return True
 
 
-def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> Reference:
-    """The reference of the scan's side: ``ref``, or with ``follow`` its other side when the scan is clearly
-    of that side (without ``follow`` that is an error naming the side). A scan that neither side's palm
-    fits and that shows no five digits is refused here, before the long fit."""
+def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> tuple[Reference, PalmProbe]:
+    """The reference of the scan's side and its :class:`PalmProbe`: ``ref``, or with ``follow`` its other
+    side when the scan is clearly of that side (without ``follow`` that is an error naming the side). A scan
+    that neither side's palm fits and that shows no five digits is refused here, before the long fit."""
     mine = palm_probe(ref, index, landmarks, faces)
     mirror = other_side(ref)
     try:
         theirs = palm_probe(mirror, index, landmarks, faces)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
-        theirs = (0.0, np.inf)
-    best = max(mine, theirs)
-    if best[0] < NOT_A_HAND_PALM[0] and best[1] > NOT_A_HAND_PALM[1] and not _has_five_digits(index):
-        raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most {100 * best[0]:.0f}% "
-                        f"of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it, and no five digits are "
-                        f"found on its surface (check the landmarks and --units)")
-    if theirs[0] > mine[0] + SIDE_PROBE_MARGIN and theirs[1] < SIDE_PROBE_RATIO * mine[1]:
+        theirs = None
+    best = max([mine] + ([theirs] if theirs else []), key=lambda pr: (pr.matched, pr.median_mm))
+    if best.matched < NOT_A_HAND_PALM[0] and best.median_mm > NOT_A_HAND_PALM[1] and not _has_five_digits(index):
+        raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most "
+                        f"{100 * best.matched:.0f}% of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it, "
+                        f"and no five digits are found on its surface (check the landmarks and --units)")
+    clearer = theirs and theirs.matched > mine.matched + SIDE_PROBE_MARGIN
+    if clearer and theirs.median_mm < SIDE_PROBE_RATIO * mine.median_mm:
         if not follow:
             raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
-        return mirror
-    return ref
+        return mirror, theirs
+    return ref, mine
 
 
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
@@ -188,15 +200,21 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     index = ScanIndex.build(v, f)
     _check_landmarks_on_scan(index, landmarks)
     given = ref
+    probe = None
     if side is not None:
-        ref = check_side(ref, index, landmarks, f, follow=side == "follow")
+        ref, probe = check_side(ref, index, landmarks, f, follow=side == "follow")
         skel = ref.skeleton
     state = initial_state(ref, index, landmarks, f)
     report = {"stages": {}}
     t0 = time.perf_counter()
     if articulated_stage:
-        state, levels = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks,
+        # the side's palm probe ran the hierarchy's first group (the wrist's search and the palm) briefly: the
+        # fit goes on from there (the first pass fits that group again after the arm, in full)
+        head, done = ([], 0) if probe is None else (probe.levels, 1)
+        state, levels = fit_articulated(ref, index, state if probe is None else probe.state, log=log,
+                                        has_elbow="elbow_pit" in landmarks, groups_from=done,
                                         landmarks=landmarks if landmark_term else None, digit_starts=digit_starts)
+        levels = head + levels
         report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
                                            "rms_mm": levels[-1]["rms_mm"] if levels else None,
                                            "seconds": round(time.perf_counter() - t0, 3)}
