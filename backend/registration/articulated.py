@@ -42,7 +42,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, leastsq
 from scipy.spatial import cKDTree
 
 from .. import geometry, kinematics, naming, skinning
@@ -506,15 +506,27 @@ def _fit_level(ctx: FitContext, state: State, level: Level) -> tuple[State, dict
         x0 = objective.problem.x0()
         if len(x0) == 0:
             break
-        method = "lm" if objective.n_data >= len(x0) else "trf"
-        res = least_squares(objective.residuals, x0, jac=objective.jacobian, method=method, max_nfev=ctx.max_nfev,
-                            x_scale="jac", ftol=LM_TOLERANCE, xtol=LM_TOLERANCE)
-        nfev += res.nfev
-        state = objective.problem.apply(res.x)
-        cost = float(np.sqrt(np.mean(res.fun[:objective.n_surface_rows] ** 2)))   # the surface's rms
+        x, fun, evaluations = _minimise(objective, x0, ctx.max_nfev)
+        nfev += evaluations
+        state = objective.problem.apply(x)
+        cost = float(np.sqrt(np.mean(fun[:objective.n_surface_rows] ** 2)))   # the surface's rms
     return state, {"parameters": len(dof_idx) + len(level.scales) + RIGID_PARAMETERS[level.rigid],
                    "vertices": int(len(sel.idx)), "matches": int(n_matches), "evaluations": int(nfev),
                    "rms_mm": round(cost, 4) if np.isfinite(cost) else None}
+
+
+def _minimise(objective: "LevelObjective", x0, max_nfev) -> tuple[np.ndarray, np.ndarray, int]:
+    """Levenberg-Marquardt (MINPACK's lmder, scaled by the Jacobian's columns) on the level's residuals:
+    ``(x, residuals at x, evaluations)``. Through ``leastsq`` rather than ``least_squares(method="lm")``, which
+    runs the same lmder but evaluates the Jacobian once more at the end for its report; with fewer residuals
+    than parameters (a level whose bones the scan barely shows) the trust-region method, which allows that."""
+    if objective.n_data < len(x0):
+        res = least_squares(objective.residuals, x0, jac=objective.jacobian, method="trf", max_nfev=max_nfev,
+                            x_scale="jac", ftol=LM_TOLERANCE, xtol=LM_TOLERANCE)
+        return res.x, res.fun, res.nfev
+    x, _, info, _, _ = leastsq(objective.residuals, x0, Dfun=objective.jacobian, full_output=True,
+                               ftol=LM_TOLERANCE, xtol=LM_TOLERANCE, gtol=1e-8, maxfev=max_nfev)
+    return x, info["fvec"], int(info["nfev"])
 
 
 @dataclass(frozen=True, eq=False)
@@ -612,6 +624,7 @@ class LevelObjective:
         self.slots = [ctx.skel.scale_slots[g] for g in level.scales]
         self.root = int(np.flatnonzero(ctx.skel.parents < 0)[0])     # the placement turns about its head
         self.prior_w = PRIOR_MM * np.sqrt(self.n_surface) / np.array([scale_prior_sd(g) for g in level.scales])
+        self._last_r = self._last_j = None         # (x, value) of the last evaluation
 
     def to_residual(self, dv):
         """Point-to-point (flattened) or point-to-plane residuals of displacements ``(m, 3)``, then the
@@ -638,10 +651,15 @@ class LevelObjective:
         return self.prior_w * kinematics.from_dummy(x[nd:nd + self.n_scales], *SCALE_RANGE)
 
     def residuals(self, x):
+        # (leastsq asks for the residuals and the Jacobian at the start twice: once to learn their shapes)
+        if self._last_r is not None and np.array_equal(x, self._last_r[0]):
+            return self._last_r[1].copy()
         skel = self.ctx.skel
         st = self.problem.apply(x)
         posed = self.blend.posed([kinematics.forward(skel, st.pose(skel))])[0]
-        return np.concatenate([self.to_residual(posed - self.targets), self.prior(x)])
+        r = np.concatenate([self.to_residual(posed - self.targets), self.prior(x)])
+        self._last_r = (np.array(x, float), r)
+        return r.copy()
 
     def jacobian(self, x):
         """Analytic: the joint angles' columns (through the dummy variables), the scale factors' and the
@@ -657,14 +675,20 @@ class LevelObjective:
         (:meth:`..skinning.BoneSums.derivatives`). The placement moves the whole posed skin: a translation by
         itself, a turn ``w`` (the roll's axis; the rotation vector's through its left Jacobian) by
         ``w x (x - h)`` and the global scale by ``x - h``, about the root's head ``h``."""
+        if self._last_j is not None and np.array_equal(x, self._last_j[0]):
+            return self._last_j[1].copy()
+        J = self._jacobian(x)
+        self._last_j = (np.array(x, float), J)
+        return J.copy()
+
+    def _jacobian(self, x):
         skel, below, prob, sub, blend = self.ctx.skel, self.ctx.below, self.problem, self.sub, self.blend
         st = prob.apply(x)
         pose = st.pose(skel)
         fk = kinematics.forward(skel, pose)
         v, share, xt = blend.parts(fk)
         nd, ns, m = len(prob.dof_idx), self.n_scales, len(v)
-        r0 = np.concatenate([self.to_residual(v - self.targets), self.prior(x)])
-        J = np.zeros((len(r0), len(x)))          # the prior's rows do not depend on the angles
+        J = np.zeros((self.n_data + ns, len(x)))       # the prior's rows depend on the scale factors only
         if nd:
             axes = kinematics.dof_world_axes(skel, pose, fk)
             nb = len(blend.bones)
