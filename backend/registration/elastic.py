@@ -31,6 +31,36 @@ LANDMARK_WEIGHT = 2.0
 SPD_FACTOR = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
 
 
+class StiffnessSolver:
+    """Solves the stage's systems ``(diag(c) + lambda L^T L) x = b``, SPD and all of one sparsity pattern: the
+    first is factored with SuperLU's fill-reducing ordering (:data:`SPD_FACTOR`); the others are assembled
+    already in that order (``lambda`` times the permuted ``L^T L``, ``c`` added on its diagonal) and factored
+    as they are, which skips the ordering's search and the matrix's conversions (a third of each
+    factorisation's time). The same factors, so the same answers to rounding."""
+
+    def __init__(self, LtL):
+        self.LtL = LtL.tocsc()
+        self.order = None
+
+    def solve(self, c, lam, b):
+        if self.order is None:
+            lu = splu((sp.diags(c) + lam * self.LtL).tocsc(), **SPD_FACTOR)
+            o = self.order = np.argsort(lu.perm_c)
+            P = self.LtL[o][:, o].tocsc()
+            P.sort_indices()
+            columns = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+            self.permuted, self.diagonal = P, np.flatnonzero(P.indices == columns)    # (every entry present)
+            return lu.solve(b)
+        o, P = self.order, self.permuted
+        data = lam * P.data
+        data[self.diagonal] += c[o]
+        lu = splu(sp.csc_matrix((data, P.indices, P.indptr), shape=P.shape),
+                  **dict(SPD_FACTOR, permc_spec="NATURAL"))
+        x = np.empty_like(b)
+        x[o] = lu.solve(b[o])
+        return x
+
+
 def graph_laplacian(faces, n):
     A = geometry.adjacency(faces, n)
     deg = np.asarray(A.sum(axis=1)).ravel()
@@ -55,6 +85,8 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
     steps = []
     n0 = geometry.face_normals(X0, faces)
     floor = 0.0
+    solver = StiffnessSolver(LtL)
+    smooth_rhs = LtL @ X0
     for lam in schedule:
         lam = max(lam, floor)
         for _ in range(iterations):
@@ -69,9 +101,7 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
             rhs = np.zeros((n, 3))
             rhs[rows] = q
             for _attempt in range(4):   # never fold: a step that flips faces is redone stiffer
-                A = (sp.diags(c + lm_c) + lam * LtL).tocsc()
-                b = rhs + lm_rhs + lam * (LtL @ X0)
-                X_new = splu(A, **SPD_FACTOR).solve(b)
+                X_new = solver.solve(c + lm_c, lam, rhs + lm_rhs + lam * smooth_rhs)
                 if (np.einsum("ij,ij->i", geometry.face_normals(X_new, faces), n0) > 0).all():
                     break
                 lam *= 2.0
