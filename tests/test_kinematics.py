@@ -143,3 +143,19 @@ def test_forward_matches_a_bone_by_bone_walk(skel, rng):
         assert np.array_equal(st.frames, Q)
         assert np.array_equal(st.heads, heads)
         assert np.abs(K.dof_world_axes(skel, pose, st) - axes).max() < 1e-15
+
+
+def test_forward_many_is_forward_pose_by_pose(skel, rng):
+    """Many poses at once (the coarse searches' candidates) give what forward() gives each (to rounding)."""
+    poses = [K.Pose(angles=rng.uniform(skel.dof_min, skel.dof_max), root_rotation=rng.normal(size=3) * 0.5,
+                    root_translation=rng.normal(size=3) * 10, scales=rng.uniform(0.85, 1.15, (skel.n_bones, 2)),
+                    global_scale=rng.uniform(0.9, 1.1)) for _ in range(6)]
+    many = K.forward_many(skel, [p.angles for p in poses], [rotvec_to_matrix(p.root_rotation) for p in poses],
+                          [p.root_translation for p in poses], [p.scales for p in poses],
+                          [p.global_scale for p in poses])
+    assert many.affine().shape == (6, skel.n_bones, 3, 4)
+    for i, pose in enumerate(poses):
+        one, st = many.at(i), K.forward(skel, pose)
+        for name in ("frames", "rotations", "linear", "heads", "offsets"):
+            assert np.abs(getattr(one, name) - getattr(st, name)).max() < 1e-12, name
+

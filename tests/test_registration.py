@@ -348,3 +348,24 @@ def test_level_jacobian_matches_central_differences(ref, rng):
             assert len(objective.sub.forearm_idx) > 100
     assert len(levels["whole"].dofs) > 20 and len(levels["whole"].scales) > 10
     assert levels["elbow"].scales and levels["roll"].rigid == "roll" and levels["rigid"].rigid == "full"
+
+
+def test_stiffness_solver_answers_as_a_fresh_factorisation(ref, rng):
+    """The elastic stage's solver (the first system's ordering kept for the others, assembled permuted) gives
+    each system's solution as SuperLU with its own ordering does, for changing weights and stiffness."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from anatomic_hand.backend.registration import elastic as E
+
+    n = len(ref.skin_vertices)
+    L = E.graph_laplacian(ref.skin_faces, n)
+    LtL = (L.T @ L).tocsr()
+    solver = E.StiffnessSolver(LtL)
+    for lam in (60.0, 25.0, 25.0, 4.0):
+        c = (rng.random(n) < 0.7).astype(float)
+        b = rng.normal(size=(n, 3)) * 50
+        want = splu((sp.diags(c) + lam * LtL).tocsc(), **E.SPD_FACTOR).solve(b)
+        got = solver.solve(c, lam, b)
+        assert np.abs(got - want).max() < 1e-8 * np.abs(want).max()
+

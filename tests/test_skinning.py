@@ -2,6 +2,7 @@ import numpy as np
 
 from anatomic_hand.backend import kinematics as K
 from anatomic_hand.backend import naming, skinning
+from anatomic_hand.backend.rotations import rotvec_to_matrix
 
 
 def random_pose(skel, rng, scale=True):
@@ -121,8 +122,13 @@ def test_bone_sums_pose_as_the_blend_does(ref, rng):
     keep = np.concatenate([keep, keep[:50]])                  # a vertex twice, as two matches of one vertex
     sub, rest = skinning.subset(b, keep), ref.skin_vertices[keep]
     sums = skinning.BoneSums.of(sub, rest)
-    states = [K.forward(skel, random_pose(skel, rng)) for _ in range(3)]
+    poses = [random_pose(skel, rng) for _ in range(3)]
+    states = [K.forward(skel, p) for p in poses]
     many = sums.posed(states)
+    batch = K.forward_many(skel, [p.angles for p in poses], [rotvec_to_matrix(p.root_rotation) for p in poses],
+                           [p.root_translation for p in poses], [p.scales for p in poses],
+                           [p.global_scale for p in poses])
+    assert np.abs(sums.posed(batch) - many).max() < 1e-9            # a forward_many result poses the same
     for st, got in zip(states, many):
         want = skinning.pose_vertices(st, sub, rest)
         assert np.abs(got - want).max() < 1e-9
