@@ -130,7 +130,7 @@ def _forward(skel: Skeleton, angles, root_R, root_t, scales, g) -> PoseState:
     for bs in levels[1:]:
         ps = parents[bs]
         heads[..., bs, :] = heads[..., ps, :] + (F[..., ps, :, :] @ (h_rest[bs] - h_rest[ps])[:, :, None])[..., 0]
-    offsets = heads - (F @ h_rest[:, :, None])[..., 0]
+    offsets = heads - np.einsum("...bij,bj->...bi", F, h_rest)   # (einsum: the sums' order, to the bit, of before)
     return PoseState(frames=Q, rotations=T, linear=F, heads=heads, offsets=offsets)
 
 
