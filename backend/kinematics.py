@@ -110,7 +110,7 @@ def forward_many(skel: Skeleton, angles, rotations, translations, scales, global
 
 
 def _forward(skel: Skeleton, angles, root_R, root_t, scales, g) -> PoseState:
-    """:func:`forward` over any leading axes ``(...)`` of the pose arrays (none for one pose)."""
+    """:func:`forward` for one pose, or for ``k`` with a leading axis on every pose array."""
     batch, B = angles.shape[:-1], skel.n_bones
     N = neutral_rotations(skel)
     J = joint_rotations(skel, angles)

@@ -322,6 +322,8 @@ class BoneSums:
         :func:`..kinematics.forward_many` result), their bones' shares in one matrix product (what
         :func:`pose_vertices` gives, for many poses at once)."""
         if isinstance(states, PoseState):
+            if states.linear.ndim != 4:
+                raise ValueError("BoneSums.posed takes a list of pose states or one forward_many result")
             affine = states.affine()[:, self.bones]
             states = [states.at(i) for i in range(len(affine))]
         else:

@@ -142,6 +142,11 @@ def test_forward_matches_a_bone_by_bone_walk(skel, rng):
                         else heads[p] + st.linear[p] @ (skel.heads[b] - skel.heads[p]))
         assert np.array_equal(st.frames, Q)
         assert np.array_equal(st.heads, heads)
+        # and the bone maps as eq. 2-4 write them (the offsets summed in the order einsum sums them)
+        T = Q @ skel.frames
+        F = pose.global_scale * (Q @ np.array([np.diag(s[[0, 1, 0]]) for s in pose.scales]) @ skel.frames)
+        assert np.array_equal(st.rotations, T) and np.array_equal(st.linear, F)
+        assert np.array_equal(st.offsets, heads - np.einsum("bij,bj->bi", F, skel.heads))
         assert np.abs(K.dof_world_axes(skel, pose, st) - axes).max() < 1e-15
 
 

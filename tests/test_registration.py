@@ -62,6 +62,11 @@ def test_fit_of_a_rest_pose_scan(ref, rest_fit):
     assert res.report["stages"]["elastic"]["flipped_faces"] == 0
     skel = ref.skeleton
     assert np.all(res.pose.angles >= skel.dof_min - 1e-12) and np.all(res.pose.angles <= skel.dof_max + 1e-12)
+    # the fit went on from the side check's palm probe: its report starts with the probe's short first group
+    # (one refresh of at most ten evaluations a level), then the arm's search
+    levels = res.report["stages"]["articulated"]["levels"]
+    first = [lv for lv in levels[:3] if lv["group"] == "hand"]
+    assert len(first) == 3 and all(lv["evaluations"] <= 10 for lv in first) and levels[3]["group"] == "arm"
 
 
 def test_random_poses_keep_fingers_apart(ref):
@@ -368,4 +373,41 @@ def test_stiffness_solver_answers_as_a_fresh_factorisation(ref, rng):
         want = splu((sp.diags(c) + lam * LtL).tocsc(), **E.SPD_FACTOR).solve(b)
         got = solver.solve(c, lam, b)
         assert np.abs(got - want).max() < 1e-8 * np.abs(want).max()
+
+
+def test_levenberg_marquardt_is_least_squares_lm(ref, rng):
+    """``_minimise`` (MINPACK's lmder through leastsq) ends where ``least_squares(method="lm")`` ends, with the
+    same residuals and evaluations, on a finger's level with scale factors; and the objective's kept last
+    evaluations come back unchanged after a caller writes into what it was given."""
+    from scipy.optimize import least_squares
+
+    from anatomic_hand.backend import kinematics, skinning
+    from anatomic_hand.backend.registration import articulated as A
+    from anatomic_hand.backend.registration.correspond import ScanIndex
+
+    skel = ref.skeleton
+    span = skel.dof_max - skel.dof_min
+    angles = rng.uniform(skel.dof_min + 0.3 * span, skel.dof_max - 0.3 * span)
+    scan = skinning.pose_vertices(kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles)),
+                                  ref.binding, ref.skin_vertices)
+    ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
+    state = A.State(angles=np.clip(angles + rng.normal(0, 0.08, len(angles)), skel.dof_min, skel.dof_max),
+                    groups={}, rotation=np.eye(3), translation=np.zeros(3), global_scale=1.0)
+    group = {g.name: g for g in A.hierarchy()}["finger3"]
+    level = A.Level(dofs=group.levels[0].dofs + group.levels[1].dofs, scales=group.levels[1].scales,
+                    bones=group.levels[1].bones)
+    dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
+    sel = A._level_vertices(ctx, level)
+    matches = A._correspondences(ctx, ctx.posed(state), sel, level)
+    objective = A.LevelObjective(ctx, A.LevelProblem(ref, state, level, dof_idx), sel, matches)
+    x0 = objective.problem.x0()
+    x, fun, nfev = A._minimise(objective, x0, 40)
+    ref_res = least_squares(objective.residuals, x0, jac=objective.jacobian, method="lm", max_nfev=40,
+                            x_scale="jac", ftol=A.LM_TOLERANCE, xtol=A.LM_TOLERANCE)
+    assert np.abs(x - ref_res.x).max() < 1e-9 and np.abs(fun - ref_res.fun).max() < 1e-9
+    assert nfev == ref_res.nfev and nfev > 1
+    r, J = objective.residuals(x), objective.jacobian(x)
+    r[:] = 0.0
+    J[:] = 0.0
+    assert np.abs(objective.residuals(x) - fun).max() < 1e-12 and np.abs(objective.jacobian(x)).max() > 0
 

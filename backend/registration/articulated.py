@@ -622,7 +622,9 @@ class LevelObjective:
         self.blend = skinning.BoneSums.of(self.sub, self.rest)
         self.n_scales = len(level.scales)
         self.slots = [ctx.skel.scale_slots[g] for g in level.scales]
-        self.root = int(np.flatnonzero(ctx.skel.parents < 0)[0])     # the placement turns about its head
+        roots = np.flatnonzero(ctx.skel.parents < 0)
+        assert len(roots) == 1 and roots[0] == 0, "the placement's columns assume one root, bone 0"
+        self.root = 0                                   # the placement turns about its head
         self.prior_w = PRIOR_MM * np.sqrt(self.n_surface) / np.array([scale_prior_sd(g) for g in level.scales])
         self._last_r = self._last_j = None         # (x, value) of the last evaluation
 

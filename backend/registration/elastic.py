@@ -49,7 +49,8 @@ class StiffnessSolver:
             P = self.LtL[o][:, o].tocsc()
             P.sort_indices()
             columns = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
-            self.permuted, self.diagonal = P, np.flatnonzero(P.indices == columns)    # (every entry present)
+            self.permuted, self.diagonal = P, np.flatnonzero(P.indices == columns)
+            assert len(self.diagonal) == P.shape[0], "L^T L stores every diagonal entry"
             return lu.solve(b)
         o, P = self.order, self.permuted
         data = lam * P.data

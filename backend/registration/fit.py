@@ -117,24 +117,30 @@ def initial_state(ref: Reference, index: ScanIndex, landmarks, faces) -> State:
 class PalmProbe:
     """The hierarchy's first group (the wrist's search and the palm) fitted briefly from the landmark start:
     ``matched`` the share of the palm within HAND_MATCH_MM of the scan, ``median_mm`` the palm's median
-    distance, ``state`` and ``levels`` the fit's end and its per-level report."""
+    distance, ``state`` and ``levels`` the fit's end and its per-level report, ``seconds`` its time. The fit
+    goes on from the fitted side's probe: the first group is then this short fit (one correspondence refresh a
+    level, ten evaluations, without the landmark terms), which the first pass's second fit of the group makes
+    good."""
 
     matched: float
     median_mm: float
-    state: State
+    state: State | None
     levels: list
+    seconds: float = 0.0
 
 
 def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> PalmProbe:
     """:class:`PalmProbe` of ``ref`` on the scan: 0.5-0.9 s. A mirror-image hand's palm ends 2-4 times farther
     than the right side's (on synthetic scans of both sides and the MakeHuman hand)."""
+    t0 = time.perf_counter()
     st, levels = fit_articulated(ref, index, initial_state(ref, index, landmarks, faces), outer_iterations=1,
                                  max_nfev=10, groups_run=1)
     v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding, ref.skin_vertices)
     names = ref.skeleton.base_names
     palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
     _, d, _, _ = index.query.closest(v[palm])
-    return PalmProbe(float((d <= HAND_MATCH_MM).mean()), float(np.median(d)), st, levels)
+    return PalmProbe(float((d <= HAND_MATCH_MM).mean()), float(np.median(d)), st, levels,
+                     time.perf_counter() - t0)
 
 
 def other_side(ref: Reference) -> Reference:
@@ -168,14 +174,13 @@ def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False)
     try:
         theirs = palm_probe(mirror, index, landmarks, faces)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
-        theirs = None
-    best = max([mine] + ([theirs] if theirs else []), key=lambda pr: (pr.matched, pr.median_mm))
+        theirs = PalmProbe(0.0, np.inf, None, [])
+    best = max(mine, theirs, key=lambda pr: (pr.matched, pr.median_mm))
     if best.matched < NOT_A_HAND_PALM[0] and best.median_mm > NOT_A_HAND_PALM[1] and not _has_five_digits(index):
         raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most "
                         f"{100 * best.matched:.0f}% of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it, "
                         f"and no five digits are found on its surface (check the landmarks and --units)")
-    clearer = theirs and theirs.matched > mine.matched + SIDE_PROBE_MARGIN
-    if clearer and theirs.median_mm < SIDE_PROBE_RATIO * mine.median_mm:
+    if theirs.matched > mine.matched + SIDE_PROBE_MARGIN and theirs.median_mm < SIDE_PROBE_RATIO * mine.median_mm:
         if not follow:
             raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
         return mirror, theirs
@@ -204,20 +209,24 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     if side is not None:
         ref, probe = check_side(ref, index, landmarks, f, follow=side == "follow")
         skel = ref.skeleton
-    state = initial_state(ref, index, landmarks, f)
     report = {"stages": {}}
     t0 = time.perf_counter()
-    if articulated_stage:
+    if articulated_stage and probe is not None:
         # the side's palm probe ran the hierarchy's first group (the wrist's search and the palm) briefly: the
-        # fit goes on from there (the first pass fits that group again after the arm, in full)
-        head, done = ([], 0) if probe is None else (probe.levels, 1)
-        state, levels = fit_articulated(ref, index, state if probe is None else probe.state, log=log,
-                                        has_elbow="elbow_pit" in landmarks, groups_from=done,
-                                        landmarks=landmarks if landmark_term else None, digit_starts=digit_starts)
-        levels = head + levels
+        # fit goes on from there (:class:`PalmProbe`)
+        state, levels, done, before = probe.state, list(probe.levels), 1, probe.seconds
+        for info in levels if log else ():
+            log(info)
+    else:
+        state, levels, done, before = initial_state(ref, index, landmarks, f), [], 0, 0.0
+    if articulated_stage:
+        state, more = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks,
+                                      groups_from=done, landmarks=landmarks if landmark_term else None,
+                                      digit_starts=digit_starts)
+        levels += more
         report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
                                            "rms_mm": levels[-1]["rms_mm"] if levels else None,
-                                           "seconds": round(time.perf_counter() - t0, 3)}
+                                           "seconds": round(time.perf_counter() - t0 + before, 3)}
     pose = state.pose(skel)
     st = kinematics.forward(skel, pose)
     binding = ref.binding
