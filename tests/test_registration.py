@@ -307,16 +307,13 @@ def test_hand_area_estimates_the_scale_of_a_posed_scan(ref):
     assert err.mean() < 0.7 * err0.mean(), (with_area, landmarks_only)
 
 
-def test_level_jacobian_matches_central_differences(ref, rng):
-    """The LM's analytic Jacobian (joint columns through the per-bone sums, scale factors through the bone maps'
-    derivatives, the placement's turns, shifts and global scale) agrees with central differences of the
-    residuals, column by column, on every kind of level: the second pass's whole hand (wrist, digit joints,
-    every scale factor, similarity), the forearm's angles (its twisted rows), the elbow with the forearm's
-    length, the palm's roll and the rigid placement; about a state with scales, a turn and a shift of its own."""
-    from anatomic_hand.backend import kinematics, naming, skinning
+def _posed_scan_and_start(ref, rng, spread, **placement):
+    """A level's test bench: the reference posed at random (the central 40% of every range) as the scan, and a
+    fit state whose angles are ``spread`` radians (SD) off it, placed by ``placement`` (State's fields; the
+    identity by default). Returns (skeleton, FitContext, State)."""
+    from anatomic_hand.backend import kinematics, skinning
     from anatomic_hand.backend.registration import articulated as A
     from anatomic_hand.backend.registration.correspond import ScanIndex
-    from anatomic_hand.backend.rotations import rotvec_to_matrix
 
     skel = ref.skeleton
     span = skel.dof_max - skel.dof_min
@@ -324,10 +321,24 @@ def test_level_jacobian_matches_central_differences(ref, rng):
     scan = skinning.pose_vertices(kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles)),
                                   ref.binding, ref.skin_vertices)
     ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
+    where = {"groups": {}, "rotation": np.eye(3), "translation": np.zeros(3), "global_scale": 1.0, **placement}
+    state = A.State(angles=np.clip(angles + rng.normal(0, spread, len(angles)), skel.dof_min, skel.dof_max), **where)
+    return skel, ctx, state
+
+
+def test_level_jacobian_matches_central_differences(ref, rng):
+    """The LM's analytic Jacobian (joint columns through the per-bone sums, scale factors through the bone maps'
+    derivatives, the placement's turns, shifts and global scale) agrees with central differences of the
+    residuals, column by column, on every kind of level: the second pass's whole hand (wrist, digit joints,
+    every scale factor, similarity), the forearm's angles (its twisted rows), the elbow with the forearm's
+    length, the palm's roll and the rigid placement; about a state with scales, a turn and a shift of its own."""
+    from anatomic_hand.backend import naming
+    from anatomic_hand.backend.registration import articulated as A
+    from anatomic_hand.backend.rotations import rotvec_to_matrix
+
     groups = {naming.along(naming.FOREARM): 1.04, naming.across(naming.digit(3)): 0.95}
-    state = A.State(angles=np.clip(angles + rng.normal(0, 0.05, len(angles)), skel.dof_min, skel.dof_max),
-                    groups=groups, rotation=rotvec_to_matrix([0.02, -0.03, 0.01]),
-                    translation=np.array([0.5, -0.3, 0.2]), global_scale=1.02)
+    skel, ctx, state = _posed_scan_and_start(ref, rng, 0.05, groups=groups, rotation=rotvec_to_matrix(
+        [0.02, -0.03, 0.01]), translation=np.array([0.5, -0.3, 0.2]), global_scale=1.02)
     hierarchy = {g.name: g for g in A.hierarchy()}
     arm = hierarchy["arm"].levels
     levels = {"whole": hierarchy["whole"].levels[0],
@@ -381,18 +392,9 @@ def test_levenberg_marquardt_is_least_squares_lm(ref, rng):
     evaluations come back unchanged after a caller writes into what it was given."""
     from scipy.optimize import least_squares
 
-    from anatomic_hand.backend import kinematics, skinning
     from anatomic_hand.backend.registration import articulated as A
-    from anatomic_hand.backend.registration.correspond import ScanIndex
 
-    skel = ref.skeleton
-    span = skel.dof_max - skel.dof_min
-    angles = rng.uniform(skel.dof_min + 0.3 * span, skel.dof_max - 0.3 * span)
-    scan = skinning.pose_vertices(kinematics.forward(skel, kinematics.Pose.rest(skel).with_(angles=angles)),
-                                  ref.binding, ref.skin_vertices)
-    ctx = A.FitContext(ref, ScanIndex.build(scan, ref.skin_faces), (np.zeros(0, int), np.zeros((0, 3))))
-    state = A.State(angles=np.clip(angles + rng.normal(0, 0.08, len(angles)), skel.dof_min, skel.dof_max),
-                    groups={}, rotation=np.eye(3), translation=np.zeros(3), global_scale=1.0)
+    skel, ctx, state = _posed_scan_and_start(ref, rng, 0.08)
     group = {g.name: g for g in A.hierarchy()}["finger3"]
     level = A.Level(dofs=group.levels[0].dofs + group.levels[1].dofs, scales=group.levels[1].scales,
                     bones=group.levels[1].bones)
