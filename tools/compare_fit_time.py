@@ -38,11 +38,18 @@ def main(argv=None):
     ap.add_argument("--base", required=True, help="root of the other checkout")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="compare_fit_time_") as links:
+        sys.path.insert(0, links)
+        trees = {"base": load_tree(Path(links), Path(args.base), "tree_base"),
+                 "this": load_tree(Path(links), ROOT, "tree_this")}
+        compare(trees, args)
+    return 0
+
+
+def compare(trees: dict, args) -> None:
+    """Fit every scan with both trees in turn, the order swapped each round; print the times."""
     from anatomic_hand.backend import io
 
-    links = Path(tempfile.mkdtemp(prefix="compare_fit_time_"))
-    sys.path.insert(0, str(links))
-    trees = {"base": load_tree(links, Path(args.base), "tree_base"), "this": load_tree(links, ROOT, "tree_this")}
     scans = {}
     for s in args.scans:
         p = Path(s)
@@ -62,7 +69,6 @@ def main(argv=None):
         b, n = np.array(times["base", stem]), np.array(times["this", stem])
         print(f"{stem}: base median {np.median(b):.2f} s, this {np.median(n):.2f} s; ratio of the sums "
               f"{n.sum() / b.sum():.3f}, round by round {np.round(n / b, 3).tolist()}")
-    return 0
 
 
 if __name__ == "__main__":
