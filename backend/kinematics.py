@@ -280,11 +280,23 @@ def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:
     return (M @ skel.dof_axis[:, :, None])[:, :, 0]
 
 
-def scale_derivatives(skel: Skeleton, pose: Pose, state: PoseState, slots) -> tuple[np.ndarray, ...]:
+def scale_picks(skel: Skeleton, groups) -> np.ndarray:
+    """``(k, B, 3)``: for each of ``k`` scaling groups, how many times its factor multiplies each bone's
+    scaling along each axis (x and z take ``s_perp``, y ``s_par``; :attr:`Skeleton.scale_slots`), the input of
+    :func:`scale_derivatives`."""
+    picks = np.zeros((len(groups), skel.n_bones, 3))
+    for c, g in enumerate(groups):
+        flat = skel.scale_slots[g]
+        bones, comp = flat // 2, flat % 2
+        for axis, of in ((0, 0), (1, 1), (2, 0)):               # the axes each component scales
+            np.add.at(picks[c], (bones[comp == of], axis), 1.0)
+    return picks
+
+
+def scale_derivatives(skel: Skeleton, pose: Pose, state: PoseState, picks) -> tuple[np.ndarray, ...]:
     """Derivatives of the posed bone maps with respect to the logarithms of ``k`` scaling-group factors
-    (``slots[c]``: the flat indices into the ``(B, 2)`` scales that factor c multiplies,
-    :attr:`Skeleton.scale_slots`): ``dlinear (k, B, 3, 3)``, ``dheads (k, B, 3)`` and ``doffsets (k, B, 3)``
-    (of :class:`PoseState`'s ``linear``, ``heads`` and ``offsets``).
+    (``picks``: :func:`scale_picks` of the groups): ``dlinear (k, B, 3, 3)``, ``dheads (k, B, 3)`` and
+    ``doffsets (k, B, 3)`` (of :class:`PoseState`'s ``linear``, ``heads`` and ``offsets``).
 
     A factor enters :func:`forward` through ``F_b = g Q_b D_b frames_b``: d/d(log s) of ``D_b`` is the part of
     ``D_b`` that s multiplies, and a bone's head moves with its parent's map, ``h_b = h_p + F_p (h^_b - h^_p)``,
@@ -292,14 +304,9 @@ def scale_derivatives(skel: Skeleton, pose: Pose, state: PoseState, slots) -> tu
     B = skel.n_bones
     s = np.ones((B, 2)) if pose.scales is None else np.asarray(pose.scales, float)
     diag = s[:, [0, 1, 0]]                                      # D_b's diagonal: (s_perp, s_par, s_perp)
-    picks = np.zeros((len(slots), B, 3))
-    for c, flat in enumerate(slots):
-        bones, comp = np.asarray(flat) // 2, np.asarray(flat) % 2
-        for axis, of in ((0, 0), (1, 1), (2, 0)):               # the axes each component scales
-            np.add.at(picks[c], (bones[comp == of], axis), 1.0)
     dD = picks * diag
     dlinear = pose.global_scale * np.einsum("bij,kbj,bjl->kbil", state.frames, dD, skel.frames)
-    dheads = np.zeros((len(slots), B, 3))
+    dheads = np.zeros((len(picks), B, 3))
     h_rest = skel.heads
     for bs in skel.depth_levels[1:]:
         ps = skel.parents[bs]

@@ -218,12 +218,6 @@ def _twist(state: PoseState, binding: SkinBinding, w) -> np.ndarray:
     return _twist_rows(state, binding, np.asarray(w, float).T).T
 
 
-def _twisted(state: PoseState, binding: SkinBinding, v_rest) -> np.ndarray:
-    """Positions ``(len(binding.forearm_idx), 3)`` of the forearm vertices under the twisted map."""
-    rest = np.take(v_rest, binding.forearm_idx, axis=0) - binding.pivot
-    return _twist(state, binding, rest) + state.heads[binding.ulna]
-
-
 def pose_vertices(state: PoseState, binding: SkinBinding, rest_vertices, offsets=None, moved=None) -> np.ndarray:
     """Posed positions ``(n, 3)`` of rest vertices (eq. 5 with the eq. 6 twist), plus rest-space ``offsets
     (n, 3)`` when given (shape keys: the posed ``rest_vertices + offsets``; ``moved`` the indices of the
@@ -328,14 +322,30 @@ class BoneSums:
             states = [states.at(i) for i in range(len(affine))]
         else:
             affine = np.stack([st.affine()[self.bones] for st in states])              # (k, nb, 3, 4)
-        k, nb = affine.shape[:2]
-        v = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
-        v = v.transpose(0, 2, 1)
+        v = self._blend(affine)
         b = self.binding
         if len(b.forearm_idx):
             for out, st in zip(v, states):
-                out[b.forearm_idx] += b.forearm_w[:, None] * _twisted(st, b, self.rest)
+                out[b.forearm_idx] += b.forearm_w[:, None] * self._twisted(st)
         return v
+
+    def _blend(self, affine) -> np.ndarray:
+        """``(k, m, 3)``: the bones' shares of the points for ``k`` sets of their maps ``(k, nb, 3, 4)``, one
+        matrix product (the forearm's twisted share apart)."""
+        k, nb = affine.shape[:2]
+        v = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
+        return v.transpose(0, 2, 1)
+
+    @cached_property
+    def forearm_rows(self) -> np.ndarray:
+        """``(3, f)``: the forearm points' rest offsets from the pivot, as the twisted map takes them."""
+        b = self.binding
+        return np.ascontiguousarray((np.take(self.rest, b.forearm_idx, axis=0) - b.pivot).T)
+
+    def _twisted(self, state: PoseState) -> np.ndarray:
+        """``(f, 3)``: the forearm points under the twisted map (eq. 6, :func:`_twist_rows`), placed at the
+        ulna's head."""
+        return _twist_rows(state, self.binding, self.forearm_rows).T + state.heads[self.binding.ulna]
 
     @cached_property
     def total(self) -> np.ndarray:
@@ -349,17 +359,14 @@ class BoneSums:
         ``dlinear (k, B, 3, 3)``, ``dheads`` and ``doffsets (k, B, 3)`` (:func:`..kinematics.scale_derivatives`)
         with the rotations held: the blend is linear in the maps, and the twisted forearm map in its two
         scalings and the ulna's head."""
-        k, nb = len(dlinear), len(self.bones)
-        affine = np.concatenate([dlinear[:, self.bones], doffsets[:, self.bones, :, None]], axis=3)
-        dv = (affine.transpose(0, 2, 1, 3).reshape(3 * k, 4 * nb) @ self.stacked).reshape(k, 3, -1)
-        dv = dv.transpose(0, 2, 1)
+        dv = self._blend(np.concatenate([dlinear[:, self.bones], doffsets[:, self.bones, :, None]], axis=3))
         b = self.binding
         if len(b.forearm_idx):
-            r, u = b.radius, b.ulna
-            turn = state.rotations[u].T @ state.rotations[r]
-            rows = np.ascontiguousarray((np.take(self.rest, b.forearm_idx, axis=0) - b.pivot).T)
-            d = _twist_blend(b, dlinear[:, r], dlinear[:, u] @ turn, _twist_turned(state, b, rows))
-            d += dheads[:, u][:, :, None]
+            # (S_u R_r's derivative as dS_u (R_u^T R_r): the grouping the fits were measured with)
+            turn = state.rotations[b.ulna].T @ state.rotations[b.radius]
+            d = _twist_blend(b, dlinear[:, b.radius], dlinear[:, b.ulna] @ turn,
+                             _twist_turned(state, b, self.forearm_rows))
+            d += dheads[:, b.ulna][:, :, None]
             dv[:, b.forearm_idx] += b.forearm_w[:, None] * d.transpose(0, 2, 1)
         return dv
 
@@ -372,7 +379,7 @@ class BoneSums:
         b = self.binding
         x_twist = np.zeros((len(b.forearm_idx), 3))
         if len(b.forearm_idx):
-            x_twist = _twisted(state, b, self.rest)
+            x_twist = self._twisted(state)
             v[b.forearm_idx] += b.forearm_w[:, None] * x_twist
         return v, share, x_twist
 

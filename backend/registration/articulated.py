@@ -347,6 +347,11 @@ class LevelProblem:
         self.lo, self.hi = self.skel.dof_min[self.dof_idx], self.skel.dof_max[self.dof_idx]
         self.n_rigid = RIGID_PARAMETERS[level.rigid]
 
+    @property
+    def roll_axis(self) -> np.ndarray:
+        """The roll's axis: the root's y axis as the state places it (the palm turns about its length)."""
+        return self.state.rotation @ self.skel.frames[0][1]
+
     def x0(self):
         u = kinematics.to_dummy(self.state.angles[self.dof_idx], self.lo, self.hi, margin=1e-3)
         ls = kinematics.to_dummy(np.log([self.state.groups.get(g, 1.0) for g in self.level.scales]), *SCALE_RANGE,
@@ -366,8 +371,7 @@ class LevelProblem:
         R, t = self.state.rotation, self.state.translation
         r = x[nd + ns:]
         if self.level.rigid == "roll":
-            y_axis = R @ self.skel.frames[0][1]
-            R = rotvec_to_matrix(y_axis * r[0]) @ R
+            R = rotvec_to_matrix(self.roll_axis * r[0]) @ R
         g = self.state.global_scale
         if self.level.rigid in ("full", "similarity"):
             t = t + r[:3]
@@ -621,7 +625,7 @@ class LevelObjective:
         self.sub, self.rest = skinning.subset(sel.sub, rows), sel.rest[rows]
         self.blend = skinning.BoneSums.of(self.sub, self.rest)
         self.n_scales = len(level.scales)
-        self.slots = [ctx.skel.scale_slots[g] for g in level.scales]
+        self.picks = kinematics.scale_picks(ctx.skel, level.scales)
         roots = np.flatnonzero(ctx.skel.parents < 0)
         assert len(roots) == 1 and roots[0] == 0, "the placement's columns assume one root, bone 0"
         self.root = 0                                   # the placement turns about its head
@@ -713,14 +717,14 @@ class LevelObjective:
         fields = []                                  # (m, 3) derivatives of the points, column by column
         if ns:
             chain = kinematics.dummy_derivative(x[nd:nd + ns], *SCALE_RANGE)             # d log s / d x
-            fields += list(blend.derivatives(fk, *kinematics.scale_derivatives(skel, pose, fk, self.slots))
+            fields += list(blend.derivatives(fk, *kinematics.scale_derivatives(skel, pose, fk, self.picks))
                            * chain[:, None, None])
             J[self.n_data + np.arange(ns), nd + np.arange(ns)] = self.prior_w * chain
         rigid = prob.level.rigid
         if rigid:
             about = v - blend.total[:, None] * fk.heads[self.root]
             if rigid == "roll":
-                fields.append(np.cross(prob.state.rotation @ skel.frames[0][1], about))
+                fields.append(np.cross(prob.roll_axis, about))
             else:
                 r = x[nd + ns:]
                 fields += [blend.total[:, None] * e for e in np.eye(3)]
