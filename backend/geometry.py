@@ -364,8 +364,8 @@ class MeshQuery:
         """Closest points ``(n, 3)``, distances ``(n,)``, face ids ``(n,)`` and barycentrics ``(n, 3)``.
 
         Candidates are the faces with the ``k`` nearest centroids; points whose answer a farther face could
-        still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates. A
-        candidate is measured only if it can beat the nearest centroid (a point of its own face): its
+        still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates. The
+        nearest centroid's face is measured first, and another candidate only if it can beat that: its
         centroid's distance less its radius bounds its distance from below.
 
         ``max_dist``: only answers up to this distance are needed exactly. A point farther from the mesh gets
@@ -390,21 +390,27 @@ class MeshQuery:
                 cp, best_b[far] = closest_on_triangles(points[far], tri[:, 0], tri[:, 1], tri[:, 2])
                 best_d[far], best_f[far] = np.linalg.norm(cp - points[far], axis=1), far_f
                 todo = np.flatnonzero(~far)
+        measured = 0                            # candidates measured so far (the nearest ones)
         for kk in (k, 8 * k) if widen else (k,):
             kk = min(kk, len(self.faces))
             if not len(todo):
                 break
             dc, fi = self.tree.query(points[todo], k=kk)
             dc, fi = dc.reshape(len(todo), -1), fi.reshape(len(todo), -1)
-            bound = np.minimum(dc[:, 0], best_d[todo])
-            row, col = np.nonzero(dc - self.radii[fi] <= bound[:, None])
+            if not measured:
+                self._keep_nearer(points, todo, fi[:, 0], best_d, best_f, best_b)
+                measured = 1
+            can = dc - self.radii[fi] <= best_d[todo][:, None]
+            can[:, :measured] = False
+            measured = kk
+            row, col = np.nonzero(can)
             face = fi[row, col]
             q = points[todo][row]
             tri = self.verts[self.faces[face]]
             cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
             d = np.linalg.norm(cp - q, axis=1)
             order = np.lexsort((d, row))                    # by row, nearest first
-            first = order[np.r_[True, row[order][1:] != row[order][:-1]]]
+            first = order[np.r_[True, row[order][1:] != row[order][:-1]]] if len(order) else order
             rows, dm = row[first], d[first]
             better = dm < best_d[todo[rows]]
             sel, rows = first[better], rows[better]
@@ -415,6 +421,16 @@ class MeshQuery:
         tri = self.verts[self.faces[best_f]]
         pts = np.einsum("ni,nij->nj", best_b, tri)
         return pts, best_d, best_f, best_b
+
+    def _keep_nearer(self, points, todo, face, best_d, best_f, best_b):
+        """Points ``todo`` take their closest point on ``face`` (one each) where it is nearer than their best."""
+        q = points[todo]
+        tri = self.verts[self.faces[face]]
+        cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
+        d = np.linalg.norm(cp - q, axis=1)
+        better = d < best_d[todo]
+        sel = todo[better]
+        best_d[sel], best_f[sel], best_b[sel] = d[better], face[better], bary[better]
 
 
 def ray_hits(origins, directions, verts, faces, eps=1e-9):

@@ -148,7 +148,8 @@ def surface_graph(vertices, faces) -> sp.csr_matrix:
 
 def geodesic(graph, sources, limit=np.inf) -> np.ndarray:
     """``(n,)`` geodesic distance (along the edges) from the nearest of ``sources``; ``inf`` beyond ``limit``."""
-    return dijkstra(graph, directed=False, indices=np.atleast_1d(sources), limit=limit, min_only=True)
+    # (directed: the graph holds both directions of every edge, so scipy need not add its transpose each call)
+    return dijkstra(graph, directed=True, indices=np.atleast_1d(sources), limit=limit, min_only=True)
 
 
 def farthest_points(graph, k, start=0):

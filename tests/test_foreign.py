@@ -51,3 +51,7 @@ def test_a_posed_scan_of_the_foreign_hand_is_fitted(hand, tmp_path):
           f"surface {e['surface_error_mm']['mean']:.3f} mm")
     assert max(tips) <= 8.0
     assert e["surface_error_mm"]["mean"] <= 0.25
+    # this pose's flexed middle finger pulls the palm placed by the landmarks off the scan (the side's probe
+    # finds 37% of it there); once fitted in full the palm lies on the scan, so no five-digit test was needed
+    check = json.loads((tmp_path / "fit" / "report.json").read_text())["palm_check"]
+    assert not check["probe"]["found"] and check["after_palm_fit"]["found"] and "five_digits" not in check

@@ -330,8 +330,9 @@ def test_level_jacobian_matches_central_differences(ref, rng):
     """The LM's analytic Jacobian (joint columns through the per-bone sums, scale factors through the bone maps'
     derivatives, the placement's turns, shifts and global scale) agrees with central differences of the
     residuals, column by column, on every kind of level: the second pass's whole hand (wrist, digit joints,
-    every scale factor, similarity), the forearm's angles (its twisted rows), the elbow with the forearm's
-    length, the palm's roll and the rigid placement; about a state with scales, a turn and a shift of its own."""
+    every scale factor, similarity), the forearm's angles (its twisted rows), the pronation (point to point),
+    the elbow with the forearm's length, the palm's roll and the rigid placement; about a state with scales, a
+    turn and a shift of its own, with landmark terms on the hand and the forearm."""
     from anatomic_hand.backend import naming
     from anatomic_hand.backend.registration import articulated as A
     from anatomic_hand.backend.rotations import rotvec_to_matrix
@@ -339,11 +340,15 @@ def test_level_jacobian_matches_central_differences(ref, rng):
     groups = {naming.along(naming.FOREARM): 1.04, naming.across(naming.digit(3)): 0.95}
     skel, ctx, state = _posed_scan_and_start(ref, rng, 0.05, groups=groups, rotation=rotvec_to_matrix(
         [0.02, -0.03, 0.01]), translation=np.array([0.5, -0.3, 0.2]), global_scale=1.02)
+    names = ["tip1", "tip2", "tip5", "wrist_radial", "wrist_ulnar"]
+    ids = np.array([ref.landmark_vertices[n] for n in names])
+    ctx = A.FitContext(ref, ctx.index, (ids, ctx.index.vertices[ids] + rng.normal(0, 1.0, (len(ids), 3))))
     hierarchy = {g.name: g for g in A.hierarchy()}
     arm = hierarchy["arm"].levels
     levels = {"whole": hierarchy["whole"].levels[0],
               "forearm": A.Level(dofs=arm[0].dofs, bones=arm[0].bones, max_angle=arm[0].max_angle),
-              "elbow": arm[2], "roll": hierarchy["hand"].levels[2], "rigid": hierarchy["rigid"].levels[0]}
+              "pronation": arm[1], "elbow": arm[2], "roll": hierarchy["hand"].levels[2],
+              "rigid": hierarchy["rigid"].levels[0]}
     for name, level in levels.items():
         dof_idx = [skel.dof(b, lab) for b, lab in level.dofs]
         sel = A._level_vertices(ctx, level)
@@ -359,10 +364,16 @@ def test_level_jacobian_matches_central_differences(ref, rng):
         assert J.shape[1] == len(dof_idx) + len(level.scales) + A.RIGID_PARAMETERS[level.rigid], name
         # column by column, each against its own size
         err = np.abs(J - central).max(axis=0) / np.abs(central).max(axis=0)
-        assert err.max() < 1e-6, (name, err)
+        # (the pronation's column takes the forearm's twisted share as turning t times as far about the DOF's
+        # axis, which holds when the radius's own angles are zero; with the wrist's share on them, as here,
+        # the SLERP's axis tilts: 2.9e-3, harmless to the LM's steps)
+        assert err.max() < (5e-3 if name == "pronation" else 1e-6), (name, err)
         if name == "forearm":
             assert len(objective.sub.forearm_idx) > 100
+        if name == "whole":
+            assert len(sel.mark_rows) == len(names)             # the landmark rows are in the columns
     assert len(levels["whole"].dofs) > 20 and len(levels["whole"].scales) > 10
+    assert levels["pronation"].point_to_point
     assert levels["elbow"].scales and levels["roll"].rigid == "roll" and levels["rigid"].rigid == "full"
 
 

@@ -56,19 +56,25 @@ def compare(trees: dict, args) -> None:
         marks = json.loads(p.with_suffix(".landmarks.json").read_text())["landmarks"]
         scans[p.stem] = (*io.read_mesh(p), {k: np.array(x, float) for k, x in marks.items()})
     times = {(t, s): [] for t in trees for s in scans}
+    cpu = {(t, s): [] for t in trees for s in scans}          # this process's processor time
     for r in range(args.rounds):
         for stem, (v, f, marks) in scans.items():
+            skins = {}
             for t in (("base", "this") if r % 2 == 0 else ("this", "base")):
                 fit, ref = trees[t]
-                t0 = time.perf_counter()
-                fit.fit(ref, v, f, marks)
+                t0, c0 = time.perf_counter(), time.process_time()
+                skins[t] = fit.fit(ref, v, f, marks).registered
                 times[t, stem].append(time.perf_counter() - t0)
+                cpu[t, stem].append(time.process_time() - c0)
+            moved = np.linalg.norm(skins["this"] - skins["base"], axis=1)
             print(f"round {r}: {stem} ({len(v)} vertices): base {times['base', stem][-1]:.2f} s, this "
-                  f"{times['this', stem][-1]:.2f} s", flush=True)
+                  f"{times['this', stem][-1]:.2f} s; registered skins apart by {moved.mean():.2g} mm on average, "
+                  f"{moved.max():.2g} at most", flush=True)
     for stem in scans:
         b, n = np.array(times["base", stem]), np.array(times["this", stem])
         print(f"{stem}: base median {np.median(b):.2f} s, this {np.median(n):.2f} s; ratio of the sums "
-              f"{n.sum() / b.sum():.3f}, round by round {np.round(n / b, 3).tolist()}")
+              f"{n.sum() / b.sum():.3f}, round by round {np.round(n / b, 3).tolist()}; processor time: base "
+              f"median {np.median(cpu['base', stem]):.2f} s, this {np.median(cpu['this', stem]):.2f} s")
 
 
 if __name__ == "__main__":

@@ -89,8 +89,10 @@ TRUNCATE_MM = 12.0
 # The digits' first searches keep this many of their best grid candidates (each differing from the others
 # by DISTINCT_START in some searched angle), fit each (until it joins another's basin, SAME_BASIN) and keep
 # the fit that scores best: a finger's grid score before its LM cannot always tell the right basin from a
-# neighbouring one.
-DIGIT_STARTS = 3
+# neighbouring one. Two rather than three (session 17): on 26 posed scans (the foreign yardstick's 12, make
+# eval's 20, six shared) every figure the same but two fingertips, moved by at most 0.04 mm; on a posed
+# MakeHuman scan 61 level fits and 171 LM runs instead of 69 and 195.
+DIGIT_STARTS = 2
 DISTINCT_START = np.radians(20.0)
 # The second pass's digit searches fit this many distinct candidates too (the current pose among them when
 # it scores best): in the first pass a finger is searched while its neighbours are still straight, and may
@@ -687,6 +689,25 @@ class LevelObjective:
         self._last_j = (np.array(x, float), J)
         return J.copy()
 
+    def _turn_columns(self, axes, arm, of_dof) -> np.ndarray:
+        """``(n_data, nd)``: the residuals' derivatives for turns about ``axes (nd, 3)`` that move the points by
+        ``axis x arm``, ``arm (nj, 3, m)`` the lever arms of DOF c's joint ``of_dof[c]``. Point to plane, the
+        residual's derivative ``n . (a x arm) = a . (arm x n)``: the cross product once per joint."""
+        ns = self.n_surface
+        if self.point_to_point:
+            return self.to_residuals(_cross_rows(axes, arm[of_dof])).T
+        n, s = self.normals.T, arm[:, :, :ns]
+        q = np.stack([s[:, 1] * n[2] - s[:, 2] * n[1], s[:, 2] * n[0] - s[:, 0] * n[2],
+                      s[:, 0] * n[1] - s[:, 1] * n[0]], axis=1)                           # (nj, 3, ns)
+        out = np.empty((self.n_data, len(axes)))
+        for j in range(len(arm)):
+            dofs = np.flatnonzero(of_dof == j)
+            out[:ns, dofs] = (axes[dofs] @ q[j]).T
+        if self.n_data > ns:                        # the landmark terms, point to point
+            marks = np.stack(_cross_rows(axes, arm[:, :, ns:][of_dof]), axis=2)           # (nd, k, 3)
+            out[ns:] = LANDMARK_WEIGHT * marks.reshape(len(axes), -1).T
+        return out
+
     def _jacobian(self, x):
         skel, below, prob, sub, blend = self.ctx.skel, self.ctx.below, self.problem, self.sub, self.blend
         st = prob.apply(x)
@@ -698,22 +719,21 @@ class LevelObjective:
         if nd:
             axes = kinematics.dof_world_axes(skel, pose, fk)
             nb = len(blend.bones)
-            per_bone = np.concatenate([blend.w[:, None], share], axis=1)        # sum w, then sum w x, per bone
-            joint = skel.dof_bone[prob.dof_idx]
-            moves = below[joint][:, blend.bones].astype(float)                                # (nd, nb)
-            sums = (moves @ per_bone.reshape(nb, 4 * m)).reshape(nd, 4, m)
+            # the sums depend on the DOF's joint only: once per joint (a joint's flexion and deviation share them)
+            joints, of_dof = np.unique(skel.dof_bone[prob.dof_idx], return_inverse=True)
+            moves = below[joints][:, blend.bones].astype(float)                              # (nj, nb)
+            weight = moves @ blend.w                                                         # (nj, m): sum w
+            arm = (moves @ share.reshape(nb, 3 * m)).reshape(len(joints), 3, m)              # sum w x
             fi, fw, ft = sub.forearm_idx, sub.forearm_w, sub.twist_t[sub.forearm_idx]
             if len(fi):
-                for c, j in enumerate(joint):
+                for c, j in enumerate(joints):
                     twisted = ft * fw if j == sub.ulna else (fw if below[j][sub.radius] else None)
                     if twisted is not None:
-                        sums[c, 0, fi] += twisted
-                        sums[c, 1:, fi] += twisted[:, None] * xt     # (indexed as (len(fi), 3))
-            arm = sums[:, 1:] - sums[:, :1] * fk.heads[joint][:, :, None]                   # (nd, 3, m)
-            a = axes[prob.dof_idx][:, :, None]
-            dv = (a[:, 1] * arm[:, 2] - a[:, 2] * arm[:, 1], a[:, 2] * arm[:, 0] - a[:, 0] * arm[:, 2],
-                  a[:, 0] * arm[:, 1] - a[:, 1] * arm[:, 0])                              # axis x arm
-            J[:self.n_data, :nd] = self.to_residuals(dv).T * kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
+                        weight[c, fi] += twisted
+                        arm[c][:, fi] += (twisted[:, None] * xt).T
+            arm -= weight[:, None] * fk.heads[joints][:, :, None]                            # sum w (x - h)
+            J[:self.n_data, :nd] = self._turn_columns(axes[prob.dof_idx], arm, of_dof) * \
+                kinematics.dummy_derivative(x[:nd], prob.lo, prob.hi)
         fields = []                                  # (m, 3) derivatives of the points, column by column
         if ns:
             chain = kinematics.dummy_derivative(x[nd:nd + ns], *SCALE_RANGE)             # d log s / d x
@@ -735,6 +755,13 @@ class LevelObjective:
             dv = np.stack(fields)
             J[:self.n_data, nd:] = self.to_residuals((dv[..., 0], dv[..., 1], dv[..., 2])).T
         return J
+
+
+def _cross_rows(axes, arm) -> tuple:
+    """``axes (k, 3) x arm (k, 3, m)`` by coordinate: ``(dx, dy, dz)``, each ``(k, m)``."""
+    a = axes[:, :, None]
+    return (a[:, 1] * arm[:, 2] - a[:, 2] * arm[:, 1], a[:, 2] * arm[:, 0] - a[:, 0] * arm[:, 2],
+            a[:, 0] * arm[:, 1] - a[:, 1] * arm[:, 0])
 
 
 # --- Coarse searches ---------------------------------------------------------------------------------------

@@ -33,14 +33,20 @@ class ScanIndex:
         """A k-d tree of the sampled scan points (:attr:`sample`): the coarse searches score on it."""
         return cKDTree(self.vertices[self.sample])
 
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        """``(m, 3)`` the scan's unit face normals."""
+        return geometry.face_normals(self.vertices, self.faces)
+
     @classmethod
     def build(cls, vertices, faces):
         v = np.asarray(vertices, float)
         f = np.asarray(faces, np.int64)
         e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        uniq, counts = np.unique(e, axis=0, return_counts=True)
+        keys, counts = np.unique(e[:, 0] * np.int64(len(v)) + e[:, 1], return_counts=True)   # one key an edge
+        once = keys[counts == 1]
         border = np.zeros(len(v), bool)
-        border[uniq[counts == 1].ravel()] = True
+        border[once // len(v)] = border[once % len(v)] = True
         normals = geometry.vertex_normals(v, f)
         # a fixed pseudo-random subset of about the reference skin's density (deterministic for a scan)
         n_sample = min(len(v), SCAN_SAMPLE)
@@ -92,7 +98,7 @@ def surface_match(index: ScanIndex, points, normals, max_angle_deg=60.0, max_dis
     on the faces of the nearest centroids (``MeshQuery.closest(widen=False)``; the stage refreshes its
     matches every step, and a match a tenth of a millimetre short of the closest only shifts it a little)."""
     cp, d, fid, bary = index.query.closest(points, max_dist=max_dist, widen=False)
-    fn = geometry.face_normals(index.vertices, index.faces)[fid]
+    fn = index.face_normals[fid]
     ok = (d <= max_dist) & (np.einsum("ij,ij->i", fn, normals) >= np.cos(np.radians(max_angle_deg)))
     ok &= ~index.border[index.faces[fid]].any(axis=1)
     rows = np.flatnonzero(ok)
@@ -105,16 +111,34 @@ def reverse_match(index: ScanIndex, model_points, model_normals, rows_of, max_an
     the level's subset). Returns (rows, scan points, scan normals), like :func:`match`."""
     pts = index.vertices[index.sample]
     nrm = index.normals[index.sample]
-    # only scan points within max_dist of the level's box can be matched to one of its vertices
-    mine = model_points[rows_of >= 0]
-    lo, hi = mine.min(axis=0), mine.max(axis=0)
-    inside = np.all((pts >= lo - max_dist) & (pts <= hi + max_dist), axis=1)
+    # only scan points within max_dist of the level's boxes can be matched to one of its vertices
+    box = _Boxes(model_points[rows_of >= 0])
+    inside = box.near(pts, max_dist)
     pts, nrm = pts[inside], nrm[inside]
     # and only model vertices within max_dist of those points can be their nearest (exact, and a far smaller
     # tree than the whole model's for a finger's level)
-    near = np.flatnonzero(np.all((model_points >= lo - 2 * max_dist) & (model_points <= hi + 2 * max_dist), axis=1))
+    near = np.flatnonzero(box.near(model_points, 2 * max_dist))
     local = nearest_compatible(cKDTree(model_points[near]), pts, nrm, model_normals[near],
                                np.cos(np.radians(max_angle_deg)), max_dist, k)
     vert = np.where(local >= 0, near[np.maximum(local, 0)], 0)
     keep = (local >= 0) & (rows_of[vert] >= 0)
     return rows_of[vert[keep]], pts[keep], nrm[keep]
+
+
+class _Boxes:
+    """Two boxes around points: along the axes and along the points' principal axes (a finger that lies
+    diagonally fills a small part of its axis-aligned box)."""
+
+    def __init__(self, points):
+        self.lo, self.hi = points.min(axis=0), points.max(axis=0)
+        self.centre = points.mean(axis=0)
+        self.axes = np.linalg.svd(points - self.centre, full_matrices=False)[2]
+        own = (points - self.centre) @ self.axes.T
+        self.own_lo, self.own_hi = own.min(axis=0), own.max(axis=0)
+
+    def near(self, points, reach) -> np.ndarray:
+        """``(n,) bool``: points within ``reach`` of both boxes (every point within ``reach`` of the points is)."""
+        inside = np.all((points >= self.lo - reach) & (points <= self.hi + reach), axis=1)
+        own = (points[inside] - self.centre) @ self.axes.T
+        inside[inside] = np.all((own >= self.own_lo - reach) & (own <= self.own_hi + reach), axis=1)
+        return inside

@@ -11,7 +11,7 @@ from ..hand_features import find_digits
 from ..anatomy.reference import Reference
 from ..errors import MeshError
 from ..rotations import rotvec_to_matrix
-from .articulated import DIGIT_STARTS, State, fit_articulated, hand_vertices
+from .articulated import DIGIT_STARTS, State, fit_articulated, hand_vertices, hierarchy, without_elbow
 from .correspond import ScanIndex
 from .elastic import elastic
 from .init import check_required, initial_pose
@@ -128,6 +128,17 @@ class PalmProbe:
     levels: list
     seconds: float = 0.0
 
+    @property
+    def found(self) -> bool:
+        """Whether the palm lies on the scan (:data:`NOT_A_HAND_PALM`)."""
+        return palm_found(self.matched, self.median_mm)
+
+
+def palm_found(matched, median_mm) -> bool:
+    """Whether a palm placed on the scan lies on it: not both under :data:`NOT_A_HAND_PALM`'s share and beyond
+    its distance."""
+    return not (matched < NOT_A_HAND_PALM[0] and median_mm > NOT_A_HAND_PALM[1])
+
 
 def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> PalmProbe:
     """:class:`PalmProbe` of ``ref`` on the scan: 0.5-0.9 s. A mirror-image hand's palm ends 2-4 times farther
@@ -135,12 +146,17 @@ def palm_probe(ref: Reference, index: ScanIndex, landmarks, faces) -> PalmProbe:
     t0 = time.perf_counter()
     st, levels = fit_articulated(ref, index, initial_state(ref, index, landmarks, faces), outer_iterations=1,
                                  max_nfev=10, groups_run=1)
-    v = skinning.pose_vertices(kinematics.forward(ref.skeleton, st.pose(ref.skeleton)), ref.binding, ref.skin_vertices)
+    return PalmProbe(*palm_match(ref, index, st), st, levels, time.perf_counter() - t0)
+
+
+def palm_match(ref: Reference, index: ScanIndex, state: State) -> tuple[float, float]:
+    """The palm of ``ref`` posed by ``state``: the share within HAND_MATCH_MM of the scan, its median distance."""
+    v = skinning.pose_vertices(kinematics.forward(ref.skeleton, state.pose(ref.skeleton)), ref.binding,
+                               ref.skin_vertices)
     names = ref.skeleton.base_names
     palm = np.isin(ref.dominant_bones(), [b for b, n in enumerate(names) if n.startswith("metacarpal")])
     _, d, _, _ = index.query.closest(v[palm])
-    return PalmProbe(float((d <= HAND_MATCH_MM).mean()), float(np.median(d)), st, levels,
-                     time.perf_counter() - t0)
+    return float((d <= HAND_MATCH_MM).mean()), float(np.median(d))
 
 
 def other_side(ref: Reference) -> Reference:
@@ -153,11 +169,9 @@ def other_side(ref: Reference) -> Reference:
 
 def _has_five_digits(index: ScanIndex) -> bool:
     """Whether the scan's own geometry shows a hand's five digits (:func:`..hand_features.find_digits`, about
-    0.6 s on a 37k-vertex scan). Asked only when the palm probe finds no hand: a palm probe placed by the
-    landmarks alone misses a hand whose middle finger is flexed (its tip landmark pulls the palm's start
-    toward the palm), as two of six posed MakeHuman scans showed (35% of the palm matched against the line's
-    45%), while a sphere or a rod has no five digits. A scan let through here is still checked after the fit
-    (:func:`_check_is_a_hand`)."""
+    1 s on a 45k-vertex scan). Asked only when the palm is not found on the scan (:func:`palm_found`), by the
+    side's probe nor again after the palm's full fit (:data:`PALM_RECHECK_AFTER`): a sphere or a rod has no
+    five digits. A scan let through here is still checked after the fit (:func:`_check_is_a_hand`)."""
     try:
         find_digits(index.vertices, index.faces)
     except MeshError:
@@ -165,21 +179,47 @@ def _has_five_digits(index: ScanIndex) -> bool:
     return True
 
 
+def _refuse_unless_five_digits(index: ScanIndex, matched: float, when: str, check: dict):
+    check["five_digits"] = _has_five_digits(index)
+    if not check["five_digits"]:
+        raise MeshError(f"the scan does not look like a hand: {when}, only {100 * matched:.0f}% of the "
+                        f"palm lies within {HAND_MATCH_MM:.0f} mm of it, and no five digits are found on its "
+                        f"surface (check the landmarks and --units)")
+
+
+# When the side's palm probe finds no palm, the fit asks again once it has fitted the palm in full: after the
+# first pass's groups up to and including its second fit of the hand (the wrist and the palm, with the
+# landmark terms, after the arm, the placement and the widths). A probe placed by the landmarks alone misses a
+# hand whose middle finger is flexed (its tip landmark pulls the palm's start toward the palm): six posed
+# MakeHuman scans gave 35-62% of the palm matched at the probe (two under the line's 45%, 4.3-4.4 mm at the
+# median) and 58-69% (1.9-2.5 mm) at this point. Only a palm missed here too costs the five-digit test.
+PALM_RECHECK_AFTER = ("hand", 2)      # (group, its occurrence in the hierarchy)
+
+
+def _recheck_group(has_elbow: bool) -> int:
+    """The number of the hierarchy's groups up to :data:`PALM_RECHECK_AFTER`."""
+    name, nth = PALM_RECHECK_AFTER
+    groups = hierarchy() if has_elbow else without_elbow(hierarchy())
+    return [i for i, g in enumerate(groups) if g.name == name][nth - 1] + 1
+
+
+def _palm_figures(matched, median_mm) -> dict:
+    return {"matched": round(float(matched), 3), "median_mm": round(float(median_mm), 2),
+            "found": palm_found(matched, median_mm)}
+
+
 def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> tuple[Reference, PalmProbe]:
     """The reference of the scan's side and its :class:`PalmProbe`: ``ref``, or with ``follow`` its other
-    side when the scan is clearly of that side (without ``follow`` that is an error naming the side). A scan
-    that neither side's palm fits and that shows no five digits is refused here, before the long fit."""
+    side when the scan is clearly of that side (without ``follow`` that is an error naming the side). Whether
+    the palm was found at all is the probe's :attr:`PalmProbe.found` (:func:`fit` asks again later)."""
     mine = palm_probe(ref, index, landmarks, faces)
+    if mine.matched > 1.0 - SIDE_PROBE_MARGIN:
+        return ref, mine            # no other side's palm can match SIDE_PROBE_MARGIN more of itself
     mirror = other_side(ref)
     try:
         theirs = palm_probe(mirror, index, landmarks, faces)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
         theirs = PalmProbe(0.0, np.inf, None, [])
-    best = max(mine, theirs, key=lambda pr: (pr.matched, pr.median_mm))
-    if best.matched < NOT_A_HAND_PALM[0] and best.median_mm > NOT_A_HAND_PALM[1] and not _has_five_digits(index):
-        raise MeshError(f"the scan does not look like a hand: placed by its landmarks, at most "
-                        f"{100 * best.matched:.0f}% of either side's palm lies within {HAND_MATCH_MM:.0f} mm of it, "
-                        f"and no five digits are found on its surface (check the landmarks and --units)")
     if theirs.matched > mine.matched + SIDE_PROBE_MARGIN and theirs.median_mm < SIDE_PROBE_RATIO * mine.median_mm:
         if not follow:
             raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
@@ -219,11 +259,25 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
             log(info)
     else:
         state, levels, done, before = initial_state(ref, index, landmarks, f), [], 0, 0.0
+    # how the scan was found to show a hand's palm (or its five digits): the report's "palm_check"
+    check = {} if probe is None else {"probe": _palm_figures(probe.matched, probe.median_mm)}
+    if not articulated_stage and probe is not None and not probe.found:
+        _refuse_unless_five_digits(index, probe.matched, "placed by its landmarks", check)
     if articulated_stage:
-        state, more = fit_articulated(ref, index, state, log=log, has_elbow="elbow_pit" in landmarks,
-                                      groups_from=done, landmarks=landmarks if landmark_term else None,
-                                      digit_starts=digit_starts)
-        levels += more
+        has_elbow = "elbow_pit" in landmarks
+        stops = [done, None]
+        if probe is not None and not probe.found:           # asked again after the palm's full fit
+            stops.insert(1, _recheck_group(has_elbow))
+        for start, stop in zip(stops, stops[1:]):
+            state, more = fit_articulated(ref, index, state, log=log, has_elbow=has_elbow, groups_from=start,
+                                          groups_run=stop, landmarks=landmarks if landmark_term else None,
+                                          digit_starts=digit_starts)
+            levels += more
+            if stop is not None:
+                matched, median_mm = palm_match(ref, index, state)
+                check["after_palm_fit"] = _palm_figures(matched, median_mm)
+                if not palm_found(matched, median_mm):
+                    _refuse_unless_five_digits(index, matched, "with its palm fitted", check)
         report["stages"]["articulated"] = {"levels": levels, "iterations": sum(lv["evaluations"] for lv in levels),
                                            "rms_mm": levels[-1]["rms_mm"] if levels else None,
                                            "seconds": round(time.perf_counter() - t0 + before, 3)}
@@ -248,6 +302,7 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     joints = ref.joints_at(st.heads)
     report["distances"] = _distances(ref, registered, index)
     report["side"] = ref.side
+    report["palm_check"] = check
     report["side_from_scan"] = ref is not given        # the other side's reference was fitted
     report["seconds"] = round(time.perf_counter() - t_start, 3)
     return FitResult(reference=ref, pose=pose, groups=state.groups, articulated=articulated, registered=registered,
