@@ -675,8 +675,9 @@ class LevelObjective:
 
         A DOF of bone j moves every weight entry of a bone below j about its world axis through j's head
         (:func:`..kinematics.dof_world_axes`): its column is ``axis x (sum w x - (sum w) h_j)`` over those
-        entries. The sums are kept per bone of the level (:class:`..skinning.BoneSums`) and each DOF's are
-        the sums over the bones it moves, one matrix product for every DOF together.
+        entries. The sums are kept per bone of the level (:class:`..skinning.BoneSums`) and each joint's are
+        the sums over the bones it moves, one matrix product for every joint together; its DOFs share them
+        (:meth:`_turn_columns`).
 
         A scale factor changes the maps of its bones and the heads below them
         (:func:`..kinematics.scale_derivatives`), which the blend carries to the points
