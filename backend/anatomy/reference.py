@@ -55,8 +55,15 @@ class Reference:
         return bind(self.skeleton, self.skin_vertices, self.weights)
 
     def dominant_bones(self) -> np.ndarray:
-        """``(n,)`` the bone with the largest skinning weight at each skin vertex."""
-        return np.asarray(self.weights.argmax(axis=1)).ravel()
+        """``(n,)`` the bone with the largest skinning weight at each skin vertex (read-only, kept: a fit asks
+        for it a dozen times, 0.05-0.1 s each on the sparse weights)."""
+        return self._dominant_bones
+
+    @functools.cached_property
+    def _dominant_bones(self) -> np.ndarray:
+        dom = np.asarray(self.weights.argmax(axis=1)).ravel()
+        dom.flags.writeable = False
+        return dom
 
     def skin_coordinates(self, points) -> tuple[np.ndarray, np.ndarray]:
         """``(face ids (k,), barycentric coordinates (k, 3))`` of points (their closest points) on the skin,
