@@ -217,19 +217,24 @@ def build_hand(context, plan, progress=None):
     return arm
 
 
-def build_personal_hand(context, ref, with_bones=True):
+def build_personal_hand(context, ref, with_bones=True, correctives=False):
     """Build a personal hand (a warped or measured :class:`~..backend.anatomy.reference.Reference`) rigged and
     weighted, with its reference layout written beside the .blend for Bake Muscles (``REFERENCE_PROP``).
     The layout is written first, into a folder of its own, so a write that fails (a read-only folder) leaves
-    nothing in the scene; returns the armature."""
+    nothing in the scene; returns the armature. ``correctives``: with the pose correctives as bone-driven
+    shape keys, the built-in hand's carried onto this skin (``True``: all of them, built at first use; or the
+    built-in hand's :class:`~..backend.correctives.Correctives` of some DOFs), else plain linear blend
+    skinning (``False``)."""
     import uuid
 
+    from ..backend import correctives as C
     from ..backend import rig
     from ..backend.reference_files import write_reference
     from .muscles import cache_folder
     from .record import REFERENCE_PROP
 
-    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False)
+    corr = None if correctives is False else C.for_hand(ref, None if correctives is True else correctives)
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False, correctives=corr)
     folder = cache_folder() / f"{bpy.path.clean_name(plan.armature_name)}_{uuid.uuid4().hex[:8]}_reference"
     write_reference(ref, folder)
     arm = build_hand(context, plan)

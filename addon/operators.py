@@ -76,6 +76,14 @@ def poll_hand(cls, context, **kw) -> bool:
     return reason is None
 
 
+def correctives_property():
+    """The operators' *Pose Correctives* option (Add Hand, Warp Hand to Photo, Hand from Measurements)."""
+    return bpy.props.BoolProperty(name="Pose Correctives", default=False,
+                                  description="Experimental: shape keys driven by the bones that keep the skin's "
+                                              "volume at a bent joint (each joint alone; a fist folds more than "
+                                              "without). The first use builds them, a few minutes")
+
+
 def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None,
               correctives=False):
     """Build the reference hand, or the hand of a reference folder (``reference --out``, ``warp --out``), into
@@ -109,10 +117,7 @@ class ANATOMIC_HAND_OT_add_hand(bpy.types.Operator):
     folder: bpy.props.StringProperty(name="Hand Folder", subtype="DIR_PATH", default="",
                                      description="A personal hand (anatomic-hand warp --out) or a reference folder; "
                                                  "empty for the built-in reference")
-    correctives: bpy.props.BoolProperty(name="Pose Correctives", default=False,
-                                        description="Experimental: shape keys driven by the bones that keep the "
-                                                    "skin's volume at a bent joint (each joint alone; a fist folds "
-                                                    "more than without). The first use builds them, a few minutes")
+    correctives: correctives_property()
 
     @reports_errors(ImportError, RuntimeError)
     def execute(self, context):
@@ -577,6 +582,7 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
                                         description="Find the hand's outline in the photo (the hand on a plain "
                                                     "background it does not touch all round) and follow it: the "
                                                     "digits' widths, the thumb's base")
+    correctives: correctives_property()
 
     @classmethod
     def poll(cls, context):
@@ -591,7 +597,8 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
 
         photo = active_photo(context)
         photo[PHOTO_PROP]["ruler_mm"] = self.ruler_mm
-        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing, use_outline=self.use_outline)
+        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing, use_outline=self.use_outline,
+                                 correctives=self.correctives)
         r = res.report
         self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points"
                               + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")
@@ -683,6 +690,7 @@ class ANATOMIC_HAND_OT_hand_from_measurements(bpy.types.Operator):
     forearmcircumferenceflexed: _column_property("forearmcircumferenceflexed")
     with_bones: bpy.props.BoolProperty(name="Bone Meshes", default=True,
                                        description="Add the 29 bone meshes and the humerus stub")
+    correctives: correctives_property()
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self, width=360)
@@ -697,7 +705,7 @@ class ANATOMIC_HAND_OT_hand_from_measurements(bpy.types.Operator):
             self.report({"ERROR"}, "Anatomic Hand: type at least one measurement (hand length, breadth, ...) in mm")
             return {"CANCELLED"}
         with progress_bar(context):
-            arm, hand = hand_from_measurements(context, asked, self.side, self.with_bones)
+            arm, hand = hand_from_measurements(context, asked, self.side, self.with_bones, self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         self.report({"INFO"}, f"{self.side.capitalize()} hand, {hand.norm_sd:.1f} SD from the mean: "
                               + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked))

@@ -119,9 +119,11 @@ def photo_pixels(photo):
     return picture.from_blender(px, w, h, image.channels)
 
 
-def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True, use_outline=True):
+def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, with_bones=True, use_outline=True,
+                    correctives=False):
     """Warp the reference to the clicks (and, with ``use_outline``, the hand's outline found in the photo's
-    pixels) and build the rigged hand; returns (armature, backend result). Object mode."""
+    pixels) and build the rigged hand; returns (armature, backend result). Object mode. ``correctives``: as
+    :func:`.build.build_personal_hand` takes them."""
     from ..backend import warp
     from .build import build_personal_hand
 
@@ -129,6 +131,6 @@ def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, w
     if use_outline:
         clicked = warp.with_photo_outline(clicked, photo_pixels(photo), f"the photo {photo.data.name}")
     res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing)
-    arm = build_personal_hand(context, res.reference, with_bones)
+    arm = build_personal_hand(context, res.reference, with_bones, correctives)
     arm[WARP_REPORT_PROP] = {k: v for k, v in res.report.items() if isinstance(v, (int, float, str))}
     return arm, res

@@ -549,18 +549,19 @@ def transferred(corr: Correctives, source_vertices, target_vertices, faces) -> C
     return replace(corr, deltas=(corr.deltas @ block.T).tocsr())
 
 
-def for_hand(ref) -> Correctives | None:
+def for_hand(ref, built: Correctives | None = None) -> Correctives | None:
     """The correctives of a hand in the reference topology: the built-in hand's own (:func:`of_reference`), or
     theirs carried onto a personal hand (a warped or measured reference, :func:`transferred`); None for a
     skin of another topology (a rigged artist's mesh: its weights are its own, so the built-in skin's
-    corrections of linear blend skinning are not its corrections)."""
+    corrections of linear blend skinning are not its corrections). ``built``: the built-in hand's correctives
+    of ``ref``'s side to carry, when not all of them (:func:`build` of some DOFs)."""
     from .anatomy.reference import reference
 
     builtin = reference(ref.side)
     if ref.skin_vertices.shape != builtin.skin_vertices.shape or not np.array_equal(ref.skin_faces,
                                                                                     builtin.skin_faces):
         return None
-    corr = of_reference(builtin)
+    corr = of_reference(builtin) if built is None else built
     if ref is builtin or np.array_equal(ref.skin_vertices, builtin.skin_vertices):
         return corr
     return transferred(corr, builtin.skin_vertices, ref.skin_vertices, ref.skin_faces)

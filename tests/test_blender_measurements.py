@@ -7,7 +7,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from anatomic_hand.backend import from_measurements as fm  # noqa: E402
-from anatomic_hand.backend import naming, rig  # noqa: E402
+from anatomic_hand.backend import naming, rig, skinning  # noqa: E402
 from anatomic_hand.backend.reference_files import resolve_reference  # noqa: E402
 from anatomic_hand.addon.record import MEASURED_PROP, REFERENCE_PROP  # noqa: E402
 
@@ -50,6 +50,44 @@ def test_the_operator_builds_a_rigged_hand_of_the_typed_length(ref):
     # it poses like any hand
     bpy.context.view_layer.objects.active = arm
     assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
+
+
+def test_a_measured_hand_takes_the_pose_correctives_carried_onto_its_skin(ref):
+    """Hand from Measurements with *Pose Correctives* (here the built-in hand's keys of one DOF, built in seconds;
+    the option builds them all): the keys are carried onto the personal skin, driven by its bones, and Blender's
+    posed skin matches the backend's corrected one. Warp Hand to Photo takes the same option."""
+    from anatomic_hand.addon.measured import hand_from_measurements
+    from anatomic_hand.addon.record import CORRECTIVES_PROP
+    from anatomic_hand.backend import correctives as C
+    from anatomic_hand.backend import kinematics as K
+
+    from test_blender import CORRECTED_MATCH_MM, pose_blender
+
+    skel = ref.skeleton
+    dof = skel.dof_names.index(f"{naming.full_name('proximal2', 'right')}:flexion")
+    built = C.build(ref, dofs=[dof])
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm, _ = hand_from_measurements(bpy.context, {"handlength": 201.0}, with_bones=False, correctives=built)
+    skin = bpy.data.objects[naming.full_name("HandSkin", "right")]
+    personal, _ = resolve_reference(arm[REFERENCE_PROP])
+    carried = C.for_hand(personal, built)
+    assert list(arm[CORRECTIVES_PROP]) == list(carried.names) and len(carried.names) >= 1
+    assert len(skin.data.shape_keys.animation_data.drivers) == len(carried.names)
+    origin = rig.from_blender(np.array(arm.matrix_world.translation))
+    for angle in (0.6, 1.2):                     # the MCP flexed into the keys' span
+        angles = np.zeros(len(personal.skeleton.dof_names))
+        angles[dof] = angle
+        pose = K.Pose.rest(personal.skeleton).with_(angles=angles)
+        pose_blender(arm, personal.skeleton, pose)
+        state = K.forward(personal.skeleton, pose)
+        ours = C.pose_corrected(state, personal.binding, personal.skin_vertices, carried, angles)
+        plain = skinning.pose_vertices(state, personal.binding, personal.skin_vertices)
+        assert np.abs(ours - plain).max() > 0.1                  # the keys move this skin
+        assert np.linalg.norm(deformed(skin) - origin - ours, axis=1).max() <= CORRECTED_MATCH_MM
+    for op in (bpy.ops.anatomic_hand.hand_from_measurements, bpy.ops.anatomic_hand.warp_photo,
+               bpy.ops.anatomic_hand.add_hand):
+        option = op.get_rna_type().properties["correctives"]
+        assert option.name == "Pose Correctives" and option.default is False
 
 
 def test_the_operator_refuses_without_changing_the_scene():
