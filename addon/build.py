@@ -233,7 +233,7 @@ def build_personal_hand(context, ref, with_bones=True, correctives=False):
     from .muscles import cache_folder
     from .record import REFERENCE_PROP
 
-    corr = None if correctives is False else C.for_hand(ref, None if correctives is True else correctives)
+    corr = None if not correctives else C.for_hand(ref, None if correctives is True else correctives)
     plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False, correctives=corr)
     folder = cache_folder() / f"{bpy.path.clean_name(plan.armature_name)}_{uuid.uuid4().hex[:8]}_reference"
     write_reference(ref, folder)

@@ -561,6 +561,8 @@ def for_hand(ref, built: Correctives | None = None) -> Correctives | None:
     if ref.skin_vertices.shape != builtin.skin_vertices.shape or not np.array_equal(ref.skin_faces,
                                                                                     builtin.skin_faces):
         return None
+    if built is not None and any(naming.split_name(n.split()[1])[1] != ref.side for n in built.names):
+        raise InputError(f"the correctives given are not the {ref.side} hand's (their keys: {built.names[0]}, ...)")
     corr = of_reference(builtin) if built is None else built
     if ref is builtin or np.array_equal(ref.skin_vertices, builtin.skin_vertices):
         return corr

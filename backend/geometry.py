@@ -390,19 +390,17 @@ class MeshQuery:
                 cp, best_b[far] = closest_on_triangles(points[far], tri[:, 0], tri[:, 1], tri[:, 2])
                 best_d[far], best_f[far] = np.linalg.norm(cp - points[far], axis=1), far_f
                 todo = np.flatnonzero(~far)
-        measured = 0                            # candidates measured so far (the nearest ones)
-        for kk in (k, 8 * k) if widen else (k,):
+        for wider, kk in enumerate((k, 8 * k) if widen else (k,)):
             kk = min(kk, len(self.faces))
             if not len(todo):
                 break
             dc, fi = self.tree.query(points[todo], k=kk)
             dc, fi = dc.reshape(len(todo), -1), fi.reshape(len(todo), -1)
-            if not measured:
+            if not wider:           # the nearest centroid's face first: its distance prunes the others
                 self._keep_nearer(points, todo, fi[:, 0], best_d, best_f, best_b)
-                measured = 1
             can = dc - self.radii[fi] <= best_d[todo][:, None]
-            can[:, :measured] = False
-            measured = kk
+            if not wider:
+                can[:, 0] = False   # (measured; the wider search measures its candidates anew: ties may reorder them)
             row, col = np.nonzero(can)
             face = fi[row, col]
             q = points[todo][row]

@@ -208,23 +208,25 @@ def _palm_figures(matched, median_mm) -> dict:
             "found": palm_found(matched, median_mm)}
 
 
-def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> tuple[Reference, PalmProbe]:
-    """The reference of the scan's side and its :class:`PalmProbe`: ``ref``, or with ``follow`` its other
-    side when the scan is clearly of that side (without ``follow`` that is an error naming the side). Whether
-    the palm was found at all is the probe's :attr:`PalmProbe.found` (:func:`fit` asks again later)."""
+def check_side(ref: Reference, index: ScanIndex, landmarks, faces, follow=False) -> tuple[Reference, PalmProbe, bool]:
+    """The reference of the scan's side, its :class:`PalmProbe`, and whether either side's probe found a palm
+    on the scan (:attr:`PalmProbe.found`; :func:`fit` asks again later when neither did): ``ref``, or with
+    ``follow`` its other side when the scan is clearly of that side (without ``follow`` that is an error
+    naming the side)."""
     mine = palm_probe(ref, index, landmarks, faces)
     if mine.matched > 1.0 - SIDE_PROBE_MARGIN:
-        return ref, mine            # no other side's palm can match SIDE_PROBE_MARGIN more of itself
+        return ref, mine, True      # no other side's palm can match SIDE_PROBE_MARGIN more of itself
     mirror = other_side(ref)
     try:
         theirs = palm_probe(mirror, index, landmarks, faces)
     except (ValueError, np.linalg.LinAlgError):     # the mirrored hand cannot even start: no match
         theirs = PalmProbe(0.0, np.inf, None, [])
+    found = mine.found or theirs.found
     if theirs.matched > mine.matched + SIDE_PROBE_MARGIN and theirs.median_mm < SIDE_PROBE_RATIO * mine.median_mm:
         if not follow:
             raise MeshError(f"this looks like a {mirror.side} hand, not a {ref.side} one: pass --side {mirror.side}")
-        return mirror, theirs
-    return ref, mine
+        return mirror, theirs, found
+    return ref, mine, found
 
 
 def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stage=True, articulated_stage=True,
@@ -245,9 +247,9 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
     index = ScanIndex.build(v, f)
     _check_landmarks_on_scan(index, landmarks)
     given = ref
-    probe = None
+    probe, found = None, True
     if side is not None:
-        ref, probe = check_side(ref, index, landmarks, f, follow=side == "follow")
+        ref, probe, found = check_side(ref, index, landmarks, f, follow=side == "follow")
         skel = ref.skeleton
     report = {"stages": {}}
     t0 = time.perf_counter()
@@ -259,14 +261,15 @@ def fit(ref: Reference, scan_vertices, scan_faces, landmarks: dict, elastic_stag
             log(info)
     else:
         state, levels, done, before = initial_state(ref, index, landmarks, f), [], 0, 0.0
-    # how the scan was found to show a hand's palm (or its five digits): the report's "palm_check"
+    # how the scan was found to show a hand's palm (or its five digits): the report's "palm_check" (empty
+    # when the side is not checked: side=None)
     check = {} if probe is None else {"probe": _palm_figures(probe.matched, probe.median_mm)}
-    if not articulated_stage and probe is not None and not probe.found:
+    if not articulated_stage and not found:
         _refuse_unless_five_digits(index, probe.matched, "placed by its landmarks", check)
     if articulated_stage:
         has_elbow = "elbow_pit" in landmarks
         stops = [done, None]
-        if probe is not None and not probe.found:           # asked again after the palm's full fit
+        if not found:                                        # asked again after the palm's full fit
             stops.insert(1, _recheck_group(has_elbow))
         for start, stop in zip(stops, stops[1:]):
             state, more = fit_articulated(ref, index, state, log=log, has_elbow=has_elbow, groups_from=start,
