@@ -169,8 +169,8 @@ def other_side(ref: Reference) -> Reference:
 
 def _has_five_digits(index: ScanIndex) -> bool:
     """Whether the scan's own geometry shows a hand's five digits (:func:`..hand_features.find_digits`, about
-    1 s on a 45k-vertex scan). Asked only when the palm is not found on the scan (:func:`palm_found`), by the
-    side's probe nor again after the palm's full fit (:data:`PALM_RECHECK_AFTER`): a sphere or a rod has no
+    1 s on a 45k-vertex scan). Asked only when no palm is found on the scan (:func:`palm_found`): by neither
+    side's probe, nor again after the palm's full fit (:data:`PALM_RECHECK_AFTER`). A sphere or a rod has no
     five digits. A scan let through here is still checked after the fit (:func:`_check_is_a_hand`)."""
     try:
         find_digits(index.vertices, index.faces)
