@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import geometry
+from ..hand_features import rim_edges
 
 
 @dataclass(eq=False)
@@ -42,11 +43,8 @@ class ScanIndex:
     def build(cls, vertices, faces):
         v = np.asarray(vertices, float)
         f = np.asarray(faces, np.int64)
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        keys, counts = np.unique(e[:, 0] * np.int64(len(v)) + e[:, 1], return_counts=True)   # one key an edge
-        once = keys[counts == 1]
         border = np.zeros(len(v), bool)
-        border[once // len(v)] = border[once % len(v)] = True
+        border[rim_edges(f).ravel()] = True
         normals = geometry.vertex_normals(v, f)
         # a fixed pseudo-random subset of about the reference skin's density (deterministic for a scan)
         n_sample = min(len(v), SCAN_SAMPLE)
