@@ -354,6 +354,9 @@ class MeshQuery:
         self.verts = np.asarray(verts, float)
         self.faces = np.asarray(faces, np.int64)
         tri = self.verts[self.faces]
+        # each triangle's corners as three contiguous (m, 3) arrays: a candidate set's corners are then three
+        # plain gathers, and the arithmetic on them runs on contiguous rows
+        self.corners = tuple(np.ascontiguousarray(tri[:, i]) for i in range(3))
         self.centroids = tri.mean(axis=1)
         self.radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
         self.radius_p90 = float(np.percentile(self.radii, 90))
@@ -381,50 +384,53 @@ class MeshQuery:
         best_f = np.zeros(n, np.int64)
         best_b = np.zeros((n, 3))
         todo = np.arange(n)
-        if np.isfinite(max_dist):
-            dc, fi = self.tree.query(points, k=1)
-            far = dc - self.radius_max > max_dist        # no face of the mesh is within max_dist
-            if far.any():
-                far_f = fi[far]
-                tri = self.verts[self.faces[far_f]]
-                cp, best_b[far] = closest_on_triangles(points[far], tri[:, 0], tri[:, 1], tri[:, 2])
-                best_d[far], best_f[far] = np.linalg.norm(cp - points[far], axis=1), far_f
-                todo = np.flatnonzero(~far)
+        # with max_dist, only centroids within max_dist + the largest radius can carry a face within max_dist:
+        # the first search looks no farther, and a point with no centroid there takes its nearest one's face
+        bound = max_dist + self.radius_max if np.isfinite(max_dist) else np.inf
         for wider, kk in enumerate((k, 8 * k) if widen else (k,)):
             kk = min(kk, len(self.faces))
             if not len(todo):
                 break
-            dc, fi = self.tree.query(points[todo], k=kk)
+            dc, fi = self.tree.query(points[todo], k=kk, distance_upper_bound=bound if not wider else np.inf)
             dc, fi = dc.reshape(len(todo), -1), fi.reshape(len(todo), -1)
-            if not wider:           # the nearest centroid's face first: its distance prunes the others
+            if not wider:
+                far = ~np.isfinite(dc[:, 0])            # no face of the mesh is within max_dist
+                if far.any():
+                    self._keep_nearer(points, todo[far], self.tree.query(points[todo[far]], k=1)[1], best_d,
+                                      best_f, best_b)
+                    todo, dc, fi = todo[~far], dc[~far], fi[~far]
+                # the nearest centroid's face first: its distance prunes the others
                 self._keep_nearer(points, todo, fi[:, 0], best_d, best_f, best_b)
+                fi = np.where(np.isfinite(dc), fi, 0)   # (unfilled columns: inf distance, never a candidate)
             can = dc - self.radii[fi] <= best_d[todo][:, None]
             if not wider:
                 can[:, 0] = False   # (measured; the wider search measures its candidates anew: ties may reorder them)
             row, col = np.nonzero(can)
             face = fi[row, col]
-            q = points[todo][row]
-            tri = self.verts[self.faces[face]]
-            cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
-            d = np.linalg.norm(cp - q, axis=1)
-            order = np.lexsort((d, row))                    # by row, nearest first
-            first = order[np.r_[True, row[order][1:] != row[order][:-1]]] if len(order) else order
-            rows, dm = row[first], d[first]
-            better = dm < best_d[todo[rows]]
-            sel, rows = first[better], rows[better]
-            best_d[todo[rows]] = d[sel]
+            cp, bary = closest_on_triangles(points[todo[row]], *self._corners_of(face))
+            d = np.full(can.shape, np.inf)
+            d[row, col] = np.linalg.norm(cp - points[todo[row]], axis=1)
+            at = d.argmin(axis=1)                       # each point's nearest candidate (the first of ties)
+            rows = np.flatnonzero(d[np.arange(len(todo)), at] < best_d[todo])
+            # the candidates' positions in (row, col) order: one per measured entry
+            pos = np.full(can.shape, -1)
+            pos[row, col] = np.arange(len(row))
+            sel = pos[rows, at[rows]]
+            best_d[todo[rows]] = d[rows, at[rows]]
             best_f[todo[rows]] = face[sel]
             best_b[todo[rows]] = bary[sel]
             todo = todo[(dc[:, -1] - self.radius_p90 < np.minimum(best_d[todo], max_dist)) & (kk < len(self.faces))]
-        tri = self.verts[self.faces[best_f]]
-        pts = np.einsum("ni,nij->nj", best_b, tri)
+        pts = np.einsum("ni,nij->nj", best_b, np.stack(self._corners_of(best_f), axis=1))
         return pts, best_d, best_f, best_b
+
+    def _corners_of(self, face) -> tuple:
+        """The corners ``(a, b, c)``, each ``(len(face), 3)``, of the triangles ``face``."""
+        return tuple(corner[face] for corner in self.corners)
 
     def _keep_nearer(self, points, todo, face, best_d, best_f, best_b):
         """Points ``todo`` take their closest point on ``face`` (one each) where it is nearer than their best."""
         q = points[todo]
-        tri = self.verts[self.faces[face]]
-        cp, bary = closest_on_triangles(q, tri[:, 0], tri[:, 1], tri[:, 2])
+        cp, bary = closest_on_triangles(q, *self._corners_of(face))
         d = np.linalg.norm(cp - q, axis=1)
         better = d < best_d[todo]
         sel = todo[better]

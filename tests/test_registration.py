@@ -247,6 +247,10 @@ def test_closest_points_equal_a_search_over_every_triangle(ref, rng):
     # without the wider search: never nearer than the closest, and the closest for nearly every point
     _, dn, _, _ = query.closest(pts, widen=False)
     assert np.all(dn >= brute - 1e-9) and np.mean(dn - brute < 1e-9) > 0.95
+    # and with max_dist too (the elastic stage's query, whose first search looks no farther than it needs):
+    # the same answers within it
+    _, dnm, _, _ = query.closest(pts, max_dist=3.0, widen=False)
+    assert np.array_equal(dnm[dn <= 3.0], dn[dn <= 3.0]) and np.all(dnm[dn > 3.0] > 3.0)
 
 
 def test_wrist_search_moves_the_hand_and_keeps_the_forearm(ref, rng):

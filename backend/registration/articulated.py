@@ -814,7 +814,7 @@ def _scorer(ctx: FitContext, state: State, group: Group) -> "Scores":
         others[np.isin(ctx.dom, [skel.bone(b) for b in bones])] = False
         base = full[~others].mean(axis=0)
         reach = np.linalg.norm(full[~others] - base, axis=1).max() * SCORE_REACH
-        sample = index.vertices[index.sample]            # the scan's even subset is dense enough to score
+        sample = index.sample_points                     # the scan's even subset is dense enough to score
         near = sample[np.linalg.norm(sample - base, axis=1) < reach]
         near = near[np.linspace(0, len(near) - 1, min(len(near), SCORE_SCAN_POINTS)).astype(int)]
         d_rest = np.minimum(cKDTree(full[others]).query(near, k=1)[0], TRUNCATE_MM)

@@ -30,9 +30,19 @@ class ScanIndex:
     sample: np.ndarray      # scan vertex ids used for scan-to-model matches (a fixed, even subset)
 
     @cached_property
+    def sample_points(self) -> np.ndarray:
+        """``(s, 3)`` the sampled scan points (:attr:`sample`)."""
+        return self.vertices[self.sample]
+
+    @cached_property
+    def sample_normals(self) -> np.ndarray:
+        """``(s, 3)`` the scan's normals at its sampled points."""
+        return self.normals[self.sample]
+
+    @cached_property
     def sample_tree(self) -> cKDTree:
         """A k-d tree of the sampled scan points (:attr:`sample`): the coarse searches score on it."""
-        return cKDTree(self.vertices[self.sample])
+        return cKDTree(self.sample_points)
 
     @cached_property
     def face_normals(self) -> np.ndarray:
@@ -107,8 +117,7 @@ def reverse_match(index: ScanIndex, model_points, model_normals, rows_of, max_an
     """Scan-to-model correspondences: each sampled scan point's nearest normal-compatible vertex of the whole
     posed model ``(n, 3)``; kept when that vertex is one of the level's (``rows_of[vertex] >= 0``, the row in
     the level's subset). Returns (rows, scan points, scan normals), like :func:`match`."""
-    pts = index.vertices[index.sample]
-    nrm = index.normals[index.sample]
+    pts, nrm = index.sample_points, index.sample_normals
     # only scan points within max_dist of the level's boxes can be matched to one of its vertices
     box = _Boxes(model_points[rows_of >= 0])
     inside = box.near(pts, max_dist)
