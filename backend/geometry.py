@@ -346,6 +346,9 @@ def closest_on_triangles(p, a, b, c):
     return pts, bary
 
 
+PLANE_MARGIN = 1e-9     # mm: a face's plane must lie this much farther than a point's best answer to skip it
+
+
 class MeshQuery:
     """Closest-point queries against a fixed triangle mesh (KD-tree over face centroids): exact by default
     (:meth:`closest`), or on the nearest centroids' faces only (``widen=False``)."""
@@ -361,6 +364,10 @@ class MeshQuery:
         self.radii = np.linalg.norm(tri - self.centroids[:, None], axis=2).max(axis=1)
         self.radius_p90 = float(np.percentile(self.radii, 90))
         self.radius_max = float(self.radii.max())
+        # each face's plane (unit normal n, offset n . a): a point's distance to the plane bounds its distance
+        # to the face from below (zero for a degenerate face, whose normal is zero)
+        self.plane_normals = face_normals(self.verts, self.faces)
+        self.plane_offsets = np.einsum("ij,ij->i", self.plane_normals, self.corners[0])
         self.tree = cKDTree(self.centroids)
 
     def closest(self, points, k=12, max_dist=np.inf, widen=True):
@@ -369,7 +376,7 @@ class MeshQuery:
         Candidates are the faces with the ``k`` nearest centroids; points whose answer a farther face could
         still beat (by the 90th-percentile face radius) are searched again with ``8 k`` candidates. The
         nearest centroid's face is measured first, and another candidate only if it can beat that: its
-        centroid's distance less its radius bounds its distance from below.
+        centroid's distance less its radius, and the distance to its plane, bound its distance from below.
 
         ``max_dist``: only answers up to this distance are needed exactly. A point farther from the mesh gets
         a point of the mesh farther than ``max_dist`` (its nearest centroid's face, or the best of the first
@@ -407,9 +414,15 @@ class MeshQuery:
                 can[:, 0] = False   # (measured; the wider search measures its candidates anew: ties may reorder them)
             row, col = np.nonzero(can)
             face = fi[row, col]
-            cp, bary = closest_on_triangles(points[todo[row]], *self._corners_of(face))
+            # and only if its plane is not farther than the best (a margin far above rounding: a candidate
+            # passed over could not have been taken)
+            q = points[todo[row]]
+            plane = np.abs(np.einsum("ij,ij->i", self.plane_normals[face], q) - self.plane_offsets[face])
+            near = plane <= best_d[todo[row]] + PLANE_MARGIN
+            row, col, face, q = row[near], col[near], face[near], q[near]
+            cp, bary = closest_on_triangles(q, *self._corners_of(face))
             d = np.full(can.shape, np.inf)
-            d[row, col] = np.linalg.norm(cp - points[todo[row]], axis=1)
+            d[row, col] = np.linalg.norm(cp - q, axis=1)
             at = d.argmin(axis=1)                       # each point's nearest candidate (the first of ties)
             rows = np.flatnonzero(d[np.arange(len(todo)), at] < best_d[todo])
             # the candidates' positions in (row, col) order: one per measured entry
