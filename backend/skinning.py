@@ -319,12 +319,13 @@ class BoneSums:
             if states.linear.ndim != 4:
                 raise ValueError("BoneSums.posed takes a list of pose states or one forward_many result")
             affine = states.affine()[:, self.bones]
-            states = [states.at(i) for i in range(len(affine))]
         else:
             affine = np.stack([st.affine()[self.bones] for st in states])              # (k, nb, 3, 4)
         v = self._blend(affine)
         b = self.binding
         if len(b.forearm_idx):
+            if isinstance(states, PoseState):             # (one state each only where the forearm needs it)
+                states = [states.at(i) for i in range(len(affine))]
             for out, st in zip(v, states):
                 out[b.forearm_idx] += b.forearm_w[:, None] * self._twisted(st)
         return v
