@@ -162,7 +162,11 @@ class MuscleBake:
         if arm.get(CORRECTIVES_PROP):
             from ..backend.correctives import for_hand
 
-            corr = for_hand(self.ref)
+            # the keys the skin still has and uses (an artist may have deleted or muted some)
+            blocks = self.skin.data.shape_keys.key_blocks if self.skin.data.shape_keys else {}
+            in_use = [name for name in arm[CORRECTIVES_PROP] if name in blocks and not blocks[name].mute]
+            corr = for_hand(self.ref) if in_use else None
+            corr = corr.only(in_use) if corr is not None else None
         self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
                                      grids=muscle_grids(arm, self.ref, grids), correctives=corr)
         self.frames = []

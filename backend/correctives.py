@@ -117,6 +117,16 @@ class Correctives:
         """``(n, 3)`` the rest-space offset of every vertex, ``sum_k values_k delta_k``."""
         return np.asarray(self.deltas.T @ self.values(angles)).reshape(-1, 3)
 
+    def only(self, names) -> "Correctives":
+        """The keys among ``names``, in this set's order (a skin whose artist deleted some keys deforms by the
+        rest); a name this set does not have is an error."""
+        wanted = set(names)
+        unknown = sorted(wanted - set(self.names))
+        if unknown:
+            raise InputError(f"no corrective key named {unknown[0]!r} among these {len(self.names)} keys")
+        keep = np.array([k for k, n in enumerate(self.names) if n in wanted], int)
+        return Correctives(self.dofs[keep], self.knots[keep], self.deltas[keep], tuple(self.names[k] for k in keep))
+
 
 def pose_corrected(state, binding: skinning.SkinBinding, rest_vertices, corr: Correctives | None,
                    angles) -> np.ndarray:

@@ -74,6 +74,21 @@ def test_values_are_hat_functions_exact_at_the_knots():
         c.values(np.zeros((2, 2)))
 
 
+def test_a_skin_with_some_keys_deleted_takes_the_rest(ref, corr, rng):
+    """``Correctives.only``: what a muscle bake takes from a hand whose artist deleted or muted some keys: the
+    remaining keys' offsets, in the set's order; a name the set lacks is refused."""
+    keep = [corr.names[k] for k in rng.choice(len(corr.names), len(corr.names) // 2, replace=False)]
+    part = corr.only(keep)
+    assert set(part.names) == set(keep) and list(part.names) == [n for n in corr.names if n in keep]
+    angles = np.zeros(ref.skeleton.n_dofs)
+    angles[corr.dofs] = corr.knots[:, 1]                          # every DOF at one of its samples
+    rows = [corr.names.index(n) for n in part.names]
+    want = np.asarray(corr.deltas[rows].T @ corr.values(angles)[rows]).reshape(-1, 3)
+    assert np.array_equal(part.offsets(angles), want) and np.abs(want).max() > 0.1
+    with pytest.raises(InputError, match="no corrective key named 'corrective nothing'"):
+        corr.only(keep + ["corrective nothing"])
+
+
 def test_keys_of_the_reference(ref, corr):
     skel = ref.skeleton
     n = len(ref.skin_vertices)
