@@ -646,8 +646,10 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
         if warnings:
             self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {'; '.join(warnings)}")
         elif short:
-            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but its {', '.join(short)} preset leaves a digit "
-                                     "inside another or away from where it should rest: check it")
+            many = len(short) > 1
+            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but its {', '.join(short)} "
+                                     f"preset{'s leave' if many else ' leaves'} a digit inside another or away from "
+                                     f"where it should rest: check {'them' if many else 'it'}")
         else:
             self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
                                   f"of the fitted hand within 3 mm of the mesh)")

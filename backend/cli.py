@@ -667,8 +667,10 @@ def cmd_rig(args, also=None):
           f"{time.perf_counter() - t0:.0f} s")
     short = preset_fit.short_of_limits(rigged.report["presets"])
     if short:
-        print(f"warning: the {', '.join(short)} preset{'s' if len(short) > 1 else ''} leave a digit inside another "
-              "or apart from where it should rest (rig_report.json, presets): check them in Blender", file=sys.stderr)
+        many = len(short) > 1
+        print(f"warning: the {', '.join(short)} preset{'s leave' if many else ' leaves'} a digit inside another "
+              f"or apart from where it should rest (rig_report.json, presets): check {'them' if many else 'it'} in "
+              "Blender", file=sys.stderr)
     for warning in rigged.report.get("fit_warnings", ()):     # a hand found but fitted badly says so
         print(f"warning: {warning}", file=sys.stderr)
     return rigged, factor
