@@ -7,9 +7,9 @@ command-line arguments without Blender.
 
 
 def _modules():
-    from . import muscles, operators, panels, shape
+    from . import files, muscles, operators, panels, shape
 
-    return (muscles, operators, panels, shape)
+    return (files, muscles, operators, panels, shape)
 
 
 def register():

@@ -117,9 +117,10 @@ def build_skin(plan, arm, collection):
 
 def build_correctives(ob, arm, plan):
     """The corrective shape keys of a :class:`~..backend.rig.CorrectiveKeyPlan` on the skin ``ob`` (a Basis
-    first if it has none), each driven by its bone's local rotation channel through an F-curve of linear
-    segments: a plain driver (no Python expression), so the rig deforms the same with the add-on disabled and
-    in any tool that reads shape keys and drivers. Their names are kept on the armature (``CORRECTIVES_PROP``)."""
+    first if it has none), each driven by its bone's local rotation channel (a combination key: the sum of
+    several bones' channels) through an F-curve of linear segments: a plain driver (no Python expression), so
+    the rig deforms the same with the add-on disabled and in any tool that reads shape keys and drivers. Their
+    names are kept on the armature (``CORRECTIVES_PROP``)."""
     import numpy as np
 
     me = ob.data
@@ -136,14 +137,15 @@ def build_correctives(ob, arm, plan):
         fc = kb.driver_add("value")
         driver = fc.driver
         driver.type = "SUM"
-        var = driver.variables.new()
-        var.type = "TRANSFORMS"
-        target = var.targets[0]
-        target.id = arm
-        target.bone_target = key.bone
-        target.transform_type = "ROT_" + "XYZ"[key.channel]
-        target.transform_space = "LOCAL_SPACE"
-        target.rotation_mode = "YXZ"
+        for bone, channel in key.channels:     # one channel, or a combination key's several
+            var = driver.variables.new()
+            var.type = "TRANSFORMS"
+            target = var.targets[0]
+            target.id = arm
+            target.bone_target = bone
+            target.transform_type = "ROT_" + "XYZ"[channel]
+            target.transform_space = "LOCAL_SPACE"
+            target.rotation_mode = "YXZ"
         for m in list(fc.modifiers):      # a new driver's F-curve maps through a Generator; the points do instead
             fc.modifiers.remove(m)
         fc.keyframe_points.add(len(key.points))
@@ -230,7 +232,7 @@ def build_personal_hand(context, ref, with_bones=True, correctives=False):
     from ..backend import correctives as C
     from ..backend import rig
     from ..backend.reference_files import write_reference
-    from .muscles import cache_folder
+    from .files import cache_folder
     from .record import REFERENCE_PROP
 
     corr = None if not correctives else C.for_hand(ref, None if correctives is True else correctives)

@@ -8,7 +8,6 @@ modifier.
 """
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import bpy
@@ -16,11 +15,11 @@ import bpy
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from ..backend.muscles import table
-from .record import (BAKE_PROP, CACHE_FOLDER, CORRECTIVES_PROP, GRIDS_PROP, MUSCLE_PROP, hand_reference,
+from .files import CACHE_MODIFIER, cache_folder
+from .record import (BAKE_PROP, CORRECTIVES_PROP, GRIDS_PROP, MUSCLE_PROP, hand_reference,
                      refuse_rigged_mesh)
 
 GROUPS = ("Wrist",) + tuple(naming.DIGIT_NAMES[d].capitalize() for d in naming.DIGITS)
-CACHE_MODIFIER = "Muscle Skin Cache"
 
 
 def group_of(m) -> str:
@@ -69,11 +68,6 @@ def _fcurves(action):
     return out
 
 
-def cache_folder() -> Path:
-    """``anatomic_hand_cache`` beside the .blend (the temporary folder while the file is unsaved)."""
-    if bpy.data.filepath:
-        return Path(bpy.path.abspath("//")) / CACHE_FOLDER
-    return Path(tempfile.gettempdir()) / CACHE_FOLDER
 
 
 
@@ -130,7 +124,11 @@ def paint_muscle(context, arm, skin, muscle_id, rows=6, cols=3, thickness_mm=(2.
 
 
 def _cache_path(arm) -> Path:
-    return cache_folder() / f"{bpy.path.clean_name(arm.name)}_skin.pc2"
+    """A new point cache's file: each bake its own (another file's bake, or the bake an undo goes back to,
+    keeps its cache; :mod:`.files` keeps them beside the .blend)."""
+    import uuid
+
+    return cache_folder() / f"{bpy.path.clean_name(arm.name)}_{uuid.uuid4().hex[:8]}_skin.pc2"
 
 
 class MuscleBake:

@@ -66,7 +66,10 @@ def hand_reference(arm):
     from (a warped hand) if it has one, else the built-in reference of its side."""
     from ..backend.reference_files import resolve_reference
 
-    return resolve_reference(arm.get(REFERENCE_PROP) or None, arm[PROP_OWNER])
+    from .files import resolved
+
+    folder = arm.get(REFERENCE_PROP)
+    return resolve_reference(str(resolved(folder)) if folder else None, arm[PROP_OWNER])
 
 
 def hand_skeleton(arm):

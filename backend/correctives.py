@@ -45,7 +45,7 @@ sum the keys (the usual pose-space approximation). The figures, and what is weak
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -88,25 +88,34 @@ class Correctives:
     (peak, 1), (right, 0) and constant outside; left / right may be -inf / inf (open: 1 beyond the peak).
     ``deltas (K, 3 n)`` CSR: row k holds key k's rest-space offsets of the skin vertices, x, y, z interleaved,
     only of the vertices it moves. ``names (K,)``: a shape-key name per key ("corrective middle2.R flexion
-    +100").
+    +100"). ``drive (K, D)`` CSR, when some keys are combination keys (``dofs[k] = -1``, :func:`combined`):
+    key k's argument is ``drive[k] @ angles``, the sum of several DOFs' angles (a single key's row holds one 1
+    at its DOF); None when every key follows its own DOF.
     """
 
     dofs: np.ndarray
     knots: np.ndarray
     deltas: sp.csr_matrix
     names: tuple[str, ...]
+    drive: sp.csr_matrix | None = None
 
     @property
     def n_vertices(self) -> int:
         return self.deltas.shape[1] // 3
 
+    def arguments(self, angles) -> np.ndarray:
+        """``(K,)`` what each key's value is a function of: its DOF's angle, or a combination key's sum of
+        angles (:attr:`drive`), for a pose's DOF angles ``(D,)`` (radians, skeleton order)."""
+        a = np.asarray(angles, float)
+        need = self.drive.shape[1] if self.drive is not None else int(self.dofs.max()) + 1 if len(self.dofs) else 0
+        if a.ndim != 1 or a.shape[0] < need:
+            raise SkeletonError(f"expected the skeleton's DOF angles (a 1-d array of at least {need}), got shape "
+                                f"{a.shape}")
+        return a[self.dofs] if self.drive is None else self.drive @ a[:need]
+
     def values(self, angles) -> np.ndarray:
         """``(K,)`` the keys' values for a pose's DOF angles ``(D,)`` (radians, skeleton order)."""
-        a = np.asarray(angles, float)
-        if a.ndim != 1 or (len(self.dofs) and a.shape[0] <= self.dofs.max()):
-            raise SkeletonError(f"expected the skeleton's DOF angles (a 1-d array of at least "
-                                f"{int(self.dofs.max()) + 1 if len(self.dofs) else 0}), got shape {a.shape}")
-        x = a[self.dofs]
+        x = self.arguments(angles)
         left, peak, right = self.knots.T
         with np.errstate(invalid="ignore", divide="ignore"):
             rise = np.where(np.isinf(left), 1.0, np.clip((x - left) / (peak - left), 0.0, 1.0))
@@ -125,7 +134,15 @@ class Correctives:
         if unknown:
             raise InputError(f"no corrective key named {unknown[0]!r} among these {len(self.names)} keys")
         keep = np.array([k for k, n in enumerate(self.names) if n in wanted], int)
-        return Correctives(self.dofs[keep], self.knots[keep], self.deltas[keep], tuple(self.names[k] for k in keep))
+        return Correctives(self.dofs[keep], self.knots[keep], self.deltas[keep], tuple(self.names[k] for k in keep),
+                           None if self.drive is None else self.drive[keep])
+
+    def driving(self, n_dofs: int) -> sp.csr_matrix:
+        """``(K, n_dofs)``: :attr:`drive`, or the single keys' rows (one 1 at each key's DOF)."""
+        if self.drive is not None:
+            return self.drive
+        K = len(self.dofs)
+        return sp.csr_matrix((np.ones(K), (np.arange(K), self.dofs)), shape=(K, n_dofs))
 
 
 def pose_corrected(state, binding: skinning.SkinBinding, rest_vertices, corr: Correctives | None,
@@ -470,14 +487,101 @@ def build(ref, dofs=None, log=None) -> Correctives:
     return Correctives(np.array(key_dofs, np.int64), np.array(knots, float).reshape(K, 3), deltas, tuple(names))
 
 
+# ---------------------------------------------------------------------------------------------------------
+# Combination keys: the whole-hand presets
+# ---------------------------------------------------------------------------------------------------------
+# Single-DOF keys summed do not add up in a whole-hand pose: the Fist with them folds in 306 face pairs, the
+# Point in 211, while the same corrector applied to the whole pose at once folds nowhere and keeps the volume
+# (-0.03 cm3 for both; keys per joint row only halve the folds: docs/correctives.md). So each of these poses
+# gets keys of its own along its way from rest, driven by the sum of its curled digits' flexion angles (the
+# digits' phalanx flexions: a plain SUM driver in Blender, every one of those channels turning the same way):
+# (pose, its curled digits). The Point's digits are a subset of the Fist's, so each fires on the other's way:
+# the keys are solved together, exact at every sample.
+COMBINATIONS = (("point", (1, 3, 4, 5)), ("fist", (1, 2, 3, 4, 5)))
+# samples along each pose from rest, hats between them (the last open), the first rising from COMBINATION_START
+# of the pose: below half a Fist or Point no combination key moves anything. Measured (session 18, 20 poses:
+# 12 random ordinary ones, 8 curled near the Fist): 0.5 / (0.7, 0.85, 1.0) leaves the ordinary poses as the
+# single keys do and folds least on the curled ones (1,152 face pairs against the single keys' 1,557; with
+# (0.6, 1.0) from 0.3 the ordinary poses folded more, 588 against 567, and the Pinch 24 against 4)
+COMBINATION_FRACTIONS = (0.7, 0.85, 1.0)
+COMBINATION_START = 0.5
+
+
+def flexion_dofs(skel: Skeleton, digits) -> list[int]:
+    """The phalanx flexion DOFs of ``digits`` (the thumb's MCP and IP, a finger's MCP, PIP and DIP)."""
+    return [skel.dof(bone, "flexion") for d in digits for bone in naming.phalanges(d)]
+
+
+def combined(ref, singles: Correctives, log=None) -> Correctives:
+    """The combination keys of :data:`COMBINATIONS` for the right reference hand: for each pose and each of
+    :data:`COMBINATION_FRACTIONS` t, a key whose argument is the sum of the pose's curled digits' flexion
+    angles (:func:`flexion_dofs`), a hat of it peaking where t times the pose has it. At every sample (t times
+    the pose's angles) the keys together add what the sample's corrected skin (:func:`corrected_sample` of the
+    whole pose) needs beyond ``singles``'s keys (built for every DOF the poses move): one small linear system
+    for all the samples' residuals."""
+    from . import controls
+
+    skin = skin_of(ref)
+    skel, n = skin.skel, len(skin.vertices)
+    poses, rows, knots, names = [], [], [], []
+    for pose, digits in COMBINATIONS:
+        full = controls.pose_angles(skel, pose)
+        row = np.zeros(skel.n_dofs)
+        row[flexion_dofs(skel, digits)] = 1.0
+        total = float(row @ full)
+        for k, t in enumerate(COMBINATION_FRACTIONS):
+            before = COMBINATION_FRACTIONS[k - 1] if k else COMBINATION_START
+            after = COMBINATION_FRACTIONS[k + 1] if k + 1 < len(COMBINATION_FRACTIONS) else np.inf
+            poses.append(t * full)
+            rows.append(row)
+            knots.append((before * total, t * total, after * total))
+            names.append(naming.combination_key(pose, skel.side, t))
+    drive = sp.csr_matrix(np.array(rows))
+    keys = Correctives(np.full(len(names), -1, np.int64), np.array(knots), sp.csr_matrix((len(names), 3 * n)),
+                       tuple(names), drive)
+    residual = np.zeros((len(poses), n, 3))
+    for j, angles in enumerate(poses):
+        t0 = time.perf_counter()
+        target, region = corrected_sample(skin, angles)
+        if len(region):
+            residual[j, region] = _rest_offsets(skin, angles, target, region)
+        residual[j] -= singles.offsets(angles)
+        if log:
+            log(f"{names[j]}: {time.perf_counter() - t0:.1f} s")
+    V = np.array([keys.values(angles) for angles in poses])              # (samples, keys): each key 1 at its own
+    deltas = np.linalg.solve(V, residual.reshape(len(poses), -1)).reshape(len(poses), n, 3)
+    deltas[np.linalg.norm(deltas, axis=2) <= KEEP_MM] = 0.0
+    return replace(keys, deltas=sp.csr_matrix(deltas.reshape(len(poses), -1)))
+
+
+def joined(first: Correctives, second: Correctives) -> Correctives:
+    """The keys of both sets, ``first``'s then ``second``'s (of one skin and skeleton)."""
+    if first.n_vertices != second.n_vertices:
+        raise InputError(f"correctives of {first.n_vertices} and {second.n_vertices} vertices cannot be joined")
+    drive = None
+    if first.drive is not None or second.drive is not None:
+        n_dofs = (first.drive if first.drive is not None else second.drive).shape[1]
+        drive = sp.vstack([first.driving(n_dofs), second.driving(n_dofs)]).tocsr()
+    return Correctives(np.concatenate([first.dofs, second.dofs]), np.vstack([first.knots, second.knots]),
+                       sp.vstack([first.deltas, second.deltas]).tocsr(), first.names + second.names, drive)
+
+
 def mirrored(corr: Correctives, skel: Skeleton) -> Correctives:
     """The correctives of the mirror-image skin (:meth:`.anatomy.reference.Reference.mirrored`: vertices
     mirrored across z = 0 in the same order) for its skeleton ``skel``: the offsets mirrored, the same knots
     (a mirrored skeleton keeps its angle conventions), the names of ``skel``'s side."""
     flip = np.tile(np.diag(MIRROR), corr.n_vertices)
     deltas = (corr.deltas @ sp.diags(flip)).tocsr()
-    names = tuple(key_name(skel, int(d), float(k[1])) for d, k in zip(corr.dofs, corr.knots))
-    return Correctives(corr.dofs.copy(), corr.knots.copy(), deltas, names)
+    names = tuple(key_name(skel, int(d), float(k[1])) if d >= 0 else _named_for(n, skel.side)
+                  for d, k, n in zip(corr.dofs, corr.knots, corr.names))
+    return Correctives(corr.dofs.copy(), corr.knots.copy(), deltas, names,
+                       None if corr.drive is None else corr.drive.copy())
+
+
+def _named_for(name: str, side: str) -> str:
+    """A combination key's name (:func:`..naming.combination_key`) for the hand of ``side``."""
+    head, pose, rest = name.split(" ", 2)
+    return f"{head} {naming.full_name(naming.split_name(pose)[0], side)} {rest}"
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -487,8 +591,9 @@ def write_entry(path, corr: Correctives):
     """The correctives as one cache entry (:mod:`.cache`, atomic through :func:`.io.write_npz`)."""
     from . import io
 
+    drive = {} if corr.drive is None else io.sparse_arrays(corr.drive, prefix="s_")
     io.write_npz(path, dofs=corr.dofs, knots=corr.knots, names=np.array(corr.names, dtype=str),
-                 **io.sparse_arrays(corr.deltas, prefix="d_"))
+                 **io.sparse_arrays(corr.deltas, prefix="d_"), **drive)
 
 
 def read_entry(path) -> Correctives:
@@ -497,7 +602,7 @@ def read_entry(path) -> Correctives:
 
     z = io.read_npz(path, "correctives entry", ("dofs", "knots", "names", "d_data"))
     return Correctives(z["dofs"].astype(np.int64), z["knots"].astype(float), io.sparse_matrix(z, prefix="d_"),
-                       tuple(str(s) for s in z["names"]))
+                       tuple(str(s) for s in z["names"]), io.sparse_matrix(z, prefix="s_") if "s_data" in z else None)
 
 
 def of_reference(ref) -> Correctives:
@@ -512,7 +617,12 @@ def of_reference(ref) -> Correctives:
     if ref is not builtin and not (ref.skin_vertices.shape == builtin.skin_vertices.shape
                                    and np.array_equal(ref.skin_vertices, builtin.skin_vertices)):
         raise InputError("the correctives exist for the built-in reference hand only (its skin, unchanged)")
-    right = cache.cached(CACHE_NAME, lambda: build(reference("right")), read_entry, write_entry)
+    def everything():
+        right = reference("right")
+        singles = build(right)
+        return joined(singles, combined(right, singles))
+
+    right = cache.cached(CACHE_NAME, everything, read_entry, write_entry)
     return right if ref.side == "right" else mirrored(right, builtin.skeleton)
 
 

@@ -159,6 +159,12 @@ def corrective_key(bone: str, dof_label: str, angle_deg: float) -> str:
     return f"corrective {bone} {dof_label} {angle_deg:+.0f}"
 
 
+def combination_key(pose: str, side: str, fraction: float) -> str:
+    """Name of a combination corrective (:func:`.correctives.combined`): ``"corrective fist.R 60%"``, the
+    named pose it was sampled on, its side's suffix and how far along the pose from rest."""
+    return f"corrective {full_name(pose, side)} {100 * fraction:.0f}%"
+
+
 # Landmark and feature-point names (ANATOMY.md): a joint's landmark is named after the joint and its digit.
 def tip(d: int) -> str:
     """Fingertip landmark of digit ``d``: ``"tip2"``."""

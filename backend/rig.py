@@ -17,6 +17,7 @@ import numpy as np
 
 from . import io, naming
 from .anatomy.reference import Reference
+from .errors import SkeletonError
 from .skeleton import Skeleton
 from .kinematics import Pose
 from .rotations import rotvec_to_matrix
@@ -250,13 +251,13 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True, correctives
 @dataclass(frozen=True, eq=False)
 class CorrectiveKey:
     """One corrective shape key: ``deltas (n, 3)`` Blender metres (rest frame, added before the Armature
-    modifier), driven by Euler channel ``channel`` (0, 1, 2: x, y, z; the local rotation after constraints)
-    of ``bone`` through the piecewise-linear map ``points`` ((channel angle in radians, key value), sorted by
-    angle, constant beyond the ends): plain drivers and an F-curve, so the rig works without the add-on."""
+    modifier), driven by the sum of the Euler channels ``channels`` (``(bone, channel)`` pairs, channel 0, 1,
+    2: x, y, z of the bone's local rotation after constraints; one pair for a single DOF's key, several for a
+    combination key) through the piecewise-linear map ``points`` ((channel sum in radians, key value), sorted,
+    constant beyond the ends): a plain SUM driver and an F-curve, so the rig works without the add-on."""
 
     name: str
-    bone: str
-    channel: int
+    channels: tuple
     points: tuple
     deltas: np.ndarray
 
@@ -267,17 +268,27 @@ class CorrectiveKeyPlan:
 
 
 def corrective_key_plan(skel: Skeleton, corr) -> CorrectiveKeyPlan:
-    """Shape keys for correctives ``corr`` (:class:`..correctives.Correctives`): each key's DOF found on its bone's
-    Euler channel (:func:`channels`, the sign folded into the map's angles), its knots as F-curve points."""
+    """Shape keys for correctives ``corr`` (:class:`..correctives.Correctives`): each DOF a key follows found on
+    its bone's Euler channel (:func:`channels`, the sign folded into the map's angles: the DOFs a combination
+    key sums must all turn their channels the same way), its knots as F-curve points."""
     where = {i: (b, k, s) for b in range(skel.n_bones) for i, k, s in channels(skel, b)}
+    drive = corr.driving(skel.n_dofs)
     n = corr.n_vertices
     keys = []
     for j, name in enumerate(corr.names):
-        b, k, s = where[int(corr.dofs[j])]
+        row = drive[j]
+        if not np.all(row.data == 1.0):
+            raise SkeletonError(f"key {name!r}: a driver sums channels; it cannot weight them")
+        found = [where[int(i)] for i in row.indices]
+        signs = {s for _, _, s in found}
+        if len(signs) != 1:
+            raise SkeletonError(f"key {name!r} sums channels that turn opposite ways: a SUM driver cannot")
+        s = signs.pop()
         left, peak, right = (float(x) for x in corr.knots[j])
         points = [(s * a, v) for a, v in ((left, 0.0), (peak, 1.0), (right, 0.0)) if np.isfinite(a)]
         deltas = to_blender(corr.deltas[j].toarray().reshape(n, 3))
-        keys.append(CorrectiveKey(name, skel.names[b], k, tuple(sorted(points)), deltas))
+        keys.append(CorrectiveKey(name, tuple((skel.names[b], k) for b, k, _ in found), tuple(sorted(points)),
+                                  deltas))
     return CorrectiveKeyPlan(tuple(keys))
 
 

@@ -1,4 +1,6 @@
 """Muscles in the real bpy module: keyframeable sliders, Bake Muscles (Action + Mesh Cache), presets."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -6,7 +8,8 @@ bpy = pytest.importorskip("bpy")
 
 from anatomic_hand.backend import controls, io, naming, rig  # noqa: E402
 from anatomic_hand.backend.muscles import pseudo, solve, table  # noqa: E402
-from anatomic_hand.addon.muscles import CACHE_MODIFIER, MUSCLE_PROP, MuscleBake, _cache_path, _fcurves  # noqa: E402
+from anatomic_hand.addon.files import CACHE_MODIFIER, cache_folder  # noqa: E402
+from anatomic_hand.addon.muscles import MUSCLE_PROP, MuscleBake, _fcurves  # noqa: E402
 
 from test_blender import deformed, fresh_hand  # noqa: E402
 
@@ -92,20 +95,85 @@ def test_bake_writes_an_action_and_a_mesh_cache(ref, tmp_path):
 def test_a_cancelled_bake_changes_nothing():
     arm, skin = keyed_hand(6)
     keys, co = keys_of(arm), skin_co(skin)
-    cache = _cache_path(arm)
-    stamp = cache.stat().st_mtime_ns if cache.exists() else None
+    caches = {p: p.stat().st_mtime_ns for p in cache_folder().glob("*.pc2")}
     bake = MuscleBake(bpy.context, arm)
     bake.step()
     bake.step()
     bake.cancel()
     assert CACHE_MODIFIER not in skin.modifiers and "anatomic_hand_bake" not in arm
     assert keys_of(arm) == keys and len(keys) == 2                  # only the sliders' own keys, as they were
-    assert (cache.stat().st_mtime_ns if cache.exists() else None) == stamp     # no cache written
+    assert {p: p.stat().st_mtime_ns for p in cache_folder().glob("*.pc2")} == caches     # no cache written
     # the skin's vertices as they were, and at the last frame it still lies at rest (no bone was keyed; the
     # armature deform at rest rounds to 0.00006 mm, float32)
     assert np.array_equal(skin_co(skin), co)
     bpy.context.scene.frame_set(6)
     assert np.abs(deformed(skin) - rig.from_blender(co.reshape(-1, 3))).max() < 1e-3
+
+
+def test_each_bake_keeps_its_own_cache_beside_each_saved_file(ref, tmp_path):
+    """A bake in an unsaved file, the file saved, baked again, saved as another file in another folder, that
+    folder moved: every file keeps the bake it was saved with, beside it, and finds it after the move."""
+    import shutil
+
+    arm, skin = keyed_hand(3)
+    mod = lambda: skin.modifiers[CACHE_MODIFIER]          # noqa: E731
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    first = bpy.path.abspath(mod().filepath)               # in the temporary folder while unsaved
+    a, b = tmp_path / "one" / "a.blend", tmp_path / "two" / "b.blend"
+    a.parent.mkdir()
+    b.parent.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(a))
+    kept = a.parent / "anatomic_hand_cache" / (first.rsplit("/", 1)[-1])
+    assert kept.is_file() and mod().filepath.startswith("//") and bpy.path.abspath(mod().filepath) == str(kept)
+    frames_a = io.read_pc2(kept)[0]
+    props = getattr(arm, MUSCLE_PROP)                      # another bake: the index flexes less
+    fc = next(f for f in _fcurves(arm.animation_data.action) if f.data_path.endswith("superficialis_index"))
+    fc.keyframe_points[-1].co[1] = 0.3
+    props.flexor_digitorum_superficialis_index = 0.3
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    second = Path(bpy.path.abspath(mod().filepath))
+    assert second != kept and kept.is_file()               # the first bake's cache is left as it was
+    assert np.array_equal(io.read_pc2(kept)[0], frames_a)
+    bpy.ops.wm.save_as_mainfile(filepath=str(b))
+    assert (b.parent / "anatomic_hand_cache" / second.name).is_file()
+    frames_b = io.read_pc2(second)[0]
+    assert np.abs(frames_b - frames_a).max() > 1e-3
+    moved = tmp_path / "moved"
+    shutil.move(str(b.parent), str(moved))
+    skin_name = skin.name
+    for blend, frames in ((moved / "b.blend", frames_b), (a, frames_a)):
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
+        skin = bpy.data.objects[skin_name]
+        path = Path(bpy.path.abspath(skin.modifiers[CACHE_MODIFIER].filepath))
+        assert path.parent == blend.parent / "anatomic_hand_cache" and np.array_equal(io.read_pc2(path)[0], frames)
+        bpy.context.scene.frame_set(3)
+        assert np.abs(deformed(skin) - rig.from_blender(frames[-1].astype(float))).max() < 1e-3
+
+
+def test_a_personal_hand_keeps_its_reference_beside_the_saved_file(ref, tmp_path):
+    """A personal hand's reference folder, written to the temporary folder while the file is unsaved, is
+    copied beside the .blend when it is saved and found there after the project folder moved."""
+    import shutil
+
+    from anatomic_hand.addon.build import build_personal_hand
+    from anatomic_hand.addon.record import REFERENCE_PROP, hand_reference
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm = build_personal_hand(bpy.context, ref, with_bones=False)
+    name, arm_name = Path(arm[REFERENCE_PROP]).name, arm.name
+    blend = tmp_path / "project" / "p.blend"
+    blend.parent.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    assert arm[REFERENCE_PROP] == f"//anatomic_hand_cache/{name}"
+    assert (blend.parent / "anatomic_hand_cache" / name).is_dir()
+    shutil.move(str(blend.parent), str(tmp_path / "elsewhere"))
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "elsewhere" / "p.blend"))
+    arm = bpy.data.objects[arm_name]
+    back, _ = hand_reference(arm)
+    assert np.abs(back.skin_vertices - ref.skin_vertices).max() < 1e-4       # (the layout's files: float32)
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.muscle_preset(pose="FIST") == {"FINISHED"}
 
 
 def test_preset_keys_the_solved_contractions(ref):
