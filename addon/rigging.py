@@ -64,8 +64,23 @@ def apply_rig(context, ob, rigged, vertices_mm):
     mod = ob.modifiers.new("Armature", "ARMATURE")
     mod.object = arm
     mod.use_vertex_groups = True
+    ob.modifiers.move(len(ob.modifiers) - 1, 0)     # first: it deforms the mesh itself, before a subdivision
+    # the armature takes the mesh's place in the scene's hierarchy (its parent, or a parent bone; an earlier rig
+    # of this mesh passes on its own place), keeping where it is; the mesh then follows the armature
+    old = ob.parent
+    if old is not None and old.type == "ARMATURE" and old.get(RIGGED_MESH_PROP) == ob.name:
+        place = (old.parent, old.parent_type, old.parent_bone)
+    else:
+        place = (old, ob.parent_type, ob.parent_bone)
+    if place[0] is not None:
+        here = arm.matrix_world.copy()
+        arm.parent, arm.parent_type = place[0], place[1]
+        if place[1] == "BONE":
+            arm.parent_bone = place[2]
+        arm.matrix_world = here
+        context.view_layer.update()
     world = ob.matrix_world.copy()
-    ob.parent = arm
+    ob.parent, ob.parent_type = arm, "OBJECT"
     ob.matrix_parent_inverse = arm.matrix_world.inverted()
     ob.matrix_world = world
     arm[RIGGED_MESH_PROP] = ob.name

@@ -258,6 +258,10 @@ def _geometry_starts(skin_v, fk, index, sides, log):
     if sides is None:
         other = "left" if shape_side == "right" else "right"
         sides = (shape_side,) if sure >= SIDE_SURE else (shape_side, other)
+    elif sure >= SIDE_SURE and shape_side not in sides:
+        # a side given against what the shape surely says (as a fit refuses a scan of the other side)
+        raise MeshError(f"the mesh looks like a {shape_side} hand, not a {sides[0]} one (its fingers curl that way, "
+                        f"{100 * sure:.0f}% sure): rig it with side {shape_side} or auto")
     levels = [level + k * palm for k in WRIST_OFFSETS]
     terms = found.tips() if TIP_TERMS else {}
     best = {}

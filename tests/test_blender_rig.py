@@ -194,3 +194,38 @@ def test_presets_on_the_rigged_mesh_leave_no_digit_inside_another(rigged_scene, 
             continue
         assert preset_fit.meets(name.lower(), c), (name, preset_fit.figures(c))
     assert all(r["meets_limits"] for n, r in rigged.report["presets"]["presets"].items() if n != "fist")
+
+
+def test_a_parented_subdivided_mesh_is_rigged_in_its_place(blender_addon, makehuman):
+    """A hand mesh under a character's empty, with a Subdivision modifier: the new armature takes the mesh's
+    place under the empty (where it was), the mesh follows the armature without moving, and the Armature
+    modifier deforms the mesh before the subdivision. (Last in this module: it starts a new scene.)"""
+    from mathutils import Matrix
+
+    v, f, *_ = makehuman
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    root = bpy.data.objects.new("CharacterRoot", None)
+    scene.collection.objects.link(root)
+    root.matrix_world = Matrix.Translation((0.3, -0.2, 1.1)) @ Matrix.Rotation(0.4, 4, "Z")
+    me = bpy.data.meshes.new("artist_hand")
+    me.from_pydata(rig.to_blender(v).tolist(), [], f.tolist())
+    ob = bpy.data.objects.new("artist_hand", me)
+    scene.collection.objects.link(ob)
+    ob.parent = root
+    ob.matrix_world = root.matrix_world.copy()          # the hand where the character holds it
+    ob.modifiers.new("Subdivision", "SUBSURF")
+    bpy.context.view_layer.update()
+    world = np.array(ob.matrix_world)
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
+    bpy.context.view_layer.update()
+    arm = bpy.data.objects[naming.full_name("AnatomicHand", "right")]
+    assert arm.parent == root and ob.parent == arm
+    assert np.abs(np.array(ob.matrix_world) - world).max() < 1e-6
+    assert [m.type for m in ob.modifiers] == ["ARMATURE", "SUBSURF"]
+    # moving the character moves the rigged hand with it
+    root.location.x += 1.0
+    bpy.context.view_layer.update()
+    assert abs(ob.matrix_world.translation.x - world[0, 3] - 1.0) < 1e-6

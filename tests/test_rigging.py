@@ -125,6 +125,19 @@ def test_non_hands_are_refused_with_the_reason(shape, tmp_path):
     assert r.returncode == 2 and "hand" in r.stderr and "Traceback" not in r.stderr and not (tmp_path / "o").exists()
 
 
+def test_the_wrong_side_is_refused_where_the_shape_is_sure(makehuman, tmp_path):
+    """A right hand rigged as a left one is refused, as a fit refuses a scan of the other side: the MakeHuman
+    hand's fingers curl like a right hand's (86% sure), and nothing is written."""
+    v, f, *_ = makehuman
+    with pytest.raises(MeshError, match="looks like a right hand, not a left one .* side right or auto"):
+        rigging.rig_mesh(v, f, side="left")
+    io.write_ply(tmp_path / "mh.ply", v, f)
+    r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "rig", str(tmp_path / "mh.ply"), "--side", "left",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "looks like a right hand" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_rod_is_no_hand_and_says_how_many_digits_it_found():
     v, f = shapes.rod(200.0, 8.0)
     assert geometry.mesh_topology_report(v, f)["watertight"]
