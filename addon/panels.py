@@ -1,6 +1,7 @@
 """Sidebar panel (3D View > Sidebar > Anatomic Hand)."""
 import bpy
 
+from ..backend.errors import AnatomicHandError
 from .operators import POSE_ITEMS, hand_armature, shaped_hand
 from ..backend.control_drivers import DIGIT_SPREAD_PROPS, PINCH_PROP, SPREAD_PROP
 from .properties import CONTROL_LABELS, DIGIT_PROPS, controls_on, has_controls
@@ -119,8 +120,15 @@ class ANATOMIC_HAND_PT_shape(_HandSubPanel, bpy.types.Panel):
         if arm is None:
             layout.label(text="No shape model on this hand yet")
             return
-        skin, _, _ = hand_parts(arm)
+        try:
+            skin, _, _ = hand_parts(arm)
+        except AnatomicHandError as e:          # the skin's Armature modifier applied or removed: say so
+            layout.label(text=str(e), icon="ERROR")
+            return
         key = skin.data.shape_keys
+        if key is None:
+            layout.label(text=f"{skin.name} has no shape keys left: press Built-in Model again", icon="ERROR")
+            return
         layout.label(text=f"{len(arm[SHAPE_PROP]['key_names'])} modes, from {arm[SHAPE_PROP]['source']}")
         layout.template_list("ANATOMIC_HAND_UL_shape_modes", "anatomic_hand_shape", key, "key_blocks", skin,
                              "active_shape_key_index", rows=8)

@@ -137,8 +137,13 @@ def shape_values(arm):
 
 def set_shape_values(arm, values):
     skin, _, _ = hand_parts(arm)
-    blocks = skin.data.shape_keys.key_blocks
-    names = arm[SHAPE_PROP]["key_names"]
+    names = list(arm[SHAPE_PROP]["key_names"])
+    blocks = skin.data.shape_keys.key_blocks if skin.data.shape_keys else {}
+    missing = [name for name in names if name not in blocks]
+    if missing:
+        raise AnatomicHandError(f"{skin.name} has lost {len(missing)} of its shape model's {len(names)} shape keys "
+                                f"({missing[0]}{', ...' if len(missing) > 1 else ''}): press Built-in Model (or "
+                                f"load the model again) to give them back")
     for k, name in enumerate(names):
         blocks[name].value = float(values[k]) if k < len(values) else 0.0
 

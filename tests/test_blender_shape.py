@@ -169,3 +169,18 @@ def test_builtin_model_and_the_deferred_rebuild():
     shape._deferred_sync()            # what the interface's timer runs after a slider moved
     after = np.array(arm.data.bones[name].head_local)
     assert np.linalg.norm(after - before) > 1e-3 and list(arm[SHAPE_PROP]["applied"])[0] == 2.0
+
+
+def test_lost_shape_keys_are_reported_not_a_traceback(model_file):
+    """An artist deleted one of the model's shape keys, then all of them: Random Hand and Reset say which keys
+    are gone and how to get them back, and change nothing."""
+    arm, skin = shaped_hand(model_file, with_bones=False)
+    skin.shape_key_remove(skin.data.shape_keys.key_blocks["Shape 02"])
+    values = {k.name: k.value for k in skin.data.shape_keys.key_blocks}
+    bpy.context.view_layer.objects.active = arm
+    with pytest.raises(RuntimeError, match="has lost 1 of its shape model's .* shape keys .Shape 02.: press Built-in"):
+        bpy.ops.anatomic_hand.random_shape(seed=3)
+    assert {k.name: k.value for k in skin.data.shape_keys.key_blocks} == values
+    skin.shape_key_clear()
+    with pytest.raises(RuntimeError, match="has lost .* shape keys"):
+        bpy.ops.anatomic_hand.reset_shape()
