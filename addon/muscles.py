@@ -205,7 +205,12 @@ class MuscleBake:
         skin_m = np.stack([rig.to_blender(fr.high) for fr in self.frames])
         path = _cache_path(arm)
         io.write_pc2(path, skin_m, start_frame=self.frames[0].frame)
-        mod = self.skin.modifiers.get(CACHE_MODIFIER) or self.skin.modifiers.new(CACHE_MODIFIER, "MESH_CACHE")
+        mods = self.skin.modifiers
+        mod = mods.get(CACHE_MODIFIER) or mods.new(CACHE_MODIFIER, "MESH_CACHE")
+        # right after the Armature modifier: the cache replaces its skin, vertex for vertex, before anything that
+        # changes the vertex count (an artist's Subdivision after it would make the cache miss every vertex)
+        after = next((i for i, m in enumerate(mods) if m.type == "ARMATURE"), -1) + 1
+        mods.move(list(mods).index(mod), min(after, len(mods) - 1))
         mod.cache_format = "PC2"
         mod.filepath = bpy.path.relpath(str(path)) if bpy.data.filepath else str(path)
         mod.frame_start = self.frames[0].frame

@@ -6,6 +6,7 @@ from pathlib import Path
 import bpy
 
 from ..backend.errors import AnatomicHandError
+from ..backend.warp import MAX_RULER_MM, MAX_SMOOTHING
 from .build import build_hand
 from .record import BAKE_PROP, RIGGED_MESH_PROP, REFERENCE_PROP, hand_reference, is_hand, is_rigged_mesh
 
@@ -574,9 +575,9 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
                                  + SIDE_ITEMS, default="auto")
     view: bpy.props.EnumProperty(name="Photo shows", items=(("dorsal", "Back of the Hand", ""),
                                                             ("palmar", "Palm", "")), default="dorsal")
-    smoothing: bpy.props.FloatProperty(name="Smoothing", min=0.0, default=0.0,
+    smoothing: bpy.props.FloatProperty(name="Smoothing", min=0.0, max=MAX_SMOOTHING, default=0.0,
                                        description="Relax the warp for noisy clicks (0: through every point)")
-    ruler_mm: bpy.props.FloatProperty(name="Ruler Distance (mm)", min=1.0, default=200.0,
+    ruler_mm: bpy.props.FloatProperty(name="Ruler Distance (mm)", min=1.0, max=MAX_RULER_MM, default=200.0,
                                       description="Distance between the two ruler clicks")
     use_outline: bpy.props.BoolProperty(name="Outline from Photo", default=True,
                                         description="Find the hand's outline in the photo (the hand on a plain "

@@ -961,7 +961,7 @@ def build_parser():
     wp.add_argument("--view", choices=("dorsal", "palmar"), default="dorsal", help="which side the photo shows")
     wp.add_argument("--plane", choices=("fit", "palm"), default="fit",
                     help="target plane: the sources' fitting plane (paper 2) or across the palm's normal")
-    wp.add_argument("--smoothing", type=real(0.0, 1e6), default=0.0,
+    wp.add_argument("--smoothing", type=real(0.0, 1000.0), default=0.0,     # warp.MAX_SMOOTHING (not imported here)
                     help="RBF smoothing for noisy clicks (0: exact)")
     wp.add_argument("--photo", default=None, metavar="IMAGE",
                     help="the photo (PNG) the points were clicked on: the hand's outline found in it (on a plain "

@@ -62,6 +62,7 @@ PLAUSIBLE_SIZE_RATIO = (0.55, 1.5)
 REFUSE_MM = 30.0           # beyond this a click is named as misplaced and the warp refused
 RELAX_MM = 20.0            # beyond this (and within REFUSE_MM) a click is relaxed and reported
 RELAX_SMOOTHING = 200.0    # the RBF smoothing of a relaxed click (mm; 0 is exact interpolation)
+MAX_SMOOTHING = 1000.0     # beyond this the warp follows no click (five times a relaxed click's)
 OFF_DIGIT_MM = 10.0        # a digit's click this far from its digit's line (about a finger's half width) is off it
 OUTLINE_SPACING_MM = 5.0   # silhouette constraints: one every this many mm along the reference's outline
 OUTLINE_SMOOTHING = 2.0    # their RBF smoothing: matched by arc length, they slide a little along the outline
@@ -645,8 +646,9 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
         raise AnatomicHandError(f"view must be one of {', '.join(VIEWS)}")
     if plane not in PLANES:
         raise AnatomicHandError(f"plane must be one of {', '.join(PLANES)}")
-    if smoothing < 0:
-        raise AnatomicHandError("smoothing must be 0 or more")
+    if not np.isfinite(smoothing) or smoothing < 0 or smoothing > MAX_SMOOTHING:
+        raise AnatomicHandError(f"smoothing must be a number from 0 to {MAX_SMOOTHING:.0f} mm (0: through every "
+                                f"click), not {smoothing}")
     if side not in ("auto", "right", "left"):
         raise AnatomicHandError("side must be auto, right or left")
     names = list(photo.points)

@@ -92,6 +92,21 @@ def test_bake_writes_an_action_and_a_mesh_cache(ref, tmp_path):
     assert np.abs(middle - middle[0]).max() < 3.0, np.round(middle, 1)
 
 
+def test_a_bake_under_a_subdivision_replaces_the_skin_before_it():
+    """An artist's Subdivision on the skin: the bake's Mesh Cache goes right after the Armature modifier, so
+    the subdivided skin is the baked one (after the Subdivision, the cache would miss every vertex and the bake
+    would show nothing)."""
+    arm, skin = keyed_hand(3)
+    skin.modifiers.new("Subdivision", "SUBSURF")
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    kinds = [m.type for m in skin.modifiers]
+    assert kinds.index("MESH_CACHE") == kinds.index("ARMATURE") + 1 and kinds[-1] == "SUBSURF"
+    frames = io.read_pc2(bpy.path.abspath(skin.modifiers[CACHE_MODIFIER].filepath))[0]
+    bpy.context.scene.frame_set(3)
+    skin.modifiers["Subdivision"].show_viewport = False
+    assert np.abs(deformed(skin) - rig.from_blender(frames[-1].astype(float))).max() < 1e-3
+
+
 def test_a_cancelled_bake_changes_nothing():
     arm, skin = keyed_hand(6)
     keys, co = keys_of(arm), skin_co(skin)
