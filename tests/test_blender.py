@@ -143,9 +143,19 @@ def some_correctives():
     """``side -> Correctives`` of the index's three flexions and the thumb's IP (right built, left mirrored)."""
     from anatomic_hand.backend import correctives as C
 
+    import scipy.sparse as sp
+
     right = reference("right")
     skel = right.skeleton
-    corr = C.build(right, dofs=[skel.dof_names.index(f"{naming.full_name(b, 'right')}:{d}") for b, d in CORRECTED_DOFS])
+    dofs = [skel.dof_names.index(f"{naming.full_name(b, 'right')}:{d}") for b, d in CORRECTED_DOFS]
+    corr = C.build(right, dofs=dofs)
+    # and one combination key, driven by the sum of the index's three flexions (a SUM driver of three channels):
+    # half the PIP's largest key's offsets, on from 0.5 rad of the sum, full at 1.5, off again at 3
+    pip = max((k for k in range(len(corr.names)) if corr.dofs[k] == dofs[1]), key=lambda k: corr.knots[k, 1])
+    drive = sp.csr_matrix((np.ones(3), ([0, 0, 0], dofs[:3])), shape=(1, skel.n_dofs))
+    combo = C.Correctives(np.array([-1]), np.array([[0.5, 1.5, 3.0]]), 0.5 * corr.deltas[pip],
+                          (naming.combination_key("fist", "right", 0.5),), drive)
+    corr = C.joined(corr, combo)
     return {"right": corr, "left": C.mirrored(corr, reference("left").skeleton)}
 
 
@@ -173,12 +183,13 @@ def test_corrected_posing_matches_the_backend(side, some_correctives):
     assert list(arm[CORRECTIVES_PROP]) == list(corr.names) and all(n in blocks for n in corr.names)
     drivers = skin.data.shape_keys.animation_data.drivers
     assert len(drivers) == len(corr.names)
-    assert all(d.driver.type == "SUM" and d.driver.variables[0].type == "TRANSFORMS" for d in drivers)
+    assert all(d.driver.type == "SUM" and {v.type for v in d.driver.variables} == {"TRANSFORMS"} for d in drivers)
+    assert sorted(len(d.driver.variables) for d in drivers)[-2:] == [1, 3]     # the combination key sums three
     b = ref.binding
     forearm = np.zeros(len(ref.skin_vertices), bool)
     forearm[b.forearm_idx] = True
     rng = np.random.default_rng(11)
-    hand, arm_err, moved = [], [], []
+    hand, arm_err, moved, combo_on = [], [], [], []
     for _ in range(10):
         pose = random_pose(ref.skeleton, rng)
         pose_blender(arm, ref.skeleton, pose)
@@ -188,7 +199,9 @@ def test_corrected_posing_matches_the_backend(side, some_correctives):
         hand.append(err[~forearm].max())
         arm_err.append(err[forearm].max())
         moved.append(np.abs(ours - skinning.pose_vertices(state, b, ref.skin_vertices)).max())
+        combo_on.append(corr.values(pose.angles)[-1])
     assert min(moved) > 0.1, "the correctives should move the skin in these poses"
+    assert max(combo_on) > 0.5, "the combination key should be on in some of these poses"
     assert max(hand) <= CORRECTED_MATCH_MM, f"hand: {max(hand):.6f} mm"
     assert max(arm_err) <= FOREARM_MATCH_MM, f"forearm: {max(arm_err):.4f} mm"
 

@@ -221,3 +221,65 @@ def test_posed_culling_does_not_move_the_surface(ref):
     a, b = culled(pts), whole(pts)
     near = np.abs(b) < 10.0
     assert near.sum() > 1000 and np.abs(a - b)[near].max() < 1e-9
+
+
+def test_combination_keys_follow_the_sum_of_their_dofs(ref, ref_left, corr, tmp_path):
+    """A combination key's value is a hat of the sum of its DOFs' angles; joined, selected, mirrored and written
+    with the single keys like them."""
+    skel = ref.skeleton
+    dofs = [skel.dof(naming.proximal(2), "flexion"), skel.dof(naming.middle(2), "flexion")]
+    drive = sp.csr_matrix((np.ones(2), ([0, 0], dofs)), shape=(1, skel.n_dofs))
+    combo = correctives.Correctives(np.array([-1]), np.array([[1.0, 2.0, np.inf]]), corr.deltas[:1] * 0.5,
+                                    (naming.combination_key("fist", "right", 1.0),), drive)
+    both = correctives.joined(corr, combo)
+    angles = np.zeros(skel.n_dofs)
+    for a, b, want in ((0.4, 0.4, 0.0), (0.9, 0.6, 0.5), (1.2, 0.8, 1.0), (1.5, 1.5, 1.0)):
+        angles[dofs] = a, b
+        assert both.values(angles)[-1] == pytest.approx(want)
+        assert np.array_equal(both.values(angles)[:-1], corr.values(angles))      # the single keys as before
+    assert both.names[-1] == "corrective fist.R 100%"
+    assert correctives.mirrored(both, ref_left.skeleton).names[-1] == "corrective fist.L 100%"
+    assert both.only([both.names[-1]]).drive.shape == (1, skel.n_dofs)
+    path = tmp_path / "c.npz"
+    correctives.write_entry(path, both)
+    back = correctives.read_entry(path)
+    assert back.names == both.names and abs(back.drive - both.drive).max() == 0.0
+    assert np.array_equal(back.values(angles), both.values(angles))
+
+
+@pytest.fixture(scope="module")
+def preset_keys(ref):
+    """The single keys of every DOF the presets move, and the combination keys of the Fist and the Point."""
+    skel = ref.skeleton
+    dofs = sorted({int(d) for p in ("fist", "point", "pinch", "spread") for d in
+                   np.flatnonzero(controls.pose_angles(skel, p))})
+    singles = correctives.build(ref, dofs=dofs)
+    return singles, correctives.joined(singles, correctives.combined(ref, singles))
+
+
+@pytest.mark.slow
+def test_the_fist_and_the_point_keep_their_volume_and_do_not_fold(ref, preset_keys):
+    """Issue 19's presets: with the single keys summed the Fist folds through itself in 306 face pairs and the
+    Point in 211 (LBS: 8 and 8); with the combination keys neither folds anywhere and both keep their volume.
+    A single DOF at a limit sets no combination key, and the Spread and the Pinch stay as the single keys left
+    them (0 and 4 pairs: docs/correctives.md)."""
+    singles, both = preset_keys
+    skel = ref.skeleton
+    v0 = _volume_cm3(ref, ref.skin_vertices)
+    for name in ("fist", "point"):
+        angles = controls.pose_angles(skel, name)
+        _, summed, _ = _pose(ref, singles, angles)
+        _, fixed, _ = _pose(ref, both, angles)
+        assert len(geometry.self_intersections(summed, ref.skin_faces)) > 100, name     # what they fix
+        assert len(geometry.self_intersections(fixed, ref.skin_faces)) == 0, name
+        assert abs(_volume_cm3(ref, fixed) - v0) <= VOLUME_CM3, name
+    combos = np.flatnonzero(both.dofs < 0)
+    assert len(combos) == 6
+    for d in range(skel.n_dofs):
+        for limit in (skel.dof_min[d], skel.dof_max[d]):
+            angles = np.zeros(skel.n_dofs)
+            angles[d] = limit
+            assert not both.values(angles)[combos].any(), skel.dof_names[d]
+    for name in ("spread", "pinch"):
+        angles = controls.pose_angles(skel, name)
+        assert not both.values(angles)[combos].any(), name
