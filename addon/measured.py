@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import bpy
 
-from .record import MEASURED_PROP, PROP_OWNER, RIGGED_MESH_PROP, is_hand
+from .record import MEASURED_PROP, PROP_OWNER, is_hand
 
 
 def hand_from_measurements(context, asked: dict, side="right", with_bones=True, correctives=False):
@@ -33,9 +33,15 @@ def measured_mesh(context, ob):
     from .shape import hand_parts
 
     if is_hand(ob):
-        mesh = bpy.data.objects.get(ob[RIGGED_MESH_PROP]) if RIGGED_MESH_PROP in ob else hand_parts(ob)[0]
+        # the skin, or the artist's mesh it rigs: the mesh its Armature modifier deforms (whatever its name now)
+        try:
+            mesh = hand_parts(ob)[0]
+        except AnatomicHandError:
+            mesh = next((o for o in bpy.data.objects if o.type == "MESH" and
+                         any(m.type == "ARMATURE" and m.object == ob for m in o.modifiers)), None)
         if mesh is None:
-            raise AnatomicHandError(f"{ob.name} rigs the mesh {ob[RIGGED_MESH_PROP]!r}, which is not in the file")
+            raise AnatomicHandError(f"{ob.name} deforms no mesh (none has an Armature modifier for it): select the "
+                                    f"hand mesh to measure it")
         return mesh, ob, str(ob[PROP_OWNER])
     if ob is not None and ob.type == "MESH":
         arm = ob.find_armature()
@@ -50,10 +56,17 @@ def measure_hand(context, ob) -> dict:
     from ..backend import measure
     from .rigging import mesh_points_mm
 
+    from .files import CACHE_MODIFIER
+
     mesh, arm, side = measured_mesh(context, ob)
     rest = arm is not None and arm.data.pose_position != "REST"
+    # a muscle bake's cache replaces the posed skin frame by frame: off while the rest pose is measured
+    baked = [m for m in mesh.modifiers if m.name == CACHE_MODIFIER and m.show_viewport]
+    for m in baked:
+        m.show_viewport = False
     if rest:
         arm.data.pose_position = "REST"
+    if rest or baked:
         context.view_layer.update()
     try:
         evaluated = mesh.evaluated_get(context.evaluated_depsgraph_get())
@@ -62,8 +75,11 @@ def measure_hand(context, ob) -> dict:
         finally:
             evaluated.to_mesh_clear()
     finally:
+        for m in baked:
+            m.show_viewport = True
         if rest:
             arm.data.pose_position = "POSE"
+        if rest or baked:
             context.view_layer.update()
     m = measure.measure(vertices, tris, side=side or "auto")
     doc = measure.document(m, mesh.name)

@@ -59,6 +59,11 @@ def why_not_a_hand(context, reference_topology=False, modes=("OBJECT", "POSE")):
     if ob is None:
         return "Select a hand armature (Add > Anatomic Hand, or Rig Selected Mesh)"
     if not is_hand(ob):
+        # the skin (what a click in the viewport selects) or another mesh a hand deforms: name its armature
+        owner = next((m.object for m in getattr(ob, "modifiers", ()) if m.type == "ARMATURE" and m.object is not None
+                      and is_hand(m.object)), None)
+        if owner is not None:
+            return f"{ob.name} is the mesh of the hand {owner.name}: select the armature {owner.name} instead"
         kind = "armature" if ob.type == "ARMATURE" else ob.type.lower().replace("_", " ")
         return f"The active object ({ob.name}, {kind}) is not an Anatomic Hand armature"
     if ob.mode not in modes:
@@ -81,8 +86,9 @@ def correctives_property():
     """The operators' *Pose Correctives* option (Add Hand, Warp Hand to Photo, Hand from Measurements)."""
     return bpy.props.BoolProperty(name="Pose Correctives", default=False,
                                   description="Experimental: shape keys driven by the bones that keep the skin's "
-                                              "volume at a bent joint (each joint alone; a fist folds more than "
-                                              "without). The first use builds them, a few minutes")
+                                              "volume at a bent joint (each joint alone, the Fist and the Point; "
+                                              "other curled poses may still fold). The first use builds them: "
+                                              "about 4 minutes, with no progress shown until they are done")
 
 
 def make_hand(context, side="right", with_bones=True, with_landmarks=True, progress=None, folder=None,
@@ -598,8 +604,9 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
 
         photo = active_photo(context)
         photo[PHOTO_PROP]["ruler_mm"] = self.ruler_mm
-        _, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing, use_outline=self.use_outline,
-                                 correctives=self.correctives)
+        arm, res = warp_from_photo(context, photo, self.side, self.view, self.smoothing,
+                                   use_outline=self.use_outline, correctives=self.correctives)
+        arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         r = res.report
         self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points"
                               + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")

@@ -305,15 +305,21 @@ def solve(mm: MeasuredModel, asked: dict, relinearise=RELINEARISE, log=None) -> 
         raise MeasurementsError("no hand of this shape model has these measurements together: they need a hand "
                                 + (f"more than {2 * MAX_NORM_SD:g}" if norm > 2 * MAX_NORM_SD else f"{norm:.1f}")
                                 + f" SD from its mean hand, and its hands lie within about {MAX_NORM_SD:g} ("
-                                + _deviations(mm, asked) + "); check the values, or give fewer columns")
+                                + _deviations(mm, asked) + "); " + FEWER)
     result = {c: float(x) for c, x in zip(COLUMNS, mm.columns(z)) if np.isfinite(x)}
     off = {n: abs(result[n] - asked[n]) if n in result else np.inf for n in names}
     if max(off.values()) > TARGET_MM:
         got = ", ".join(f"{n} {result[n]:.1f} mm for {asked[n]:g}" if n in result else f"no {n}" for n in names)
         raise MeasurementsError(f"no hand of this shape model has these measurements together: the nearest it "
-                                f"came measures {got} ({_deviations(mm, asked)}); check the values, or give fewer "
-                                f"columns")
+                                f"came measures {got} ({_deviations(mm, asked)}); {FEWER}")
     return MeasuredHand(z=z, asked=dict(asked), measured=result, steps=steps, norm_sd=norm)
+
+
+# what a refusal advises: real people's measurements are often beyond the built-in model together (it is
+# narrower than the survey, issue 21: of 60 survey people given all seven columns, 39 were refused; given hand
+# length and breadth, none), so not only a typing error
+FEWER = ("check the values; if they are right, the model's hands do not vary that much together (the built-in "
+         "model is narrower than real people): give fewer; hand length and breadth alone suit nearly everyone")
 
 
 def _deviations(mm: MeasuredModel, asked: dict) -> str:

@@ -664,7 +664,8 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
         other = "left" if ref.side == "right" else "right"
         if side != "auto":
             raise AnatomicHandError(f"the points are of a {other} hand seen from the {view} side (or a {ref.side} "
-                                    f"hand from the other side): pass --side {other} or --side auto, or fix --view")
+                                    f"hand from the other side): set the side to {other} or auto, or say the photo "
+                                    f"shows the other side (--side, --view; in Blender: Side, Photo shows)")
         detected = other
         ref = ref.mirrored()
         sources = np.array([ref.feature_points[k] for k in names])
@@ -705,7 +706,7 @@ def _check_size(ref: Reference, ratio: float, mm_per_pixel: float):
     if not lo <= ratio <= hi:
         raise AnatomicHandError(f"by the ruler ({mm_per_pixel:.4g} mm per pixel) the hand would be about "
                                 f"{length:.0f} mm from wrist to middle fingertip, which no hand is; check the "
-                                f"ruler's two clicks and its distance_mm")
+                                f"ruler's two clicks and its length (distance_mm; in Blender: Ruler Distance)")
 
 
 def inverted_faces(before, after, faces) -> int:

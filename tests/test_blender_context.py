@@ -72,6 +72,14 @@ def test_hand_operators_say_why_without_a_hand():
             refused(op, kwargs, match)
 
 
+def test_the_hands_skin_selected_names_its_armature():
+    """A click on the hand in the viewport selects its skin: the hand operators say which armature to select."""
+    arm, skin = fresh_hand(with_bones=False)
+    bpy.context.view_layer.objects.active = skin
+    for op, kwargs in HAND_OPERATORS.items():
+        refused(op, kwargs, f"{skin.name} is the mesh of the hand {arm.name}: select the armature {arm.name}")
+
+
 def test_hand_operators_refuse_edit_mode():
     arm, _ = fresh_hand(with_bones=False)
     bpy.context.view_layer.objects.active = arm

@@ -248,3 +248,21 @@ def test_a_painted_muscle_joins_the_bake(ref):
     push = muscles.push(np.eye(len(muscles.ids))[k])
     far = np.linalg.norm(ref.low_vertices - mid, axis=1) > 40.0
     assert push.max() > 1.0 and push[far].max() == 0.0
+
+
+def test_measure_hand_after_a_bake_measures_the_rest_pose(ref):
+    """A baked hand at a frame where its index is flexed measures as at rest (the bake's cache set aside while
+    measuring, and on again after)."""
+    from anatomic_hand.addon.record import MEASURED_PROP
+    from anatomic_hand.backend import population
+
+    arm, skin = keyed_hand(4)
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    bpy.context.scene.frame_set(4)
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.measure_hand() == {"FINISHED"}
+    want = population.solver_for(ref).measure(ref.skin_vertices)
+    got = arm[MEASURED_PROP]["measure"]["values"]
+    for c in ("handlength", "handbreadth", "handcircumference", "palmlength", "wristcircumference"):
+        assert abs(got[c] - want[c]) < 0.05, c
+    assert skin.modifiers[CACHE_MODIFIER].show_viewport

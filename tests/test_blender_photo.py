@@ -136,8 +136,10 @@ def test_the_warp_follows_the_outline_in_the_photos_pixels(hand_photo):
     # Blender's pixels (float RGBA, rows bottom up) are the file's, top down
     assert np.abs(P.photo_pixels(photo)[..., :3] * 255 - pixels).max() < 0.01
     _click(photo, doc)
+    bpy.context.scene.cursor.location = (0.3, -0.2, 0.1)          # the hand lands there, as Add Hand's does
     assert bpy.ops.anatomic_hand.warp_photo(ruler_mm=doc["ruler"]["distance_mm"]) == {"FINISHED"}
     skin = bpy.data.objects[naming.full_name("HandSkin", "right")]
+    assert np.allclose(skin.parent.location, (0.3, -0.2, 0.1))
     expect = warp.from_photo(warp.with_photo_outline(warp.parse_points(doc), pixels))
     assert expect.report["outline_points"] > 50
     co = np.empty(len(skin.data.vertices) * 3)

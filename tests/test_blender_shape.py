@@ -184,3 +184,29 @@ def test_lost_shape_keys_are_reported_not_a_traceback(model_file):
     skin.shape_key_clear()
     with pytest.raises(RuntimeError, match="has lost .* shape keys"):
         bpy.ops.anatomic_hand.reset_shape()
+
+
+def test_a_hand_from_a_library_is_refused_before_anything_changes(tmp_path):
+    """A hand linked from another .blend as a library override: its meshes stay the library's, so Built-in
+    Model says so and writes nothing (it used to write the model's keys onto the library's mesh, then fail)."""
+    arm, _ = fresh_hand(with_bones=False)
+    lib = tmp_path / "lib.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(lib))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
+        dst.collections = [c for c in src.collections if c.startswith("AnatomicHand")]
+    coll = dst.collections[0]
+    inst = bpy.data.objects.new("HandInstance", None)
+    inst.instance_type, inst.instance_collection = "COLLECTION", coll
+    bpy.context.scene.collection.objects.link(inst)
+    coll.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer, reference=inst)
+    bpy.context.view_layer.update()
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.override_library is not None)
+    skin = next(o for o in arm.children if o.type == "MESH")
+    keys = skin.data.shape_keys
+    before = None if keys is None else [k.name for k in keys.key_blocks]
+    bpy.context.view_layer.objects.active = arm
+    with pytest.raises(RuntimeError, match="comes from a library .* Make Local"):
+        bpy.ops.anatomic_hand.add_shape_model(builtin=True)
+    keys = skin.data.shape_keys
+    assert (None if keys is None else [k.name for k in keys.key_blocks]) == before and "anatomic_hand_shape" not in arm
