@@ -258,11 +258,11 @@ def preset_keys(ref):
 
 
 @pytest.mark.slow
-def test_the_fist_and_the_point_keep_their_volume_and_do_not_fold(ref, preset_keys):
+def test_no_preset_crosses_itself_and_the_fist_and_the_point_keep_their_volume(ref, preset_keys):
     """Issue 19's presets: with the single keys summed the Fist folds through itself in 306 face pairs and the
     Point in 211 (LBS: 8 and 8); with the combination keys neither folds anywhere and both keep their volume.
-    A single DOF at a limit sets no combination key, and the Spread and the Pinch stay as the single keys left
-    them (0 and 4 pairs: docs/correctives.md)."""
+    A single DOF at a limit sets no combination key, nor do the Spread and the Pinch, which do not cross
+    themselves either (the Pinch's pads crossed in 4 face pairs before its retune: docs/correctives.md)."""
     singles, both = preset_keys
     skel = ref.skeleton
     v0 = _volume_cm3(ref, ref.skin_vertices)
@@ -280,6 +280,8 @@ def test_the_fist_and_the_point_keep_their_volume_and_do_not_fold(ref, preset_ke
             angles = np.zeros(skel.n_dofs)
             angles[d] = limit
             assert not both.values(angles)[combos].any(), skel.dof_names[d]
-    for name in ("spread", "pinch"):
-        angles = controls.pose_angles(skel, name)
+    for name in ("spread", "pinch"):      # no combination key on; and neither crosses itself (the Pinch's pads
+        angles = controls.pose_angles(skel, name)                     # stay apart since its retune)
         assert not both.values(angles)[combos].any(), name
+        _, fixed, _ = _pose(ref, both, angles)
+        assert len(geometry.self_intersections(fixed, ref.skin_faces)) == 0, name
