@@ -50,10 +50,11 @@ CONVERGENCE_DEG = {2: 2.0, 3: 0.0, 4: -1.5, 5: -1.5}
 SPREAD_DEG = {1: -35.0, 2: -15.0, 3: -3.0, 4: 10.0, 5: 18.0}
 CLOSE_DEG = {1: 10.0, 2: 11.0, 3: 2.0, 4: -6.0, 5: -15.0}
 # the pinch: thumb and index pads meet (tip-to-tip), the other fingers in a relaxed cascade, degrees. The thumb's
-# IP 24 (session 18; was 27): the pads 0.53 mm apart on the linear-blend skin and 0.49 on the pose correctives'
-# fuller one (at 27: 0.25 mm, and the corrected pads crossed each other in 4 face pairs)
+# IP 25.5 (session 18; was 27): the pads 0.37 mm apart on the linear-blend skin and 0.17 on the pose correctives'
+# fuller one (at 27: 0.25 mm, and the corrected pads crossed each other in 4 face pairs; at 24: 0.53 and 0.49,
+# but the muscle bake's pinch then ended with its pads 2.95 mm apart, at the 3 mm limit; at 25.5: 2.67)
 PINCH_INDEX_DEG = {"mcp": 64.0, "pip": 51.0}
-PINCH_THUMB_DEG = {"cmc": 1.0, "abduction": -24.0, "mcp": 34.0, "ip": 24.0}
+PINCH_THUMB_DEG = {"cmc": 1.0, "abduction": -24.0, "mcp": 34.0, "ip": 25.5}
 PINCH_REST_DEG = {3: (25.0, 30.0), 4: (30.0, 35.0), 5: (35.0, 40.0)}      # digit: (MCP, PIP)
 
 
