@@ -53,11 +53,19 @@ def _hand_files():
 def _store(ob, kind, path: Path, relative_to: Path | None):
     """Point ``ob``'s file of ``kind`` at ``path``: relative (``//``) to the folder ``relative_to``, else
     absolute."""
-    text = str(path) if relative_to is None else "//" + os.path.relpath(path, relative_to).replace(os.sep, "/")
+    _store_text(ob, kind, str(path) if relative_to is None else
+                "//" + os.path.relpath(path, relative_to).replace(os.sep, "/"))
+
+
+def _store_text(ob, kind, text: str):
     if kind == "reference":
         ob[REFERENCE_PROP] = text
     else:
         ob.modifiers[CACHE_MODIFIER].filepath = text
+
+
+# what save_pre changed, put back by save_post when the save was a copy (the file in memory stays where it was)
+_BEFORE: list = []
 
 
 @persistent
@@ -69,7 +77,9 @@ def keep_beside(filepath, *_):
     makes it relative)."""
     target = Path(filepath).parent / CACHE_FOLDER
     now = Path(bpy.path.abspath("//")) if bpy.data.filepath else None
+    _BEFORE.clear()
     for ob, kind, stored in list(_hand_files()):
+        _BEFORE.append((ob.name, kind, stored))
         src = resolved(stored)
         if not src.exists():
             continue                      # nothing to keep (the user's own problem, reported where it is used)
@@ -85,7 +95,15 @@ def keep_beside(filepath, *_):
 
 @persistent
 def relative_after(filepath, *_):
-    """``save_post``: a cache path left absolute by the first save of an unsaved file, relative now."""
+    """``save_post``: after a copy (Save Copy: the file in memory is not the one written) the paths as they were;
+    else a cache path left absolute by the first save of an unsaved file, relative now."""
+    before, _BEFORE[:] = list(_BEFORE), []
+    if not bpy.data.filepath or Path(bpy.data.filepath).resolve() != Path(filepath).resolve():
+        for name, kind, stored in before:
+            ob = bpy.data.objects.get(name)
+            if ob is not None:
+                _store_text(ob, kind, stored)
+        return
     here = Path(filepath).parent
     for ob, kind, stored in list(_hand_files()):
         path = Path(bpy.path.abspath(stored))

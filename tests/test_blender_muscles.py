@@ -140,6 +140,11 @@ def test_each_bake_keeps_its_own_cache_beside_each_saved_file(ref, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(a))
     kept = a.parent / "anatomic_hand_cache" / (first.rsplit("/", 1)[-1])
     assert kept.is_file() and mod().filepath.startswith("//") and bpy.path.abspath(mod().filepath) == str(kept)
+    # a copy saved elsewhere takes the cache along; the file in memory keeps pointing at its own
+    (tmp_path / "copy").mkdir()
+    held = mod().filepath
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "copy" / "c.blend"), copy=True)
+    assert (tmp_path / "copy" / "anatomic_hand_cache" / kept.name).is_file() and mod().filepath == held
     frames_a = io.read_pc2(kept)[0]
     props = getattr(arm, MUSCLE_PROP)                      # another bake: the index flexes less
     fc = next(f for f in _fcurves(arm.animation_data.action) if f.data_path.endswith("superficialis_index"))
