@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import uuid
 from pathlib import Path
 
 import bpy
@@ -26,12 +27,26 @@ def cache_folder() -> Path:
     return Path(tempfile.gettempdir()) / CACHE_FOLDER
 
 
-def resolved(stored: str) -> Path:
-    """A stored path (absolute, or ``//`` relative to the .blend) as an absolute one; where nothing exists
-    there, the same name in ``anatomic_hand_cache`` beside the .blend when that exists."""
-    path = Path(bpy.path.abspath(stored))
-    if not path.exists() and bpy.data.filepath:
-        near = Path(bpy.path.abspath("//")) / CACHE_FOLDER / path.name
+def _library_of(ob):
+    """The library an object's data comes from (a linked object's, or a library override's reference's), or
+    None for a local one: its ``//`` paths are relative to that library's file."""
+    if ob is None:
+        return None
+    if ob.library is not None:
+        return ob.library
+    override = ob.override_library
+    return override.reference.library if override is not None and override.reference is not None else None
+
+
+def resolved(stored: str, owner=None) -> Path:
+    """A stored path (absolute, or ``//`` relative to the .blend it was saved in: the library's file for an
+    object ``owner`` linked or overridden from one) as an absolute one; where nothing exists there, the same
+    name in ``anatomic_hand_cache`` beside that file when that exists."""
+    library = _library_of(owner)
+    path = Path(bpy.path.abspath(stored, library=library))
+    base = bpy.path.abspath("//", library=library) if (library is not None or bpy.data.filepath) else ""
+    if not path.exists() and base:
+        near = Path(base) / CACHE_FOLDER / path.name
         if near.exists():
             return near
     return path
@@ -41,8 +56,8 @@ def _hand_files():
     """``(object, kind, stored path)`` of every local object's external file: ``"reference"`` (an armature's
     reference folder) or ``"cache"`` (a skin's bake)."""
     for ob in bpy.data.objects:
-        if ob.library is not None:
-            continue
+        if ob.library is not None or ob.override_library is not None:
+            continue                      # the library's own file keeps them (:func:`resolved` reads them there)
         if ob.type == "ARMATURE" and ob.get(REFERENCE_PROP):
             yield ob, "reference", str(ob[REFERENCE_PROP])
         for mod in ob.modifiers:
@@ -53,8 +68,13 @@ def _hand_files():
 def _store(ob, kind, path: Path, relative_to: Path | None):
     """Point ``ob``'s file of ``kind`` at ``path``: relative (``//``) to the folder ``relative_to``, else
     absolute."""
-    _store_text(ob, kind, str(path) if relative_to is None else
-                "//" + os.path.relpath(path, relative_to).replace(os.sep, "/"))
+    text = str(path)
+    if relative_to is not None:
+        try:
+            text = "//" + os.path.relpath(path, relative_to).replace(os.sep, "/")
+        except ValueError:                # Windows: another drive has no relative path; absolute then
+            pass
+    _store_text(ob, kind, text)
 
 
 def _store_text(ob, kind, text: str):
@@ -75,21 +95,28 @@ def keep_beside(filepath, *_):
     new file (a custom property, which Blender does not remap); the cache's relative to the file as it is now,
     which Blender's Save As remaps to the new place (absolute while the file is unsaved: :func:`relative_after`
     makes it relative)."""
+    _BEFORE.clear()
+    if not filepath:                      # the startup file (File > Defaults > Save Startup File): nothing to keep
+        return
     target = Path(filepath).parent / CACHE_FOLDER
     now = Path(bpy.path.abspath("//")) if bpy.data.filepath else None
-    _BEFORE.clear()
     for ob, kind, stored in list(_hand_files()):
         _BEFORE.append((ob.name, kind, stored))
         src = resolved(stored)
         if not src.exists():
             continue                      # nothing to keep (the user's own problem, reported where it is used)
         dst = target / src.name
-        if src.resolve() != dst.resolve() and not dst.exists():
-            target.mkdir(parents=True, exist_ok=True)
-            if src.is_dir():
-                shutil.copytree(src, dst)
-            else:
-                shutil.copy2(src, dst)
+        if src.resolve() != dst.resolve():
+            if dst.exists() and (src.is_dir() or dst.stat().st_size != src.stat().st_size):
+                # another folder or file of that name is there (two hands' "out" folders, a warp run again into
+                # the same folder): this one gets a name of its own
+                dst = target / f"{src.stem}_{uuid.uuid4().hex[:8]}{src.suffix}"
+            if not dst.exists():
+                target.mkdir(parents=True, exist_ok=True)
+                if src.is_dir():
+                    shutil.copytree(src, dst)
+                else:
+                    shutil.copy2(src, dst)
         _store(ob, kind, dst, Path(filepath).parent if kind == "reference" else now)
 
 
@@ -98,6 +125,8 @@ def relative_after(filepath, *_):
     """``save_post``: after a copy (Save Copy: the file in memory is not the one written) the paths as they were;
     else a cache path left absolute by the first save of an unsaved file, relative now."""
     before, _BEFORE[:] = list(_BEFORE), []
+    if not filepath:
+        return
     if not bpy.data.filepath or Path(bpy.data.filepath).resolve() != Path(filepath).resolve():
         for name, kind, stored in before:
             ob = bpy.data.objects.get(name)

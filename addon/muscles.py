@@ -209,8 +209,8 @@ class MuscleBake:
         mod = mods.get(CACHE_MODIFIER) or mods.new(CACHE_MODIFIER, "MESH_CACHE")
         # right after the Armature modifier: the cache replaces its skin, vertex for vertex, before anything that
         # changes the vertex count (an artist's Subdivision after it would make the cache miss every vertex)
-        after = next((i for i, m in enumerate(mods) if m.type == "ARMATURE"), -1) + 1
-        mods.move(list(mods).index(mod), min(after, len(mods) - 1))
+        here, armature = list(mods).index(mod), next((i for i, m in enumerate(mods) if m.type == "ARMATURE"), -1)
+        mods.move(here, min(armature if here < armature else armature + 1, len(mods) - 1))
         mod.cache_format = "PC2"
         mod.filepath = bpy.path.relpath(str(path)) if bpy.data.filepath else str(path)
         mod.frame_start = self.frames[0].frame

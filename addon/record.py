@@ -69,7 +69,7 @@ def hand_reference(arm):
     from .files import resolved
 
     folder = arm.get(REFERENCE_PROP)
-    return resolve_reference(str(resolved(folder)) if folder else None, arm[PROP_OWNER])
+    return resolve_reference(str(resolved(folder, arm)) if folder else None, arm[PROP_OWNER])
 
 
 def hand_skeleton(arm):

@@ -68,7 +68,7 @@ def apply_rig(context, ob, rigged, vertices_mm):
     # the armature takes the mesh's place in the scene's hierarchy (its parent, or a parent bone; an earlier rig
     # of this mesh passes on its own place), keeping where it is; the mesh then follows the armature
     old = ob.parent
-    if old is not None and old.type == "ARMATURE" and old.get(RIGGED_MESH_PROP) == ob.name:
+    if old is not None and old.type == "ARMATURE" and RIGGED_MESH_PROP in old:     # (the mesh renamed since, too)
         place = (old.parent, old.parent_type, old.parent_bone)
     else:
         place = (old, ob.parent_type, ob.parent_bone)

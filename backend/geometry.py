@@ -347,6 +347,7 @@ def closest_on_triangles(p, a, b, c):
 
 
 PLANE_MARGIN = 1e-9     # mm: a face's plane must lie this much farther than a point's best answer to skip it
+SLIVER = 1e-6           # a face with twice its area under this share of its longest edge squared has no plane
 
 
 class MeshQuery:
@@ -365,8 +366,14 @@ class MeshQuery:
         self.radius_p90 = float(np.percentile(self.radii, 90))
         self.radius_max = float(self.radii.max())
         # each face's plane (unit normal n, offset n . a): a point's distance to the plane bounds its distance
-        # to the face from below (zero for a degenerate face, whose normal is zero)
-        self.plane_normals = face_normals(self.verts, self.faces)
+        # to the face from below. A (nearly) degenerate face's normal is rounding noise, not its plane: zero
+        # there, so that the bound is 0 and never passes the face over
+        raw = face_normals(self.verts, self.faces, normalise=False)        # twice the area, along the normal
+        edges = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2]], axis=1)
+        longest = (edges ** 2).sum(axis=2).max(axis=1)
+        length = np.linalg.norm(raw, axis=1)
+        flat = length <= SLIVER * longest
+        self.plane_normals = np.where(flat[:, None], 0.0, raw / np.where(flat, 1.0, length)[:, None])
         self.plane_offsets = np.einsum("ij,ij->i", self.plane_normals, self.corners[0])
         self.tree = cKDTree(self.centroids)
 

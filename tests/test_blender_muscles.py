@@ -271,3 +271,28 @@ def test_measure_hand_after_a_bake_measures_the_rest_pose(ref):
     for c in ("handlength", "handbreadth", "handcircumference", "palmlength", "wristcircumference"):
         assert abs(got[c] - want[c]) < 0.05, c
     assert skin.modifiers[CACHE_MODIFIER].show_viewport
+
+
+def test_two_hands_from_folders_of_one_name_keep_their_own_references(ref, tmp_path):
+    """Two hands added from reference folders that are both called ``out`` (two ``warp --out`` runs): saved,
+    each keeps its own copy beside the .blend (the second under a name of its own), not the first one's."""
+    from anatomic_hand.addon.operators import make_hand
+    from anatomic_hand.addon.record import REFERENCE_PROP, hand_reference
+    from anatomic_hand.backend.reference_files import write_reference
+    from dataclasses import replace
+
+    bigger = replace(ref, skin_vertices=ref.skin_vertices * 1.1)
+    for name, r in (("one", ref), ("two", bigger)):
+        write_reference(r, tmp_path / name / "out")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arms = [make_hand(bpy.context, folder=str(tmp_path / name / "out"), with_bones=False, with_landmarks=False)
+            for name in ("one", "two")]
+    names = [a.name for a in arms]
+    blend = tmp_path / "project" / "p.blend"
+    blend.parent.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    stored = [bpy.data.objects[n][REFERENCE_PROP] for n in names]
+    assert stored[0] != stored[1] and all(s.startswith("//anatomic_hand_cache/out") for s in stored)
+    for n, r in zip(names, (ref, bigger)):
+        back, _ = hand_reference(bpy.data.objects[n])
+        assert np.abs(back.skin_vertices - r.skin_vertices).max() < 1e-3
