@@ -665,7 +665,8 @@ def from_photo(photo: PhotoPoints, side="auto", view="dorsal", smoothing=0.0, ch
         if side != "auto":
             raise AnatomicHandError(f"the points are of a {other} hand seen from the {view} side (or a {ref.side} "
                                     f"hand from the other side): set the side to {other} or auto, or say the photo "
-                                    f"shows the other side (--side, --view; in Blender: Side, Photo shows)")
+                                    f"shows the other side (command line: --side {other}, --view; in Blender: Side, "
+                                    f"Photo shows)")
         detected = other
         ref = ref.mirrored()
         sources = np.array([ref.feature_points[k] for k in names])
