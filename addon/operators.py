@@ -154,9 +154,15 @@ class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
         from ..backend import control_drivers
         from .properties import ensure_controls, set_controls
 
+        from .record import hand_skeleton
+
         arm = hand_armature(context)
         ensure_controls(arm)
         set_controls(arm, control_drivers.preset_controls(self.pose.lower()))
+        missing = [n for n in hand_skeleton(arm).names if n not in arm.pose.bones]
+        if missing:          # an artist deleted bones: the rest is posed, and the pose is not what it should be
+            self.report({"WARNING"}, f"Posed {arm.name}, but it lacks {len(missing)} of its bones ({missing[0]}"
+                                     f"{', ...' if len(missing) > 1 else ''}): those stay where they were")
         return {"FINISHED"}
 
 

@@ -155,3 +155,17 @@ def test_a_personal_hand_refuses_shape_sliders(ref_left, tmp_path):
     arm = make_hand(bpy.context, folder=str(tmp_path / "personal"), with_bones=False, with_landmarks=False)
     bpy.context.view_layer.objects.active = arm
     refused("add_shape_model", {"builtin": True}, "is a personal hand: shape sliders would replace its own shape")
+
+
+def test_a_pose_on_a_hand_that_lost_a_bone_says_so(capfd):
+    """An artist deleted a finger bone: Apply Hand Pose still poses the rest, and warns which bone is missing
+    (the drivers of the lost bone only warned on the console)."""
+    arm, _ = fresh_hand(with_bones=False)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones["distal2.R"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    capfd.readouterr()
+    assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
+    assert "lacks 1 of its bones (distal2.R)" in capfd.readouterr().out        # the report, as Blender prints it
+    assert abs(arm.pose.bones["middle2.R"].rotation_euler.x) + abs(arm.pose.bones["middle2.R"].rotation_euler.z) > 0.5
