@@ -54,9 +54,8 @@ def measure_hand(context, ob) -> dict:
     ``ob`` in its rest pose with its current shape (shape keys), the armature's pose left out; stored on the
     object as MEASURED_PROP's ``"measure"`` entry when anything could be measured."""
     from ..backend import measure
-    from .rigging import mesh_points_mm
-
     from .files import CACHE_MODIFIER
+    from .rigging import mesh_points_mm
 
     mesh, arm, side = measured_mesh(context, ob)
     rest = arm is not None and arm.data.pose_position != "REST"

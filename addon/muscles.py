@@ -68,10 +68,6 @@ def _fcurves(action):
     return out
 
 
-
-
-
-
 def painted_grids(arm) -> dict:
     """The muscles painted on this hand: id -> grid document (geometric.MuscleGrid.to_dict)."""
     data = arm.get(GRIDS_PROP)
@@ -164,7 +160,8 @@ class MuscleBake:
             blocks = self.skin.data.shape_keys.key_blocks if self.skin.data.shape_keys else {}
             in_use = [name for name in arm[CORRECTIVES_PROP] if name in blocks and not blocks[name].mute]
             corr = for_hand(self.ref) if in_use else None
-            corr = corr.only(in_use) if corr is not None else None
+            if corr is not None:
+                corr = corr.only(in_use)
         self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
                                      grids=muscle_grids(arm, self.ref, grids), correctives=corr)
         self.frames = []

@@ -153,7 +153,6 @@ class ANATOMIC_HAND_OT_apply_pose(bpy.types.Operator):
     def execute(self, context):
         from ..backend import control_drivers
         from .properties import ensure_controls, set_controls
-
         from .record import hand_skeleton
 
         arm = hand_armature(context)

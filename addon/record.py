@@ -65,7 +65,6 @@ def hand_reference(arm):
     """``(reference, muscle grids or None)`` of a hand armature: the personal reference folder it was built
     from (a warped hand) if it has one, else the built-in reference of its side."""
     from ..backend.reference_files import resolve_reference
-
     from .files import resolved
 
     folder = arm.get(REFERENCE_PROP)

@@ -98,19 +98,19 @@ def add_shape_model(context, arm, model_path=None, model=None):
 
     refuse_rigged_mesh(arm, "a shape model")
     refuse_personal_shape(arm)
-    side = arm[PROP_OWNER]
-    if model is None:
-        model = builtin.load(model_path, side)
-    plan = rig.shape_key_plan(model, reference(side))
-    labels = from_measurements.labels_of(model)      # kept in the built-in model; measured for another
     skin, bone_obs, lm_obs = hand_parts(arm)
-    # everything it changes must be editable here, before anything changes (a hand linked from a library, or a
-    # library override of one, keeps its meshes and bones in the library)
+    # everything it changes must be editable here, before any work (a hand linked from a library, or a library
+    # override of one, keeps its meshes and bones in the library)
     locked = [d for d in (arm.data, skin.data, *(ob.data for ob in bone_obs.values())) if not d.is_editable]
     if locked or not arm.is_editable:
         raise AnatomicHandError(f"{arm.name} comes from a library and its meshes cannot be edited here: load the "
                                 f"shape model in the library's own file, or make the hand local (Object > "
                                 f"Relations > Make Local)")
+    side = arm[PROP_OWNER]
+    if model is None:
+        model = builtin.load(model_path, side)
+    plan = rig.shape_key_plan(model, reference(side))
+    labels = from_measurements.labels_of(model)      # kept in the built-in model; measured for another
     previous = tuple(arm[SHAPE_PROP]["key_names"]) if SHAPE_PROP in arm else ()
     _set_keys(skin, plan.key_names, plan.basis, plan.deltas, plan.slider_range, replaces=previous)
     key = skin.data.shape_keys
