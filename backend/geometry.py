@@ -544,16 +544,13 @@ def self_intersections(verts, faces) -> np.ndarray:
     return np.stack([i[hit], j[hit]], axis=1)
 
 
-def embed(points, verts, faces, iterations=30):
-    """Embed points in a triangle mesh (each point in one triangle): face ids ``(n,)`` and coordinates
-    ``(n, 3)`` = (b1, b2, h) such that ``p = sum_k b_k (v_k + h n_k)`` with ``b0 = 1 - b1 - b2`` and unit vertex
-    normals ``n_k``. Solved by Newton from the closest point, so the rest shape is reproduced exactly and a
-    deformed mesh carries the points smoothly (:func:`unembed`)."""
-    points = np.asarray(points, float)
-    _, dist, fid, bary = MeshQuery(verts, faces).closest(points)
-    vn = vertex_normals(verts, faces)
-    tri_v = verts[faces[fid]]
-    tri_n = vn[faces[fid]]
+EMBED_TOLERANCE_MM = 1e-9     # an embedded point is reproduced within this (Newton converges to ~1e-13)
+EMBED_BARY_SLACK = 0.25       # a solution whose barycentrics leave its triangle by more is tried elsewhere
+
+
+def _embed_newton(points, tri_v, tri_n, bary, iterations):
+    """Newton's iterations of :func:`embed` for points ``(n, 3)`` in the triangles ``tri_v (n, 3, 3)`` with
+    corner normals ``tri_n``, from barycentrics ``bary (n, 3)``: ``(coords (n, 3), residual (n,) mm)``."""
     x = np.column_stack([bary[:, 1], bary[:, 2], np.zeros(len(points))])
     n_interp = np.einsum("ni,nij->nj", bary, tri_n)
     x[:, 2] = np.einsum("ij,ij->i", points - np.einsum("ni,nij->nj", bary, tri_v), n_interp) / np.maximum(
@@ -564,6 +561,44 @@ def embed(points, verts, faces, iterations=30):
         r = np.einsum("ni,nij->nj", b, q) - points
         J = np.stack([q[:, 1] - q[:, 0], q[:, 2] - q[:, 0], np.einsum("ni,nij->nj", b, tri_n)], axis=2)
         x -= np.linalg.solve(J, r[:, :, None])[:, :, 0]
+    b = np.column_stack([1 - x[:, 0] - x[:, 1], x[:, 0], x[:, 1]])
+    residual = np.linalg.norm(np.einsum("ni,nij->nj", b, tri_v + x[:, 2, None, None] * tri_n) - points, axis=1)
+    return x, np.where(np.isfinite(residual), residual, np.inf)
+
+
+def _excursion(x) -> np.ndarray:
+    """How far barycentric coordinates ``(b1, b2, h)`` rows lie outside their triangle (0 inside)."""
+    b = np.column_stack([1 - x[:, 0] - x[:, 1], x[:, 0], x[:, 1]])
+    return np.maximum(-b, 0).max(axis=1)
+
+
+def embed(points, verts, faces, iterations=30):
+    """Embed points in a triangle mesh (each point in one triangle): face ids ``(n,)`` and coordinates
+    ``(n, 3)`` = (b1, b2, h) such that ``p = sum_k b_k (v_k + h n_k)`` with ``b0 = 1 - b1 - b2`` and unit vertex
+    normals ``n_k``. Solved by Newton from the closest point, so the rest shape is reproduced exactly and a
+    deformed mesh carries the points smoothly (:func:`unembed`). Where Newton does not converge there or runs
+    far outside the triangle (a point above a sharp fold of the mesh, whose normals there cross), the
+    triangles around the closest one are tried and the converged solution nearest its own triangle kept."""
+    points = np.asarray(points, float)
+    _, _, fid, bary = MeshQuery(verts, faces).closest(points)
+    vn = vertex_normals(verts, faces)
+    x, residual = _embed_newton(points, verts[faces[fid]], vn[faces[fid]], bary, iterations)
+    bad = np.where((residual > EMBED_TOLERANCE_MM) | (_excursion(x) > EMBED_BARY_SLACK))[0]
+    if len(bad):
+        fid, x = fid.copy(), x.copy()
+        corner_faces = sp.csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
+                                     shape=(len(verts), len(faces)))
+        for i in bad:
+            ring = np.unique(corner_faces[faces[fid[i]]].indices)       # faces touching the closest one
+            p = np.repeat(points[i][None], len(ring), axis=0)
+            a, b_, c = (verts[faces[ring, k]] for k in range(3))
+            _, start = closest_on_triangles(p, a, b_, c)
+            xs, rs = _embed_newton(p, verts[faces[ring]], vn[faces[ring]], start, iterations)
+            score = np.where(rs <= EMBED_TOLERANCE_MM, _excursion(xs), np.inf)
+            best = int(np.argmin(score))
+            better = residual[i] > EMBED_TOLERANCE_MM or score[best] < _excursion(x[i:i + 1])[0]
+            if np.isfinite(score[best]) and better:
+                fid[i], x[i] = ring[best], xs[best]
     return fid, x
 
 

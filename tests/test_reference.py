@@ -71,6 +71,19 @@ def test_mechanical_skin_and_embedding(ref):
     assert np.allclose(ref.high_from_low(lv @ R.T + 5.0), ref.skin_vertices @ R.T + 5.0, atol=1e-6)
 
 
+def test_points_off_the_mechanical_skin_are_embedded_exactly(ref):
+    """Points a few millimetres off the mechanical mesh (a personal hand's skin re-embedded after a warp, a
+    skin of other proportions) are reproduced exactly, each in a triangle it lies over or just beside: Newton
+    from the closest triangle alone ran far off it for some of them (errors of metres at 3 mm off, before
+    geometry.embed tried the triangles around it)."""
+    normals = geometry.vertex_normals(ref.skin_vertices, ref.skin_faces)
+    for offset in (-4.0, -2.0, 2.0, 4.0):
+        points = ref.skin_vertices + offset * normals
+        fid, coords = geometry.embed(points, ref.low_vertices, ref.low_faces)
+        assert np.abs(geometry.unembed(ref.low_vertices, ref.low_faces, fid, coords) - points).max() < 1e-6
+        assert geometry._excursion(coords).max() < 0.5       # over its triangle or just beside it
+
+
 def test_bone_meshes_closed_and_inside_the_skin(ref):
     expected = set(naming.CARPALS) | {"radius", "ulna", "humerus"} | {
         b for d in naming.DIGITS for b in (naming.metacarpal(d),) + naming.phalanges(d)}
