@@ -165,6 +165,7 @@ class MuscleBake:
         self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
                                      grids=muscle_grids(arm, self.ref, grids), correctives=corr)
         self.frames = []
+        self.missing_bones = []
 
     @property
     def total(self) -> int:
@@ -189,6 +190,8 @@ class MuscleBake:
         from .properties import switch_controls
 
         switch_controls(arm, False)         # the bake's keys move the digits, not the finger controls' drivers
+        # bones an artist deleted get no keys (the skin's cache is the whole hand's all the same)
+        self.missing_bones = [name for name in skel.names if name not in arm.pose.bones]
         for fr in self.frames:
             for name, e in rig.euler_from_angles(skel, fr.angles).items():
                 pb = arm.pose.bones.get(name)

@@ -350,9 +350,17 @@ def baked_message(bake, path) -> str:
     """What a finished bake tells the artist: frames, cache, how deep digits went into each other, and that the
     finger controls are off while the bake's keys pose the digits."""
     r = bake.arm[BAKE_PROP]
+    gone = bake.missing_bones
+    lacking = (f"; {bake.arm.name} lacks {len(gone)} of its bones ({gone[0]}{', ...' if len(gone) > 1 else ''}): "
+               "they got no keys, the skin cache moves as if they were there") if gone else ""
     return (f"Baked {bake.total} frames; skin cache {path}; deepest digit inside another "
             f"{r['deepest_digit_in_another_mm']:.1f} mm (frame {r['deepest_at_frame']:.0f}); finger controls off "
-            "(Finger Controls: On gives the digits back to them)")
+            f"(Finger Controls: On gives the digits back to them){lacking}")
+
+
+def bake_level(bake) -> set:
+    """The report level of a finished bake: a warning when the armature lacks bones (:func:`baked_message`)."""
+    return {"WARNING"} if bake.missing_bones else {"INFO"}
 
 
 class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
@@ -386,7 +394,7 @@ class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
         for _ in range(self._bake.total):
             self._bake.step()
         path = self._bake.finish()
-        self.report({"INFO"}, baked_message(self._bake, path))
+        self.report(bake_level(self._bake), baked_message(self._bake, path))
         return {"FINISHED"}
 
     def invoke(self, context, event):
@@ -413,7 +421,7 @@ class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
             if fraction >= 1.0:
                 path = self._bake.finish()
                 self._end(context)
-                self.report({"INFO"}, baked_message(self._bake, path))
+                self.report(bake_level(self._bake), baked_message(self._bake, path))
                 return {"FINISHED"}
         return {"RUNNING_MODAL"}
 

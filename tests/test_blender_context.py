@@ -169,3 +169,24 @@ def test_a_pose_on_a_hand_that_lost_a_bone_says_so(capfd):
     assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
     assert "lacks 1 of its bones (distal2.R)" in capfd.readouterr().out        # the report, as Blender prints it
     assert abs(arm.pose.bones["middle2.R"].rotation_euler.x) + abs(arm.pose.bones["middle2.R"].rotation_euler.z) > 0.5
+
+
+def test_a_bake_on_a_hand_that_lost_a_bone_says_so(capfd):
+    """An artist deleted a finger bone and bakes the muscles: the bake finishes (its skin cache is the whole
+    hand's) and warns which bone got no keys (it did so silently)."""
+    from anatomic_hand.addon.muscles import MUSCLE_PROP, _fcurves
+
+    arm, _ = fresh_hand(with_bones=False)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 3
+    getattr(arm, MUSCLE_PROP).flexor_digitorum_superficialis_index = 1.0
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones["distal2.R"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    capfd.readouterr()
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Baked 3 frames" in out and "lacks 1 of its bones (distal2.R): they got no keys" in out
+    keyed = {fc.data_path for fc in _fcurves(arm.animation_data.action)}
+    assert 'pose.bones["middle2.R"].rotation_euler' in keyed and not any("distal2.R" in k for k in keyed)
