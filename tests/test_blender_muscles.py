@@ -171,6 +171,32 @@ def test_each_bake_keeps_its_own_cache_beside_each_saved_file(ref, tmp_path):
         assert np.abs(deformed(skin) - rig.from_blender(frames[-1].astype(float))).max() < 1e-3
 
 
+def test_save_as_without_remap_relative_keeps_the_cache_path_right(tmp_path):
+    """Save As into another folder with *Remap Relative* off: the file on disk points at the bake's cache beside
+    it, read without load_post's repair (find_moved), which used to hide a path relative to the old folder."""
+    from anatomic_hand.addon import files
+
+    arm, skin = keyed_hand(3)
+    a, b = tmp_path / "one" / "a.blend", tmp_path / "two" / "deeper" / "b.blend"
+    a.parent.mkdir()
+    b.parent.mkdir(parents=True)
+    bpy.ops.wm.save_as_mainfile(filepath=str(a))
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    bpy.ops.wm.save_mainfile()
+    bpy.ops.wm.save_as_mainfile(filepath=str(b), relative_remap=False)
+    name = Path(skin.modifiers[CACHE_MODIFIER].filepath).name
+    assert skin.modifiers[CACHE_MODIFIER].filepath == f"//anatomic_hand_cache/{name}"     # in memory: relative
+    skin_name = skin.name
+    bpy.app.handlers.load_post.remove(files.find_moved)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(b))
+        stored = bpy.data.objects[skin_name].modifiers[CACHE_MODIFIER].filepath
+    finally:
+        bpy.app.handlers.load_post.append(files.find_moved)
+    assert Path(bpy.path.abspath(stored)) == b.parent / "anatomic_hand_cache" / name
+    assert (b.parent / "anatomic_hand_cache" / name).is_file()
+
+
 def test_a_personal_hand_keeps_its_reference_beside_the_saved_file(ref, tmp_path):
     """A personal hand's reference folder, written to the temporary folder while the file is unsaved, is
     copied beside the .blend when it is saved and found there after the project folder moved."""
