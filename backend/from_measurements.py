@@ -38,7 +38,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import geometry, measure, naming, schema
+from . import geometry, kinematics, measure, naming, schema
 from .anatomy.reference import Reference
 from .errors import AnatomicHandError, InputError
 from .shape_model import ShapeModel
@@ -358,7 +358,7 @@ def personal_reference(model: ShapeModel, ref: Reference, z) -> Reference:
     affine = affine.copy()
     affine[:, :, 3] += offset
     frames = _turn_frames(skel.frames, skel.tails - skel.heads, tails - heads)
-    new_skel = replace(skel, heads=heads, tails=tails, frames=frames)
+    new_skel = kinematics.with_rest_bend(skel, replace(skel, heads=heads, tails=tails, frames=frames))
     # the mechanical skin rides on the skin as the skin rides on it: embedded in the reference's skin
     fid, coords = geometry.embed(ref.low_vertices, ref.skin_vertices, ref.skin_faces)
     low = geometry.unembed(skin, ref.skin_faces, fid, coords)

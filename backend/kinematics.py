@@ -14,10 +14,11 @@ With three DOFs ``J_b = Rz(alpha) Rx(beta) Ry(gamma)`` is the ISB Cardan sequenc
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import naming
 from .skeleton import Skeleton
 from .rotations import axis_angle, rotvec_to_matrix
 
@@ -187,6 +188,24 @@ def angles_from_frames(skel: Skeleton, frames: np.ndarray) -> tuple[np.ndarray, 
             J = N[b].T @ frames[p].T @ frames[b]
             angles[dofs] = decompose_joint(J, skel.dof_axis[dofs])
     return angles, root_rotvec
+
+
+def with_rest_bend(reference: Skeleton, moved: Skeleton) -> Skeleton:
+    """``moved`` (the reference's bones carried to a personal hand: a photo's warp, a shape model's hand) with
+    each digit joint's range moved by the angle its rest holds against the ``reference``'s rest (its digits
+    straight: :func:`angles_from_frames` of the moved frames), as ``rigging.rest_skeleton`` moves a fitted
+    rig's. The joints keep their anatomical ranges (a photo's thumb held 15 degrees back is 15 degrees nearer
+    its extension limit), and the controls and presets bend the digits from the anatomical neutral
+    (``controls.fitted_angles``), not from the pose the hand was photographed in. Each angle is clipped into
+    its range, so the rest stays a pose the joint can take. The wrist, forearm and elbow keep their ranges: the
+    controls leave them where they are."""
+    frames = np.transpose(moved.frames, (0, 2, 1))          # bone-to-world, as forward's posed frames
+    angles, _ = angles_from_frames(reference, frames)
+    angles = np.clip(angles, reference.dof_min, reference.dof_max)
+    bases = [reference.base_names[b] for b in reference.dof_bone]
+    digit = np.array([naming.digit_of(b) is not None and b != naming.HAND_ROOT for b in bases])
+    angles = np.where(digit, angles, 0.0)
+    return replace(moved, dof_min=reference.dof_min - angles, dof_max=reference.dof_max - angles)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import geometry, naming, schema
+from . import geometry, kinematics, naming, schema
 from .anatomy.reference import Reference
 from .anatomy.tables import FEATURE_POINTS
 from .errors import AnatomicHandError
@@ -488,7 +488,8 @@ def apply_warp(ref: Reference, f) -> Reference:
     skel = ref.skeleton
     heads, tails = f(skel.heads), f(skel.tails)
     frames = _turn_frames(skel.frames, skel.tails - skel.heads, tails - heads)
-    new_skel = replace(skel, heads=heads, tails=tails, frames=frames)
+    # the photo's pose of the digits (a thumb held back, fingers apart) is the new rest: ranges follow it
+    new_skel = kinematics.with_rest_bend(skel, replace(skel, heads=heads, tails=tails, frames=frames))
     skin = f(ref.skin_vertices)
     low = f(ref.low_vertices)
     fid, coords = geometry.embed(skin, low, ref.low_faces)

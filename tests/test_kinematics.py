@@ -164,3 +164,28 @@ def test_forward_many_is_forward_pose_by_pose(skel, rng):
         for name in ("frames", "rotations", "linear", "heads", "offsets"):
             assert np.abs(getattr(one, name) - getattr(st, name)).max() < 1e-12, name
 
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_a_moved_skeleton_s_rest_bend_moves_its_digits_ranges(side, rng):
+    """A skeleton whose digits rest bent (a photo's warp: the bones carried to where the photo has them) keeps
+    the joints' anatomical ranges: each digit joint's range moves by the angle it rests at, which the controls
+    read back (controls.fitted_angles) to bend the digits from the anatomical neutral; the wrist's range stays."""
+    from dataclasses import replace
+
+    from anatomic_hand.backend import controls
+
+    skel = build_reference_skeleton(side)
+    digit = np.array([naming.digit_of(skel.base_names[b]) is not None and skel.base_names[b] != naming.HAND_ROOT
+                      for b in skel.dof_bone])
+    bend = np.where(digit, rng.uniform(0.4 * skel.dof_min, 0.4 * skel.dof_max), 0.0)
+    bend[skel.dof(naming.proximal(1), "flexion")] = skel.dof_min[skel.dof(naming.proximal(1), "flexion")] - 0.1
+    st = K.forward(skel, K.Pose(angles=bend))
+    moved = replace(skel, heads=st.heads, tails=K.tails(skel, st), frames=np.transpose(st.frames, (0, 2, 1)))
+    rest = K.with_rest_bend(skel, moved)
+    held = np.clip(bend, skel.dof_min, skel.dof_max)         # the thumb's MCP held beyond its range: at its limit
+    assert np.allclose(rest.dof_min, skel.dof_min - held) and np.allclose(rest.dof_max, skel.dof_max - held)
+    assert (rest.dof_min <= 1e-12).all() and (rest.dof_max >= -1e-12).all()    # the rest is a pose it can take
+    assert np.allclose(controls.fitted_angles(rest)[digit], held[digit], atol=1e-9)
+    wrist = [skel.dof(naming.HAND_ROOT, "flexion"), skel.dof(naming.RADIUS, "flexion")]
+    assert np.array_equal(rest.dof_min[wrist], skel.dof_min[wrist])

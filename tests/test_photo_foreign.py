@@ -149,6 +149,38 @@ def test_a_foreign_hand_with_all_26_points(ref, foreign, own, plane):
     assert _meets(own_result), _figures(own_result)
 
 
+def test_the_photo_s_pose_of_the_digits_is_the_personal_hand_s_rest(ref, foreign):
+    """The MakeHuman hand was photographed with its thumb's MCP held back and its fingers apart: the personal
+    hand's joints keep their anatomical ranges from that rest (its thumb MCP, held back beyond its 10 degree
+    extension limit, rests at that limit), and a preset is the same anatomical pose on it as on the built-in
+    hand, not the built-in angles added to the photo's pose."""
+    from anatomic_hand.backend import controls, kinematics
+
+    doc, _, outline = foreign
+    personal = warp.from_photo(warp.parse_points(_subset(doc, outline=outline))).reference.skeleton
+    skel = ref.skeleton
+    bent = controls.fitted_angles(personal)
+    mcp1 = skel.dof(naming.proximal(1), "flexion")
+    assert np.isclose(personal.dof_min[mcp1], 0.0) and np.isclose(bent[mcp1], skel.dof_min[mcp1])
+    spread = [skel.dof(naming.proximal(d), "ulnar_deviation") for d in (2, 4)]
+    assert bent[spread[0]] < np.radians(-5) and bent[spread[1]] > np.radians(5)        # index and ring apart
+    digits = np.flatnonzero(bent)
+    assert len(digits) > 20
+    for name in ("fist", "pinch"):
+        # the personal hand's posed joints read as anatomical angles (against the built-in hand's straight rest)
+        posed = kinematics.forward(personal, kinematics.Pose(angles=controls.pose_angles(personal, name)))
+        anatomical, _ = kinematics.angles_from_frames(skel, posed.frames)
+        wanted = controls.pose_angles(skel, name)
+        off = np.degrees(np.abs(anatomical - wanted))
+        # every digit joint the preset sets as it wants it, but the thumb's MCP: its photo's 15 degrees of extension
+        # count as the 10 of its range (it bends 5 degrees short of the built-in hand's); before, every joint
+        # got the built-in angles on top of the photo's pose (the thumb's pad 31 mm from the index's in Pinch)
+        moved = [i for i in digits if wanted[i] != 0 and i != mcp1]      # the joints the preset sets
+        assert len(moved) >= 13 and off[moved].max() < 0.5 and off[mcp1] < 5.0, (name, off[moved].max())
+    state = kinematics.forward(personal, kinematics.Pose(angles=np.zeros(personal.n_dofs)))
+    assert np.allclose(state.heads, personal.heads)                 # the rest is still the photo's hand
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("plane", ["fit", "palm"])
 def test_a_foreign_hand_with_16_points_and_its_outline(foreign, plane):
