@@ -133,9 +133,10 @@ class MuscleBake:
     def __init__(self, context, arm, frames=None):
         from ..backend.muscles import animate, keys
 
-        from .shape import hand_parts
+        from .shape import hand_parts, refuse_library_hand
 
         refuse_rigged_mesh(arm, "a muscle bake")
+        refuse_library_hand(arm, "bake it in the library's own file")
         self.arm = arm
         self.scene = context.scene
         pairs = keyed_contractions(arm)

@@ -273,9 +273,10 @@ class ANATOMIC_HAND_OT_reset_shape(bpy.types.Operator):
 
     @reports_errors()
     def execute(self, context):
-        from .shape import set_shape_values, sync_rig
+        from .shape import refuse_library_hand, set_shape_values, sync_rig
 
         arm = shaped_hand(context)
+        refuse_library_hand(arm, "move the sliders in the library's own file")
         set_shape_values(arm, [])
         sync_rig(context, arm)
         return {"FINISHED"}
@@ -298,9 +299,10 @@ class ANATOMIC_HAND_OT_random_shape(bpy.types.Operator):
     @reports_errors()
     def execute(self, context):
         from ..backend import shape_model
-        from .shape import SHAPE_PROP, set_shape_values, sync_rig
+        from .shape import SHAPE_PROP, refuse_library_hand, set_shape_values, sync_rig
 
         arm = shaped_hand(context)
+        refuse_library_hand(arm, "move the sliders in the library's own file")
         K = len(arm[SHAPE_PROP]["key_names"])
         z = shape_model.truncated_normal(1, min(self.modes, K), self.seed)[0]
         set_shape_values(arm, z.tolist())
@@ -453,8 +455,10 @@ class ANATOMIC_HAND_OT_muscle_preset(bpy.types.Operator):
         from ..backend import controls
         from ..backend.muscles import pseudo, solve
         from .muscles import set_contractions
+        from .shape import refuse_library_hand
 
         arm = hand_armature(context)
+        refuse_library_hand(arm, "set the muscles in the library's own file")
         ref, _ = hand_reference(arm)
         system = pseudo.build_system(ref.skeleton, ref.masses_kg)
         sol = solve.solve(system, controls.pose_angles(ref.skeleton, self.pose.lower()))

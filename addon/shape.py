@@ -90,6 +90,20 @@ def _set_keys(ob, names, basis, deltas, slider_range, driver_key=None, replaces=
             var.targets[0].data_path = f'key_blocks["{name}"].value'
 
 
+def refuse_library_hand(arm, elsewhere: str):
+    """Raise :class:`AnatomicHandError` before any work when what an operator changes is not editable here: a
+    hand linked from a library, or a library override of one, keeps its meshes, bones and Action in the
+    library (Blender skips keys on a linked Action with only a console warning, and a linked armature cannot
+    enter Edit mode). ``elsewhere``: what to do in the library's file instead."""
+    skin, bone_obs, _ = hand_parts(arm)
+    action = arm.animation_data.action if arm.animation_data else None
+    locked = [d for d in (arm.data, skin.data, *(ob.data for ob in bone_obs.values()), action)
+              if d is not None and not d.is_editable]
+    if locked or not arm.is_editable:
+        raise AnatomicHandError(f"{arm.name} comes from a library and its meshes, bones and keys cannot be changed "
+                                f"here: {elsewhere}, or make the hand local (Object > Relations > Make Local)")
+
+
 def add_shape_model(context, arm, model_path=None, model=None):
     """Load a shape model (a ``model.npz``, or the built-in one) onto a rigged hand, or put an already loaded
     ``model`` there (``model_path`` then only names its source). Object mode."""
@@ -99,13 +113,7 @@ def add_shape_model(context, arm, model_path=None, model=None):
     refuse_rigged_mesh(arm, "a shape model")
     refuse_personal_shape(arm)
     skin, bone_obs, lm_obs = hand_parts(arm)
-    # everything it changes must be editable here, before any work (a hand linked from a library, or a library
-    # override of one, keeps its meshes and bones in the library)
-    locked = [d for d in (arm.data, skin.data, *(ob.data for ob in bone_obs.values())) if not d.is_editable]
-    if locked or not arm.is_editable:
-        raise AnatomicHandError(f"{arm.name} comes from a library and its meshes cannot be edited here: load the "
-                                f"shape model in the library's own file, or make the hand local (Object > "
-                                f"Relations > Make Local)")
+    refuse_library_hand(arm, "load the shape model in the library's own file")
     side = arm[PROP_OWNER]
     if model is None:
         model = builtin.load(model_path, side)

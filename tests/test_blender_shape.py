@@ -210,3 +210,38 @@ def test_a_hand_from_a_library_is_refused_before_anything_changes(tmp_path):
         bpy.ops.anatomic_hand.add_shape_model(builtin=True)
     keys = skin.data.shape_keys
     assert (None if keys is None else [k.name for k in keys.key_blocks]) == before and "anatomic_hand_shape" not in arm
+
+
+def test_every_operator_that_writes_refuses_a_library_override_hand(tmp_path):
+    """A library override of a hand with the shape model and keyed muscles: the sliders (Reset, Random Hand),
+    Muscle Preset and Bake Muscles are refused before they change anything (Reset and Random raised a
+    traceback from Edit mode; Muscle Preset and the bake reported success while Blender skipped every key on
+    the library's Action, and the bake cached the library's motion)."""
+    from anatomic_hand.addon.files import CACHE_MODIFIER
+    from anatomic_hand.addon.muscles import MUSCLE_PROP
+
+    arm, _ = fresh_hand(with_bones=False)
+    assert bpy.ops.anatomic_hand.add_shape_model(builtin=True) == {"FINISHED"}
+    getattr(arm, MUSCLE_PROP).flexor_digitorum_superficialis_index = 1.0
+    arm.keyframe_insert(f"{MUSCLE_PROP}.flexor_digitorum_superficialis_index", frame=1)
+    lib = tmp_path / "lib.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(lib))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
+        dst.collections = [c for c in src.collections if c.startswith("AnatomicHand")]
+    inst = bpy.data.objects.new("HandInstance", None)
+    inst.instance_type, inst.instance_collection = "COLLECTION", dst.collections[0]
+    bpy.context.scene.collection.objects.link(inst)
+    dst.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer, reference=inst)
+    bpy.context.view_layer.update()
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.override_library is not None)
+    skin = next(o for o in arm.children if o.type == "MESH")
+    bpy.context.view_layer.objects.active = arm
+    sliders = list(arm["anatomic_hand_shape"]["applied"])
+    ops = bpy.ops.anatomic_hand
+    for op, args in ((ops.reset_shape, {}), (ops.random_shape, {"seed": 3}), (ops.muscle_preset, {"pose": "POINT"}),
+                     (ops.bake_muscles, {})):
+        with pytest.raises(RuntimeError, match="comes from a library .* Make Local"):
+            op(**args)
+    assert list(arm["anatomic_hand_shape"]["applied"]) == sliders and "anatomic_hand_bake" not in arm
+    assert CACHE_MODIFIER not in skin.modifiers
