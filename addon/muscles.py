@@ -8,6 +8,7 @@ modifier.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
@@ -127,10 +128,43 @@ def _cache_path(arm) -> Path:
     return cache_folder() / f"{bpy.path.clean_name(arm.name)}_{uuid.uuid4().hex[:8]}_skin.pc2"
 
 
+def _drop_earlier_bake(arm, bone_names, first: float, last: float):
+    """Remove the keys an earlier bake left on the bones' rotations outside this bake's frames ``first`` to
+    ``last`` (a re-bake over a shorter range kept them, and the bones went on moving where the new cache
+    ended). Only within the earlier bake's own frames (its record), so an artist's keys elsewhere stay."""
+    before = arm.get(BAKE_PROP)
+    if not before or "frame_start" not in before:
+        return
+    lo, hi = float(before["frame_start"]), float(before["frame_end"])
+    paths = {f'pose.bones["{name}"].rotation_euler' for name in bone_names}
+    for fc in _fcurves(arm.animation_data.action):
+        if fc.data_path in paths:
+            stale = [k for k in fc.keyframe_points if lo <= k.co[0] <= hi and not first <= k.co[0] <= last]
+            for k in reversed(stale):
+                fc.keyframe_points.remove(k, fast=True)
+            if stale:
+                fc.update()
+
+
+# the longest bake (frames): as the command line's animate, about 3.4 GB of point cache on disk
+MAX_BAKE_FRAMES = 20000
+
+
+@dataclass(frozen=True)
+class BakedFrame:
+    """What a bake keeps of a simulated frame: its number, joint angles, and its skin (mm) only when the
+    contact measure reads it (the rest went to the point cache's file)."""
+
+    frame: float
+    angles: object
+    high: object = None
+
+
 class MuscleBake:
     """One bake of an armature's keyed contractions over the scene's frame range (see the module doc)."""
 
     def __init__(self, context, arm, frames=None):
+        from ..backend import io
         from ..backend.muscles import animate, keys
 
         from .shape import hand_parts, refuse_library_hand
@@ -163,8 +197,17 @@ class MuscleBake:
             corr = for_hand(self.ref) if in_use else None
             if corr is not None:
                 corr = corr.only(in_use)
-        self.sim = animate.Simulator(self.ref, k, frames=frames or (end - start + 1), start=start,
+        count = frames or (end - start + 1)
+        if count > MAX_BAKE_FRAMES:
+            raise AnatomicHandError(f"the scene's frame range holds {count} frames; a bake takes at most "
+                                    f"{MAX_BAKE_FRAMES} at a time (about {MAX_BAKE_FRAMES * 0.17 / 1000:.1f} GB of "
+                                    f"skin cache): bake a shorter range (Output properties > Frame Range)")
+        self.sim = animate.Simulator(self.ref, k, frames=count, start=start,
                                      grids=muscle_grids(arm, self.ref, grids), correctives=corr)
+        # each frame's skin goes straight to the point cache's file: a long bake keeps only the joint angles and
+        # the few skins the contact measure reads
+        self.writer = io.PC2Writer(_cache_path(arm), len(self.ref.skin_vertices), len(self.sim), start_frame=start)
+        self.measured = set(animate.contact_frames(len(self.sim)).tolist())
         self.frames = []
         self.missing_bones = []
 
@@ -174,12 +217,20 @@ class MuscleBake:
 
     def step(self) -> float:
         """Simulate the next frame; returns the fraction done."""
-        self.frames.append(next(self.sim))
+        from ..backend import rig
+
+        try:
+            fr = next(self.sim)
+            self.writer.add(rig.to_blender(fr.high))
+        except BaseException:
+            self.writer.abort()              # no half-written cache left behind
+            raise
+        self.frames.append(BakedFrame(fr.frame, fr.angles, fr.high if len(self.frames) in self.measured else None))
         return len(self.frames) / self.total
 
     def finish(self):
         """Write the Action, the point cache and the Mesh Cache modifier."""
-        from ..backend import io, rig
+        from ..backend import rig
         from ..backend.muscles import animate
 
         skel = self.ref.skeleton
@@ -193,6 +244,7 @@ class MuscleBake:
         switch_controls(arm, False)         # the bake's keys move the digits, not the finger controls' drivers
         # bones an artist deleted get no keys (the skin's cache is the whole hand's all the same)
         self.missing_bones = [name for name in skel.names if name not in arm.pose.bones]
+        _drop_earlier_bake(arm, skel.names, self.frames[0].frame, self.frames[-1].frame)
         for fr in self.frames:
             for name, e in rig.euler_from_angles(skel, fr.angles).items():
                 pb = arm.pose.bones.get(name)
@@ -201,11 +253,7 @@ class MuscleBake:
                 pb.rotation_mode = rig.EULER_MODE
                 pb.rotation_euler = e
                 pb.keyframe_insert("rotation_euler", frame=fr.frame, group=name)
-        import numpy as np
-
-        skin_m = np.stack([rig.to_blender(fr.high) for fr in self.frames])
-        path = _cache_path(arm)
-        io.write_pc2(path, skin_m, start_frame=self.frames[0].frame)
+        path = self.writer.close()
         mods = self.skin.modifiers
         mod = mods.get(CACHE_MODIFIER) or mods.new(CACHE_MODIFIER, "MESH_CACHE")
         # right after the Armature modifier: the cache replaces its skin, vertex for vertex, before anything that
@@ -218,8 +266,11 @@ class MuscleBake:
         mod.frame_scale = 1.0
         mod.deform_mode = "OVERWRITE"
         mod.interpolation = "LINEAR"
-        contact = animate.interpenetration(self.ref, [fr.frame for fr in self.frames], [fr.high for fr in self.frames])
+        measured = [fr for fr in self.frames if fr.high is not None]
+        contact = animate.interpenetration(self.ref, [fr.frame for fr in measured], [fr.high for fr in measured],
+                                           most=len(measured))
         arm[BAKE_PROP] = {"frames": len(self.frames), "cache": str(path),
+                          "frame_start": float(self.frames[0].frame), "frame_end": float(self.frames[-1].frame),
                                      "max_spring_strain": float(self.sim.max_strain),
                                      "max_range_violation_deg": float(self.sim.max_violation),
                                      "deepest_digit_in_another_mm": contact["deepest_mm"],
@@ -230,6 +281,7 @@ class MuscleBake:
         return path
 
     def cancel(self):
+        self.writer.abort()
         self.frames = []
 
 

@@ -383,6 +383,48 @@ def write_pc2(path, frames, start_frame=1.0, sample_rate=1.0):
             fh.write(data.tobytes())
 
 
+class PC2Writer:
+    """A point cache written a frame at a time (a long bake keeps no frames in memory): the header for
+    ``count`` frames of ``n_points`` first, each :meth:`add` appends one ``(n_points, 3)`` frame (float32, the
+    mesh's own coordinates) to a temporary file beside ``path``, :meth:`close` renames it onto ``path`` once
+    all ``count`` are there, :meth:`abort` (or a failed ``close``) removes it, so ``path`` is never half written
+    (the format of :func:`write_pc2`)."""
+
+    def __init__(self, path, n_points: int, count: int, start_frame=1.0, sample_rate=1.0):
+        import struct
+
+        self.path, self.n_points, self.count, self.written = Path(path), int(n_points), int(count), 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name[:80]}.", suffix=".tmp.pc2", dir=self.path.parent)
+        self.tmp = Path(tmp)
+        self._fh = os.fdopen(fd, "wb")
+        self._fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, self.n_points, float(start_frame),
+                                                      float(sample_rate), self.count))
+
+    def add(self, frame):
+        data = np.ascontiguousarray(np.asarray(frame, np.float32))
+        if data.shape != (self.n_points, 3) or not np.isfinite(data).all():
+            self.abort()
+            raise AnatomicHandError(f"a point cache frame needs finite ({self.n_points}, 3) positions")
+        self._fh.write(data.tobytes())
+        self.written += 1
+
+    def close(self) -> Path:
+        self._fh.close()
+        if self.written != self.count:
+            self.abort()
+            raise AnatomicHandError(f"the point cache {self.path} got {self.written} of its {self.count} frames")
+        os.chmod(self.tmp, 0o666 & ~umask())
+        os.replace(self.tmp, self.path)
+        return self.path
+
+    def abort(self):
+        if not self._fh.closed:
+            self._fh.close()
+        if self.tmp.exists():
+            self.tmp.unlink()
+
+
 def read_pc2(path):
     """``(frames (F, n, 3) float32, start_frame, sample_rate)`` of a ``.pc2`` file."""
     import struct

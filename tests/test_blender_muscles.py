@@ -322,3 +322,43 @@ def test_two_hands_from_folders_of_one_name_keep_their_own_references(ref, tmp_p
     for n, r in zip(names, (ref, bigger)):
         back, _ = hand_reference(bpy.data.objects[n])
         assert np.abs(back.skin_vertices - r.skin_vertices).max() < 1e-3
+
+
+def test_a_long_bake_keeps_no_skins_in_memory_and_a_too_long_one_is_refused(tmp_path):
+    """Each frame's skin goes straight to the point cache's file (a 20,000-frame scene held 6.6 GB of skins
+    until the end); a cancelled bake leaves no file; a frame range beyond MAX_BAKE_FRAMES is refused before
+    anything is simulated or written."""
+    from anatomic_hand.addon.muscles import MAX_BAKE_FRAMES
+
+    arm, skin = keyed_hand(30)
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "long.blend"))
+    bake = MuscleBake(bpy.context, arm)
+    for _ in range(bake.total):
+        bake.step()
+    assert sum(fr.high is not None for fr in bake.frames) <= 13 < bake.total
+    path = bake.finish()
+    frames, _, _ = io.read_pc2(path)
+    assert frames.shape[0] == 30 and arm["anatomic_hand_bake"]["frames_measured_for_contact"] == 12
+    cancelled = MuscleBake(bpy.context, arm)
+    cancelled.step()
+    cancelled.cancel()
+    assert not list(path.parent.glob(".*.tmp.pc2")) and not cancelled.writer.path.exists()
+    scene = bpy.context.scene
+    scene.frame_end = scene.frame_start + MAX_BAKE_FRAMES
+    with pytest.raises(RuntimeError, match=f"holds {MAX_BAKE_FRAMES + 1} frames; a bake takes at most"):
+        bpy.ops.anatomic_hand.bake_muscles()
+    assert len(list(path.parent.glob("*.pc2"))) == 1
+
+
+def test_a_shorter_bake_replaces_the_earlier_bake_s_keys():
+    """Baked over frames 1-12, then again over 1-5: the bones have keys on 1-5 only (the first bake's keys on
+    6-12 stayed, so the bones moved on where the new skin cache had ended); an artist's key outside both stays."""
+    arm, _ = keyed_hand(12)
+    pip = naming.full_name("middle2", "right")
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    pb = arm.pose.bones[pip]
+    pb.keyframe_insert("rotation_euler", frame=40)          # the artist's own key, after the bake
+    bpy.context.scene.frame_end = 5
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    fc = next(f for f in _fcurves(arm.animation_data.action) if f.data_path == f'pose.bones["{pip}"].rotation_euler')
+    assert sorted({k.co[0] for k in fc.keyframe_points}) == [1.0, 2.0, 3.0, 4.0, 5.0, 40.0]

@@ -296,6 +296,12 @@ class Simulator:
                 "max_capsule_overlap_mm": round(self.max_capsule_overlap, 3)}
 
 
+def contact_frames(n: int, most=CONTACT_FRAMES) -> np.ndarray:
+    """The indices of the frames :func:`interpenetration` measures out of ``n``: ``most`` evenly spread and
+    the last (all when there are fewer)."""
+    return np.unique(np.r_[np.linspace(0, n - 1, min(n, most)).round().astype(int), n - 1])
+
+
 def interpenetration(ref: Reference, frame_numbers, skins, most=CONTACT_FRAMES) -> dict:
     """How deep any digit's skin lies inside another digit or the palm (:mod:`..contact`, the presets' measure)
     over a bake: ``skins (F, n, 3)`` mm in the reference's topology, measured on ``most`` frames evenly spread
@@ -305,7 +311,7 @@ def interpenetration(ref: Reference, frame_numbers, skins, most=CONTACT_FRAMES) 
     n = len(skins)
     if not n:
         return {"deepest_mm": 0.0, "frame": None, "frames_measured": 0}
-    pick = np.unique(np.r_[np.linspace(0, n - 1, min(n, most)).round().astype(int), n - 1])
+    pick = contact_frames(n, most)
     parts = contact.parts(ref.skeleton, ref.skin_vertices, ref.skin_faces, ref.weights)
     depth = np.array([contact.depths(parts.surfaces, skins[i])[0].max() for i in pick])
     k = int(np.argmax(depth))
