@@ -248,6 +248,22 @@ def test_nothing_keyed_is_refused():
     assert keys_of(arm) == {} and CACHE_MODIFIER not in skin.modifiers and "anatomic_hand_bake" not in arm
 
 
+def test_a_muscle_painted_around_a_limb_is_refused_with_a_reason(ref):
+    """A band of skin around the forearm, or the whole skin, faces every way: no side for the muscle's sheet.
+    Muscle from Selection says so (it raised an IndexError traceback) and stores nothing."""
+    from anatomic_hand.addon.muscles import GRIDS_PROP
+
+    arm, skin = keyed_hand(4)
+    v = ref.skin_vertices
+    for sel in (np.abs(v[:, 1] - 120.0) < 4.0, np.ones(len(v), bool)):      # a band 120 mm up the forearm; all
+        skin.data.vertices.foreach_set("select", sel)
+        bpy.context.view_layer.objects.active = skin
+        with pytest.raises(RuntimeError, match="face every way .* select a patch on that side") as refusal:
+            bpy.ops.anatomic_hand.paint_muscle(muscle="dorsal_interosseus_2")
+        assert "Traceback" not in str(refusal.value)
+    assert not arm.get(GRIDS_PROP)
+
+
 def test_a_painted_muscle_joins_the_bake(ref):
     from anatomic_hand.addon.muscles import GRIDS_PROP
 

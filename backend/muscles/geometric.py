@@ -222,6 +222,11 @@ def fit_muscles(grids, skel, low_vertices, low_faces, low_weights, bone_meshes: 
                          grids=tuple(grids), attach_bone=tuple(attach), depth_mm=tuple(depths))
 
 
+# the mean of the selected skin's unit normals must be at least this long for it to have a side (a band around
+# the forearm: about 0.1; a patch over a muscle belly: 0.8 or more); design
+MIN_SIDE_AGREEMENT = 0.3
+
+
 def grid_from_selection(mid, low_vertices, low_faces, selected_points, low_weights, skel, rows=6, cols=3,
                         thickness_mm=(2.0, 6.0), skin_distance_mm=1.0) -> MuscleGrid:
     """A muscle grid from skin points an artist selected (any order): rows along the selection's longest
@@ -237,7 +242,13 @@ def grid_from_selection(mid, low_vertices, low_faces, selected_points, low_weigh
     tree = cKDTree(low_vertices)
     _, near = tree.query(p)
     side = normals[near].mean(axis=0)
-    facing = np.flatnonzero(normals @ side > 0.2)
+    agreement = float(np.linalg.norm(side))
+    facing = np.flatnonzero(normals @ (side / max(agreement, 1e-12)) > 0.2)
+    if agreement < MIN_SIDE_AGREEMENT or not len(facing):
+        raise AnatomicHandError(f"the {len(p)} selected vertices face every way (their normals agree by "
+                                f"{agreement:.2f}; a patch on one side agrees by more than {MIN_SIDE_AGREEMENT}): a "
+                                f"muscle lies under one side of the skin, so select a patch on that side, not a band "
+                                f"around a limb or the whole skin")
     side_tree = cKDTree(low_vertices[facing])
     grid = []
     for a in np.linspace(u.min(), u.max(), rows):
