@@ -665,8 +665,8 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
         from .rigging import rig_selected
 
         with progress_bar(context):
-            arm, rigged = rig_selected(context, context.object, self.side)
-        warnings = rigged.report.get("fit_warnings", [])
+            arm, rigged, replaced = rig_selected(context, context.object, self.side)
+        warnings = rigged.report.get("fit_warnings", []) + ([replaced] if replaced else [])
         short = preset_fit.short_of_limits(rigged.report["presets"])
         if warnings:
             self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {'; '.join(warnings)}")

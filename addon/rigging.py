@@ -36,7 +36,8 @@ def mesh_points_mm(context, ob, data=None):
 
 
 def apply_rig(context, ob, rigged, vertices_mm):
-    """Build the armature of a backend rigging result and bind the mesh object to it; returns the armature."""
+    """Build the armature of a backend rigging result and bind the mesh object to it; returns the armature and
+    what became of an earlier rig of the mesh (:func:`_retire`: "" when there was none or it was removed)."""
     from ..backend import io, rig
 
     bones, groups = rig.mesh_rig_plan(rigged.skeleton, rigged.weights, vertices_mm)
@@ -86,11 +87,33 @@ def apply_rig(context, ob, rigged, vertices_mm):
     arm[RIGGED_MESH_PROP] = ob.name
     arm[PROP_OWNER] = side
     context.view_layer.objects.active = arm
-    return arm
+    return arm, (_retire(old) if old is not None and RIGGED_MESH_PROP in old else "")
+
+
+def _retire(old) -> str:
+    """An earlier rig of a mesh that was rigged again: removed when nothing would be lost (no animation, no
+    children, no other users), else kept and named in a sentence for the artist (its animation no longer moves
+    the mesh). Returns that sentence ("" when removed, as when nothing was there)."""
+    held = old.animation_data is not None and (old.animation_data.action is not None or
+                                               len(old.animation_data.drivers) > len(_control_drivers(old)))
+    if held or old.children or old.users > 1 or old.library is not None:
+        return (f"the earlier rig {old.name} is kept (it has animation or other objects depend on it) but no "
+                f"longer deforms the mesh: move its animation to the new rig, or delete it")
+    data = old.data
+    bpy.data.objects.remove(old)
+    if data is not None and data.users == 0:
+        bpy.data.armatures.remove(data)
+    return ""
+
+
+def _control_drivers(arm) -> list:
+    """The finger controls' own drivers on an armature (the rig's, not an artist's animation)."""
+    return [d for d in arm.animation_data.drivers if d.data_path.startswith("pose.bones")] if arm.animation_data else []
 
 
 def rig_selected(context, ob, side="auto", landmarks=None):
-    """Fit, weight and bind a selected mesh object (see the module docstring)."""
+    """Fit, weight and bind a selected mesh object (see the module docstring): ``(armature, the backend's
+    rigging result, what became of an earlier rig of the mesh)``."""
     from ..backend import rigging
 
     if ob is None or ob.type != "MESH":
@@ -98,5 +121,6 @@ def rig_selected(context, ob, side="auto", landmarks=None):
     v, f = mesh_points_mm(context, ob)
     rigging.check_scene_size(v, context.scene.unit_settings.scale_length)
     rigged = rigging.rig_mesh(v, f, landmarks, side=side)
-    return apply_rig(context, ob, rigged, v), rigged
+    arm, replaced = apply_rig(context, ob, rigged, v)
+    return arm, rigged, replaced
 

@@ -196,7 +196,7 @@ def test_presets_on_the_rigged_mesh_leave_no_digit_inside_another(rigged_scene, 
     assert all(r["meets_limits"] for n, r in rigged.report["presets"]["presets"].items() if n != "fist")
 
 
-def test_a_parented_subdivided_mesh_is_rigged_in_its_place(blender_addon, makehuman):
+def test_a_parented_subdivided_mesh_is_rigged_in_its_place(blender_addon, makehuman, capfd):
     """A hand mesh under a character's empty, with a Subdivision modifier: the new armature takes the mesh's
     place under the empty (where it was), the mesh follows the armature without moving, and the Armature
     modifier deforms the mesh before the subdivision. (Last in this module: it starts a new scene.)"""
@@ -229,3 +229,19 @@ def test_a_parented_subdivided_mesh_is_rigged_in_its_place(blender_addon, makehu
     root.location.x += 1.0
     bpy.context.view_layer.update()
     assert abs(ob.matrix_world.translation.x - world[0, 3] - 1.0) < 1e-6
+    # rigged again (a new fit): the new rig takes the earlier rig's place, and the earlier one, with nothing to
+    # lose, is gone (it stayed in the scene, orphaned, and its controls moved nothing)
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
+    rigs = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert len(rigs) == 1 and ob.parent == rigs[0] and rigs[0].parent == root
+    assert [m.object for m in ob.modifiers if m.type == "ARMATURE"] == rigs
+    # with animation on it, the earlier rig is kept and the artist told (the report, as Blender prints it)
+    rigs[0].animation_data_create().action = bpy.data.actions.new("wave")
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
+    assert "is kept (it has animation" in capfd.readouterr().out
+    kept = [o for o in bpy.data.objects if o.type == "ARMATURE" and o is not ob.parent]
+    assert len(kept) == 1 and kept[0].animation_data.action.name == "wave" and ob.parent.animation_data.action is None
