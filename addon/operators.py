@@ -671,10 +671,10 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
         if warnings:
             self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {'; '.join(warnings)}")
         elif short:
-            many = len(short) > 1
-            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but its {', '.join(short)} "
-                                     f"preset{'s leave' if many else ' leaves'} a digit inside another or away from "
-                                     f"where it should rest: check {'them' if many else 'it'}")
+            said = "; ".join(f"in its {name.capitalize()} preset "
+                             f"{preset_fit.misses(name, rigged.report['presets']['presets'][name])}" for name in short)
+            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {said}: check "
+                                     f"{'them' if len(short) > 1 else 'it'}")
         else:
             self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
                                   f"of the fitted hand within 3 mm of the mesh)")

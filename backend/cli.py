@@ -665,12 +665,10 @@ def cmd_rig(args, also=None):
     print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
           f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
           f"{time.perf_counter() - t0:.0f} s")
-    short = preset_fit.short_of_limits(rigged.report["presets"])
-    if short:
-        many = len(short) > 1
-        print(f"warning: the {', '.join(short)} preset{'s leave' if many else ' leaves'} a digit inside another "
-              f"or apart from where it should rest (rig_report.json, presets): check {'them' if many else 'it'} in "
-              "Blender", file=sys.stderr)
+    for name in preset_fit.short_of_limits(rigged.report["presets"]):
+        print(f"warning: in the {name.capitalize()} preset "
+              f"{preset_fit.misses(name, rigged.report['presets']['presets'][name])} (rig_report.json, presets): "
+              "check it in Blender", file=sys.stderr)
     for warning in rigged.report.get("fit_warnings", ()):     # a hand found but fitted badly says so
         print(f"warning: {warning}", file=sys.stderr)
     return rigged, factor

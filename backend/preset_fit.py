@@ -77,6 +77,28 @@ def short_of_limits(report: dict) -> list[str]:
     return [name for name, r in report["presets"].items() if not r["meets_limits"]]
 
 
+DIGIT_NAMES = {1: "thumb", 2: "index", 3: "middle finger", 4: "ring finger", 5: "little finger"}
+
+
+def misses(name: str, r: dict) -> str:
+    """What a preset's report figures (:func:`figures`) miss, in words: "the Fist's thumb lies 6.2 mm from the
+    middle phalanges (limit 5)"; "" when it meets the limits."""
+    out = []
+    if r["deepest_mm"] > MAX_DEPTH_MM:
+        out.append(f"a digit goes {r['deepest_mm']:.1f} mm into another or the palm (limit {MAX_DEPTH_MM:g})")
+    if name == "fist":
+        far = [f"the {DIGIT_NAMES[d]}'s tip {x:.1f} mm" for d, x in zip((2, 3, 4, 5), r["tips_to_palm_mm"])
+               if x > TIP_TO_PALM_MM]
+        if far:
+            out.append(", ".join(far) + f" from the palm (limit {TIP_TO_PALM_MM:g})")
+        if max(r["thumb_over_mm"]) > THUMB_OVER_MM:
+            out.append(f"the thumb {max(r['thumb_over_mm']):.1f} mm from the index's and middle finger's middle "
+                       f"phalanges (limit {THUMB_OVER_MM:g})")
+    if name == "pinch" and r["pad_gap_mm"] > PAD_GAP_MM:
+        out.append(f"the thumb's and index's pads {r['pad_gap_mm']:.1f} mm apart (limit {PAD_GAP_MM:g})")
+    return "; ".join(out)
+
+
 def _finger_depth(c: contact.Contact, d: int) -> float:
     """How deep finger ``d``'s skin and the palm's or another finger's lie in each other (the thumb left out)."""
     others = [p for p in range(contact.N_PARTS) if p not in (d, 1)]

@@ -80,7 +80,9 @@ def read_reference(folder) -> tuple[Reference, tuple]:
     """``(Reference, muscle grids)`` of a reference folder."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise AnatomicHandError(f"reference folder {folder} does not exist")
+        raise AnatomicHandError(f"reference folder {folder} " + ("is a file, not a folder: give the folder that "
+                                                                 "`reference --out` or `warp --out` wrote"
+                                                                 if folder.exists() else "does not exist"))
     missing = [f for f in REQUIRED if not (folder / f).is_file()]
     if missing:
         raise AnatomicHandError(f"{folder} is not a reference folder (missing {', '.join(missing)}); make one with "

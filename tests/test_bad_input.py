@@ -365,6 +365,8 @@ def _cases():
 
     refs = {
         "missing": (None, "does not exist"),
+        "a-file": (lambda w: (w / "bad").mkdir(exist_ok=True) or (w / "bad" / "a-file").write_text("{}"),
+                   "is a file, not a folder"),
         "not-a-reference": (lambda w: (w / "bad" / "not-a-reference").mkdir(parents=True, exist_ok=True),
                             "not a reference folder"),
         "parent-cycle": (broken("parent-cycle", lambda d: edited_json(d / "skeleton.json", d / "skeleton.json",

@@ -171,3 +171,17 @@ def test_a_rig_fitted_in_a_bent_pose_gets_the_same_anatomical_presets(ref):
         want = kinematics.forward(skel, kinematics.Pose(angles=PRESETS[name](skel))).frames
         got = kinematics.forward(rig, kinematics.Pose(angles=PRESETS[name](rig))).frames
         assert np.abs(got[digits] - want[digits]).max() < 1e-9, name
+
+
+def test_a_preset_s_misses_are_said_in_words():
+    """What a rig's report says of a preset short of its limits names the digit and the figure (the warning
+    said only "a digit inside another or away from where it should rest")."""
+    from anatomic_hand.backend import preset_fit
+
+    fist = {"deepest_mm": 0.4, "tips_to_palm_mm": [1.0, 6.5, 0.5, 0.2], "thumb_over_mm": [0.3, 6.2], "pad_gap_mm": 30}
+    said = preset_fit.misses("fist", fist)
+    assert said == ("the middle finger's tip 6.5 mm from the palm (limit 5); the thumb 6.2 mm from the index's and "
+                    "middle finger's middle phalanges (limit 5)")
+    assert preset_fit.misses("pinch", {**fist, "pad_gap_mm": 4.1}) == ("the thumb's and index's pads 4.1 mm apart "
+                                                                      "(limit 3)")
+    assert preset_fit.misses("fist", {**fist, "tips_to_palm_mm": [1, 1, 1, 1], "thumb_over_mm": [1, 1]}) == ""
