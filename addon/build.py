@@ -221,7 +221,9 @@ def build_hand(context, plan, progress=None):
 
 def build_personal_hand(context, ref, with_bones=True, correctives=False):
     """Build a personal hand (a warped or measured :class:`~..backend.anatomy.reference.Reference`) rigged and
-    weighted, with its reference layout written beside the .blend for Bake Muscles (``REFERENCE_PROP``).
+    weighted, its presets fitted to its skin (:func:`..backend.preset_fit.for_reference`), with its reference
+    layout written beside the .blend for Bake Muscles (``REFERENCE_PROP``); returns the armature and the presets'
+    report.
     The layout is written first, into a folder of its own, so a write that fails (a read-only folder) leaves
     nothing in the scene; returns the armature. ``correctives``: with the pose correctives as bone-driven
     shape keys, the built-in hand's carried onto this skin (``True``: all of them, built at first use; or the
@@ -230,18 +232,30 @@ def build_personal_hand(context, ref, with_bones=True, correctives=False):
     import uuid
 
     from ..backend import correctives as C
-    from ..backend import rig
+    from ..backend import preset_fit, rig
     from ..backend.reference_files import write_reference
     from .files import cache_folder
     from .record import REFERENCE_PROP
 
     corr = None if not correctives else C.for_hand(ref, None if correctives is True else correctives)
-    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False, correctives=corr)
+    presets = preset_fit.for_reference(ref)         # its proportions and rest bend are not the built-in hand's
+    plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=False, correctives=corr, tuning=presets[0])
     folder = cache_folder() / f"{bpy.path.clean_name(plan.armature_name)}_{uuid.uuid4().hex[:8]}_reference"
-    write_reference(ref, folder)
+    write_reference(ref, folder, presets=presets)
     arm = build_hand(context, plan)
     arm[REFERENCE_PROP] = str(folder)
-    return arm
+    return arm, presets[1]
+
+
+def presets_said(report: dict) -> str:
+    """A personal hand's presets (a :func:`..backend.preset_fit.fit_tuning` report) in a sentence: what those
+    short of their limits miss, or that they meet them (kept on the hand's record and said in the report)."""
+    from ..backend import preset_fit
+
+    short = preset_fit.short_of_limits(report)
+    if not short:
+        return "its presets, fitted to its skin, meet their limits"
+    return "; ".join(f"in its {n.capitalize()} preset {preset_fit.misses(n, report['presets'][n])}" for n in short)
 
 
 def set_pose_euler(arm, eulers: dict):

@@ -8,7 +8,8 @@ import bpy
 from ..backend.errors import AnatomicHandError
 from ..backend.warp import MAX_RULER_MM, MAX_SMOOTHING
 from .build import build_hand
-from .record import BAKE_PROP, RIGGED_MESH_PROP, REFERENCE_PROP, hand_reference, is_hand, is_rigged_mesh
+from .record import (BAKE_PROP, MEASURED_PROP, RIGGED_MESH_PROP, REFERENCE_PROP, WARP_REPORT_PROP, hand_reference,
+                     is_hand, is_rigged_mesh)
 
 SIDE_ITEMS = (("right", "Right", "A right hand (bones named .R)"), ("left", "Left", "A left hand (.L)"))
 POSE_ITEMS = tuple((p.upper(), p.capitalize(), f"The {p} pose") for p in ("rest", "fist", "point", "pinch", "spread"))
@@ -98,11 +99,12 @@ def make_hand(context, side="right", with_bones=True, with_landmarks=True, progr
     correctives as bone-driven shape keys (backend ``correctives.for_hand``), else plain linear blend skinning."""
     from ..backend import correctives as C
     from ..backend import rig
-    from ..backend.reference_files import resolve_reference
+    from ..backend.reference_files import read_presets, resolve_reference
 
     ref, _ = resolve_reference(folder or None, None if folder else side)    # a folder's hand has its own side
     plan = rig.build_plan(ref, with_bones=with_bones, with_landmarks=with_landmarks,
-                          correctives=C.for_hand(ref) if correctives else None)
+                          correctives=C.for_hand(ref) if correctives else None,
+                          tuning=read_presets(folder) if folder else None)     # a personal hand's fitted presets
     arm = build_hand(context, plan, progress=progress)
     if folder:
         arm[REFERENCE_PROP] = str(Path(folder).resolve())
@@ -625,9 +627,11 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
                                    use_outline=self.use_outline, correctives=self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         r = res.report
-        self.report({"INFO"}, f"Personal {r['side']} hand, {len(r['points_used'])} points"
-                              + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")
-                              + f", length {r['hand_length_mm']:.0f} mm")
+        said = arm[WARP_REPORT_PROP]["presets"]
+        self.report({"INFO"} if said.startswith("its presets") else {"WARNING"},
+                    f"Personal {r['side']} hand, {len(r['points_used'])} points"
+                    + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")
+                    + f", length {r['hand_length_mm']:.0f} mm; {said}")
         return {"FINISHED"}
 
 
@@ -734,8 +738,10 @@ class ANATOMIC_HAND_OT_hand_from_measurements(bpy.types.Operator):
         with progress_bar(context):
             arm, hand = hand_from_measurements(context, asked, self.side, self.with_bones, self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
-        self.report({"INFO"}, f"{self.side.capitalize()} hand, {hand.norm_sd:.1f} SD from the mean: "
-                              + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked))
+        said = arm[MEASURED_PROP]["presets"]
+        self.report({"INFO"} if said.startswith("its presets") else {"WARNING"},
+                    f"{self.side.capitalize()} hand, {hand.norm_sd:.1f} SD from the mean: "
+                    + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked) + f"; {said}")
         return {"FINISHED"}
 
 

@@ -20,7 +20,7 @@ WARP_REPORT_PROP = "anatomic_hand_warp"       # the photo warp's report (a perso
 MEASURED_PROP = "anatomic_hand_measured"      # Hand from Measurements: the columns asked and measured (mm)
 SKELETON_PROP = "anatomic_hand_skeleton"      # the hand's own skeleton (backend io.skeleton_record, JSON text)
 CONTROLS_PROP = "anatomic_hand_controls"      # the finger controls' driven channels (properties.py), JSON text
-TUNING_PROP = "anatomic_hand_preset_tuning"   # the presets fitted to a rigged mesh's skin (JSON text)
+TUNING_PROP = "anatomic_hand_preset_tuning"   # presets fitted to a rigged mesh's or personal hand's skin (JSON)
 CORRECTIVES_PROP = "anatomic_hand_correctives"  # the names of the skin's pose-corrective shape keys
 # the finger controls themselves are plain custom properties: curl_thumb ... curl_little, spread, pinch
 # --- on other objects -------------------------------------------------------------------------------------

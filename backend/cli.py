@@ -616,7 +616,7 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     with ``photo`` (the picture the points were clicked on) the hand's outline found in it shapes the warp too
     (:func:`.warp.with_photo_outline`). ``read_photo(path, what)`` reads it (default :func:`.image.read_image`,
     PNG; the Blender-aware command line passes one that reads JPEG and the rest through bpy)."""
-    from . import image, io, warp
+    from . import image, io, preset_fit, warp
     from .reference_files import write_reference
 
     outputs.check_folder(out, overwrite, "warp")
@@ -624,24 +624,36 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     if photo is not None:
         clicked = warp.with_photo_outline(clicked, (read_photo or image.read_image)(photo, "photo"), Path(photo).name)
     res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing, plane=plane)
+    presets = preset_fit.for_reference(res.reference)
     out = Path(out)
     inputs = (points,) if photo is None else (points, photo)
     with outputs.output_folder(out, "warp", overwrite, inputs=inputs) as tmp:
-        write_reference(res.reference, tmp)
+        write_reference(res.reference, tmp, presets=presets)
         io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
     r = res.report
     print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
           + (f"{r['outline_points']} outline constraints, " if "outline_points" in r else "")
           + f"{r['mm_per_pixel']:.3f} mm per pixel, hand length {r['hand_length_mm']:.0f} mm")
+    warn_presets(presets[1], "presets.json")
 
 
 cmd_warp = handler(warp_points)
 
 
+def warn_presets(report: dict, where: str):
+    """A warning on stderr for each preset of a :func:`.preset_fit.fit_tuning` report short of its limits, in
+    words (:func:`.preset_fit.misses`), naming the file that holds the figures."""
+    from . import preset_fit
+
+    for name in preset_fit.short_of_limits(report):
+        print(f"warning: in the {name.capitalize()} preset {preset_fit.misses(name, report['presets'][name])} "
+              f"({where}): check it in Blender", file=sys.stderr)
+
+
 def cmd_rig(args, also=None):
     """Rig an artist's mesh: skeleton.json, weights.npz; ``also(folder, rigged, factor)`` adds to the output
     before it is moved into place (the root CLI's rigged.blend, with bpy)."""
-    from . import io, preset_fit, rigging
+    from . import io, rigging
 
     outputs.check_folder(args.out, args.overwrite, "rig")
     t0 = time.perf_counter()
@@ -665,10 +677,7 @@ def cmd_rig(args, also=None):
     print(f"rigged a {rigged.side} hand: {out}/skeleton.json, {out}/weights.npz ({len(v)} vertices, "
           f"{100 * rigged.report['hand_match_fraction']:.0f}% of the fitted hand within 3 mm of the mesh) in "
           f"{time.perf_counter() - t0:.0f} s")
-    for name in preset_fit.short_of_limits(rigged.report["presets"]):
-        print(f"warning: in the {name.capitalize()} preset "
-              f"{preset_fit.misses(name, rigged.report['presets']['presets'][name])} (rig_report.json, presets): "
-              "check it in Blender", file=sys.stderr)
+    warn_presets(rigged.report["presets"], "rig_report.json, presets")
     for warning in rigged.report.get("fit_warnings", ()):     # a hand found but fitted badly says so
         print(f"warning: {warning}", file=sys.stderr)
     return rigged, factor
@@ -703,7 +712,7 @@ def hand_from_measurements(measurements, out, side="right", shape_model="builtin
     """The shape model's most likely hand given some of the survey's measurements, in the reference layout
     (``anatomic-hand from-measurements``, :mod:`.from_measurements`), with ``measurements.json``."""
     from . import from_measurements as fm
-    from . import io
+    from . import io, preset_fit
     from .reference_files import write_reference
 
     outputs.check_folder(out, overwrite, "from-measurements")
@@ -711,14 +720,16 @@ def hand_from_measurements(measurements, out, side="right", shape_model="builtin
     asked = fm.parse_measurements(io.read_json(measurements, "measurements file"), Path(measurements).name)
     t0 = time.perf_counter()
     hand, ref = fm.measured_hand(asked, side, shape_model)
+    presets = preset_fit.for_reference(ref)
     out = Path(out)
     with outputs.output_folder(out, "from-measurements", overwrite, inputs=inputs) as tmp:
-        write_reference(ref, tmp)
+        write_reference(ref, tmp, presets=presets)
         io.write_json(tmp / "measurements.json", {"written_by": io.written_by("from-measurements"),
                                                   **fm.report(hand, side, str(shape_model))})
     print(f"{side} hand from {len(asked)} measurements written to {out} (the reference layout) in "
           f"{time.perf_counter() - t0:.1f} s, {hand.norm_sd:.1f} SD from the model's mean: "
           + ", ".join(f"{k} {hand.measured[k]:.1f} (asked {x:g})" for k, x in asked.items()) + " mm")
+    warn_presets(presets[1], "presets.json")
 
 
 cmd_from_measurements = handler(hand_from_measurements)

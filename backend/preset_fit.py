@@ -83,20 +83,26 @@ DIGIT_NAMES = {1: "thumb", 2: "index", 3: "middle finger", 4: "ring finger", 5: 
 def misses(name: str, r: dict) -> str:
     """What a preset's report figures (:func:`figures`) miss, in words: "the Fist's thumb lies 6.2 mm from the
     middle phalanges (limit 5)"; "" when it meets the limits."""
+    out = _misses(name, r, lambda x, limit: x > limit)
+    # a preset short by less than the figures' rounding: the figures at their limits are what it misses
+    return "; ".join(out or _misses(name, r, lambda x, limit: x >= limit))
+
+
+def _misses(name: str, r: dict, over) -> list:
     out = []
-    if r["deepest_mm"] > MAX_DEPTH_MM:
+    if over(r["deepest_mm"], MAX_DEPTH_MM):
         out.append(f"a digit goes {r['deepest_mm']:.1f} mm into another or the palm (limit {MAX_DEPTH_MM:g})")
     if name == "fist":
         far = [f"the {DIGIT_NAMES[d]}'s tip {x:.1f} mm" for d, x in zip((2, 3, 4, 5), r["tips_to_palm_mm"])
-               if x > TIP_TO_PALM_MM]
+               if over(x, TIP_TO_PALM_MM)]
         if far:
             out.append(", ".join(far) + f" from the palm (limit {TIP_TO_PALM_MM:g})")
-        if max(r["thumb_over_mm"]) > THUMB_OVER_MM:
+        if over(max(r["thumb_over_mm"]), THUMB_OVER_MM):
             out.append(f"the thumb {max(r['thumb_over_mm']):.1f} mm from the index's and middle finger's middle "
                        f"phalanges (limit {THUMB_OVER_MM:g})")
-    if name == "pinch" and r["pad_gap_mm"] > PAD_GAP_MM:
+    if name == "pinch" and over(r["pad_gap_mm"], PAD_GAP_MM):
         out.append(f"the thumb's and index's pads {r['pad_gap_mm']:.1f} mm apart (limit {PAD_GAP_MM:g})")
-    return "; ".join(out)
+    return out
 
 
 def _finger_depth(c: contact.Contact, d: int) -> float:
@@ -167,6 +173,12 @@ def _descend(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
         if not moved or best_score[0] == 0.0 and best_score[1] == 0.0:
             break
     return best
+
+
+def for_reference(ref) -> tuple[Tuning, dict]:
+    """:func:`fit_tuning` of a hand in the reference's topology (a personal hand from a photo or from
+    measurements: its proportions, and the bend the photo held its digits in, are not the built-in hand's)."""
+    return fit_tuning(ref.skeleton, ref.skin_vertices, ref.skin_faces, ref.weights)
 
 
 def fit_tuning(skel, rest, faces, weights) -> tuple[Tuning, dict]:

@@ -52,8 +52,34 @@ def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
     return ref, grids
 
 
-def write_reference(ref: Reference, out, grids=None):
-    """Write the layout (atomically per file); ``grids`` default to the reference's geometric muscles."""
+def read_presets(folder):
+    """The presets' :class:`~.control_drivers.Tuning` of a reference folder: fitted to a personal hand's skin
+    (:data:`PRESETS_FILE`), or as designed when the folder has none (the reference, a folder written before)."""
+    from .control_drivers import Tuning
+
+    path = Path(folder) / PRESETS_FILE
+    if not path.is_file():
+        return Tuning()
+    doc = io.read_json(path, "presets file")
+    try:
+        tuning = Tuning.from_record(doc["tuning"])
+        ok = len(tuning.reach) == 5 and all(np.isfinite([*tuning.reach, tuning.thumb_lift_deg, tuning.pinch_index,
+                                                          tuning.pinch_thumb, tuning.thumb_across_deg]))
+    except (KeyError, TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise AnatomicHandError(f"{path} is damaged (its 'tuning' is not the presets' tuning); delete it to use the "
+                                f"presets as designed, or build the hand again")
+    return tuning
+
+
+PRESETS_FILE = "presets.json"      # a personal hand's presets fitted to its skin (optional: else as designed)
+
+
+def write_reference(ref: Reference, out, grids=None, presets=None):
+    """Write the layout (atomically per file); ``grids`` default to the reference's geometric muscles;
+    ``presets``: ``(Tuning, report)`` of :func:`.preset_fit.fit_tuning` for a personal hand, written as
+    :data:`PRESETS_FILE` (:func:`read_presets`)."""
     from .muscles.geometric import reference_grids
 
     out = Path(out)
@@ -74,6 +100,10 @@ def write_reference(ref: Reference, out, grids=None):
     if grids is None:
         grids = reference_grids(skel, ref.low_vertices, ref.low_faces)
     io.write_json(out / "muscles.json", {"mesh": "skin_low.ply", "muscles": {g.id: g.to_dict() for g in grids}})
+    if presets is not None:
+        tuning, report = presets
+        io.write_json(out / PRESETS_FILE, {"written_by": "anatomic-hand", "tuning": tuning.record(),
+                                           "presets": report["presets"]})
 
 
 def read_reference(folder) -> tuple[Reference, tuple]:

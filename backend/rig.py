@@ -220,9 +220,10 @@ def bone_plans(skel: Skeleton, side: str) -> tuple[list, list]:
     return bones, list(rest.twist_names)
 
 
-def build_plan(ref: Reference, with_bones=True, with_landmarks=True, correctives=None) -> RigPlan:
+def build_plan(ref: Reference, with_bones=True, with_landmarks=True, correctives=None, tuning=None) -> RigPlan:
     """The whole plan for "Add > Anatomic Hand"; ``correctives`` (a :class:`..correctives.Correctives` of the
-    reference's skin) become shape keys driven by the bones (None: plain linear blend skinning)."""
+    reference's skin) become shape keys driven by the bones (None: plain linear blend skinning); ``tuning``: the
+    presets fitted to a personal hand's skin (:func:`.reference_files.read_presets`; None: as designed)."""
     skel = ref.skeleton
     names = skel.names
     bones, twist_names = bone_plans(skel, ref.side)
@@ -242,7 +243,8 @@ def build_plan(ref: Reference, with_bones=True, with_landmarks=True, correctives
         skin_name=naming.full_name(naming.SKIN, ref.side), skin_vertices=to_blender(ref.skin_vertices),
         skin_faces=ref.skin_faces, bones=tuple(bones), vertex_groups=groups, bone_meshes=bone_meshes,
         landmarks=landmarks, skeleton_record=io.skeleton_record(ref.skeleton),
-        correctives=None if correctives is None else corrective_key_plan(skel, correctives))
+        correctives=None if correctives is None else corrective_key_plan(skel, correctives),
+        preset_tuning=tuning.record() if tuning is not None and tuning != type(tuning)() else {})
 
 
 # ---------------------------------------------------------------------------------------------------------

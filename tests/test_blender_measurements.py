@@ -52,6 +52,34 @@ def test_the_operator_builds_a_rigged_hand_of_the_typed_length(ref):
     assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
 
 
+def test_a_measured_hand_s_presets_are_fitted_to_its_skin():
+    """Hand from Measurements of a survey man (hand length 205, breadth 92 mm), whose Fist as designed for the
+    built-in hand pushes a fingertip into the palm: his hand's finger controls are fitted with the presets'
+    tuning of its own skin (the reference folder's presets.json), and the report says the presets meet their
+    limits."""
+    import json
+
+    from anatomic_hand.addon.record import TUNING_PROP
+    from anatomic_hand.backend import control_drivers
+    from anatomic_hand.backend.reference_files import read_presets
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert bpy.ops.anatomic_hand.hand_from_measurements(handlength=205.0, handbreadth=92.0,
+                                                         with_bones=False) == {"FINISHED"}
+    arm = bpy.data.objects[naming.full_name(naming.ARMATURE, "right")]
+    tuning = read_presets(arm[REFERENCE_PROP])
+    assert tuning != control_drivers.Tuning() and json.loads(arm[TUNING_PROP]) == tuning.record()
+    assert arm[MEASURED_PROP]["presets"] == "its presets, fitted to its skin, meet their limits"
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
+    skel, _ = resolve_reference(arm[REFERENCE_PROP])
+    want = rig.euler_from_angles(skel.skeleton, control_drivers.control_angles(
+        skel.skeleton, control_drivers.preset_controls("fist"), tuning))
+    bpy.context.view_layer.update()
+    for bone in ("proximal2.R", "middle3.R", "proximal1.R"):
+        assert np.allclose(tuple(arm.pose.bones[bone].rotation_euler), tuple(want[bone]), atol=1e-3), bone
+
+
 def test_a_measured_hand_takes_the_pose_correctives_carried_onto_its_skin(ref):
     """Hand from Measurements with *Pose Correctives* (here the built-in hand's keys of one DOF, built in seconds;
     the option builds them all): the keys are carried onto the personal skin, driven by its bones, and Blender's

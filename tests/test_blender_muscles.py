@@ -206,7 +206,7 @@ def test_a_personal_hand_keeps_its_reference_beside_the_saved_file(ref, tmp_path
     from anatomic_hand.addon.record import REFERENCE_PROP, hand_reference
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    arm = build_personal_hand(bpy.context, ref, with_bones=False)
+    arm, _ = build_personal_hand(bpy.context, ref, with_bones=False)
     name, arm_name = Path(arm[REFERENCE_PROP]).name, arm.name
     blend = tmp_path / "project" / "p.blend"
     blend.parent.mkdir()

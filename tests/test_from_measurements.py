@@ -113,6 +113,31 @@ def test_the_command_writes_a_personal_hand_within_1_mm(measured, tmp_path):
     assert geometry.points_inside(ref.skeleton.heads[1:], ref.skin_vertices, ref.skin_faces).mean() > 0.9
 
 
+def test_a_personal_hand_s_presets_are_fitted_to_its_skin(tmp_path):
+    """A survey man's hand from his hand length and breadth (205 and 92 mm): with the presets as designed for
+    the built-in hand its Fist pushes a fingertip 1.4 mm into the palm; the folder's presets.json holds the
+    presets fitted to its own skin, which meet the limits. A survey woman's long narrow hand (217 and 75 mm),
+    whose fingertips no Fist brings near the palm, gets a warning that says so."""
+    from anatomic_hand.backend import preset_fit
+    from anatomic_hand.backend.control_drivers import Tuning
+    from anatomic_hand.backend.reference_files import read_presets, read_reference
+
+    (tmp_path / "m.json").write_text(json.dumps({"handlength": 205.0, "handbreadth": 92.0}))
+    r = _cli("from-measurements", tmp_path / "m.json", "--out", tmp_path / "hand")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    ref, _ = read_reference(tmp_path / "hand")
+    tuning = read_presets(tmp_path / "hand")
+    assert tuning != Tuning()
+    hand = preset_fit.Hand(ref.skeleton, ref.skin_vertices, ref.skin_faces, ref.weights)
+    assert not preset_fit.meets("fist", hand.measure(preset_fit.MEASURED["fist"], Tuning()))
+    for name, values in preset_fit.MEASURED.items():
+        assert preset_fit.meets(name, hand.measure(values, tuning)), name
+    (tmp_path / "w.json").write_text(json.dumps({"handlength": 217.0, "handbreadth": 75.0}))
+    r = _cli("from-measurements", tmp_path / "w.json", "--out", tmp_path / "long")
+    assert r.returncode == 0 and "warning: in the Fist preset the index's tip" in r.stderr, r.stderr
+    assert "from the palm (limit 5)" in r.stderr and (tmp_path / "long" / "presets.json").is_file()
+
+
 @pytest.mark.parametrize("doc, text", [
     ({"handlength": 190, "wristcirc": 170}, "unknown measurement 'wristcirc'; the known ones are handlength"),
     ({"handlength": 1900}, "beyond any hand"),

@@ -185,3 +185,6 @@ def test_a_preset_s_misses_are_said_in_words():
     assert preset_fit.misses("pinch", {**fist, "pad_gap_mm": 4.1}) == ("the thumb's and index's pads 4.1 mm apart "
                                                                       "(limit 3)")
     assert preset_fit.misses("fist", {**fist, "tips_to_palm_mm": [1, 1, 1, 1], "thumb_over_mm": [1, 1]}) == ""
+    # short by less than the rounding of its figures (a depth of 1.004 mm reads 1.0): the figure at its limit
+    said = preset_fit.misses("point", {**fist, "deepest_mm": 1.0})
+    assert said == "a digit goes 1.0 mm into another or the palm (limit 1)"
