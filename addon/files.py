@@ -92,16 +92,16 @@ _BEFORE: list = []
 def keep_beside(filepath, *_):
     """``save_pre``: every hand's external files copied into ``anatomic_hand_cache`` beside ``filepath`` (the
     file being saved) unless they are there already. The reference folder's path is stored relative to the
-    new file (a custom property, which Blender does not remap). The cache's (a modifier's path, which Save As
-    remaps to the new folder only with its *Remap Relative* option on) relative to the file when it is saved
-    where it is, else absolute, which holds whatever that option says; :func:`relative_after` makes it
-    relative to the saved file in memory, so the next save writes it relative."""
+    new file (a custom property, which Blender does not remap). The cache's (a modifier's path) relative to
+    the file as it is now, which Save As, with its *Remap Relative* option on (the default), rebases onto the
+    new file's folder, so the saved file is portable (absolute while the file is unsaved: :func:`relative_after`
+    makes it relative). With that option off the saved path still leads from the old folder; the handlers
+    cannot see the option, and :func:`find_moved` finds the cache beside the file when it is opened (tested)."""
     _BEFORE.clear()
     if not filepath:                      # the startup file (File > Defaults > Save Startup File): nothing to keep
         return
     target = Path(filepath).parent / CACHE_FOLDER
-    here = Path(bpy.path.abspath("//")) if bpy.data.filepath else None
-    now = here if here is not None and here.resolve() == Path(filepath).parent.resolve() else None
+    now = Path(bpy.path.abspath("//")) if bpy.data.filepath else None
     for ob, kind, stored in list(_hand_files()):
         _BEFORE.append((ob.name, kind, stored))
         src = resolved(stored)
@@ -125,8 +125,7 @@ def keep_beside(filepath, *_):
 @persistent
 def relative_after(filepath, *_):
     """``save_post``: after a copy (Save Copy: the file in memory is not the one written) the paths as they were;
-    else a cache path left absolute by a save into another folder (or the first save of an unsaved file),
-    relative now."""
+    else a cache path left absolute by the first save of an unsaved file, relative now."""
     before, _BEFORE[:] = list(_BEFORE), []
     if not filepath:
         return

@@ -171,30 +171,38 @@ def test_each_bake_keeps_its_own_cache_beside_each_saved_file(ref, tmp_path):
         assert np.abs(deformed(skin) - rig.from_blender(frames[-1].astype(float))).max() < 1e-3
 
 
-def test_save_as_without_remap_relative_keeps_the_cache_path_right(tmp_path):
-    """Save As into another folder with *Remap Relative* off: the file on disk points at the bake's cache beside
-    it, read without load_post's repair (find_moved), which used to hide a path relative to the old folder."""
+def test_save_as_into_another_folder_with_and_without_remap_relative(tmp_path):
+    """Save As into another folder: with *Remap Relative* on (Blender's default) the saved file itself points at
+    the bake's cache beside it, relative (read without load_post's repair, find_moved: portable, for a render
+    farm without the add-on); with it off the saved path leads from the old folder, and the add-on finds the
+    cache beside the file when it is opened."""
     from anatomic_hand.addon import files
 
     arm, skin = keyed_hand(3)
-    a, b = tmp_path / "one" / "a.blend", tmp_path / "two" / "deeper" / "b.blend"
+    a = tmp_path / "one" / "a.blend"
     a.parent.mkdir()
-    b.parent.mkdir(parents=True)
     bpy.ops.wm.save_as_mainfile(filepath=str(a))
     assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
     bpy.ops.wm.save_mainfile()
-    bpy.ops.wm.save_as_mainfile(filepath=str(b), relative_remap=False)
-    name = Path(skin.modifiers[CACHE_MODIFIER].filepath).name
-    assert skin.modifiers[CACHE_MODIFIER].filepath == f"//anatomic_hand_cache/{name}"     # in memory: relative
-    skin_name = skin.name
-    bpy.app.handlers.load_post.remove(files.find_moved)
-    try:
-        bpy.ops.wm.open_mainfile(filepath=str(b))
-        stored = bpy.data.objects[skin_name].modifiers[CACHE_MODIFIER].filepath
-    finally:
-        bpy.app.handlers.load_post.append(files.find_moved)
-    assert Path(bpy.path.abspath(stored)) == b.parent / "anatomic_hand_cache" / name
-    assert (b.parent / "anatomic_hand_cache" / name).is_file()
+    name, skin_name = Path(skin.modifiers[CACHE_MODIFIER].filepath).name, skin.name
+    for remap, b in ((True, tmp_path / "two" / "deeper" / "b.blend"), (False, tmp_path / "three" / "deep" / "c.blend")):
+        b.parent.mkdir(parents=True)
+        bpy.ops.wm.open_mainfile(filepath=str(a))
+        bpy.ops.wm.save_as_mainfile(filepath=str(b), relative_remap=remap)
+        assert (b.parent / "anatomic_hand_cache" / name).is_file()
+        bpy.app.handlers.load_post.remove(files.find_moved)
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(b))
+            stored = bpy.data.objects[skin_name].modifiers[CACHE_MODIFIER].filepath
+        finally:
+            bpy.app.handlers.load_post.append(files.find_moved)
+        if remap:
+            assert stored == f"//anatomic_hand_cache/{name}"
+        else:
+            bpy.ops.wm.open_mainfile(filepath=str(b))
+            found = bpy.data.objects[skin_name].modifiers[CACHE_MODIFIER].filepath
+            assert not Path(bpy.path.abspath(stored)).exists()          # as saved, it leads nowhere ...
+            assert Path(bpy.path.abspath(found)).resolve() == b.parent / "anatomic_hand_cache" / name   # ... found
 
 
 def test_a_personal_hand_keeps_its_reference_beside_the_saved_file(ref, tmp_path):
