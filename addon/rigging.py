@@ -87,28 +87,39 @@ def apply_rig(context, ob, rigged, vertices_mm):
     arm[RIGGED_MESH_PROP] = ob.name
     arm[PROP_OWNER] = side
     context.view_layer.objects.active = arm
-    return arm, (_retire(old) if old is not None and RIGGED_MESH_PROP in old else "")
+    return arm, (_retire(old, arm) if old is not None and RIGGED_MESH_PROP in old else "")
 
 
-def _retire(old) -> str:
-    """An earlier rig of a mesh that was rigged again: removed when nothing would be lost (no animation, no
-    children, no other users), else kept and named in a sentence for the artist (its animation no longer moves
-    the mesh). Returns that sentence ("" when removed, as when nothing was there)."""
-    held = old.animation_data is not None and (old.animation_data.action is not None or
-                                               len(old.animation_data.drivers) > len(_control_drivers(old)))
-    if held or old.children or old.users > 1 or old.library is not None:
-        return (f"the earlier rig {old.name} is kept (it has animation or other objects depend on it) but no "
-                f"longer deforms the mesh: move its animation to the new rig, or delete it")
-    data = old.data
-    bpy.data.objects.remove(old)
-    if data is not None and data.users == 0:
-        bpy.data.armatures.remove(data)
-    return ""
+def _retire(old, new) -> str:
+    """An earlier rig of a mesh that was rigged again: removed (and ``new`` given its name) when it is as the
+    add-on made it, so nothing would be lost; else kept and named in a sentence for the artist (its animation
+    no longer moves the mesh). Returns that sentence ("" when removed). As made: no Action, no children, the
+    same drivers and bone constraints as the new rig (the same code makes both), and nothing else in the file
+    pointing at it (another mesh's Armature modifier, a constraint's or a driver's target)."""
+    if _as_made(old, new):
+        name, data = old.name, old.data
+        bpy.data.objects.remove(old)
+        if data is not None and data.users == 0:
+            bpy.data.armatures.remove(data)
+        new.name = name
+        return ""
+    return (f"the earlier rig {old.name} is kept (it has animation, constraints or drivers of its own, or other "
+            f"objects use it) but no longer deforms the mesh: move what it holds to the new rig, or delete it")
 
 
-def _control_drivers(arm) -> list:
-    """The finger controls' own drivers on an armature (the rig's, not an artist's animation)."""
-    return [d for d in arm.animation_data.drivers if d.data_path.startswith("pose.bones")] if arm.animation_data else []
+def _as_made(old, new) -> bool:
+    """Whether the earlier rig ``old`` holds nothing the new rig ``new`` lacks (:func:`_retire`)."""
+    if old.library is not None or old.override_library is not None or old.children:
+        return False
+    if old.animation_data is not None and old.animation_data.action is not None:
+        return False
+    drivers = lambda ob: sorted((d.data_path, d.array_index) for d in ob.animation_data.drivers) \
+        if ob.animation_data else []                                                      # noqa: E731
+    constraints = lambda ob: sorted((pb.name, c.type, c.name) for pb in ob.pose.bones for c in pb.constraints)  # noqa: E731
+    if drivers(old) != drivers(new) or constraints(old) != constraints(new) or old.constraints:
+        return False
+    users = bpy.data.user_map(subset={old})[old]
+    return all(isinstance(u, (bpy.types.Collection, bpy.types.Scene)) or u in (old, old.data) for u in users)
 
 
 def rig_selected(context, ob, side="auto", landmarks=None):

@@ -237,11 +237,23 @@ def test_a_parented_subdivided_mesh_is_rigged_in_its_place(blender_addon, makehu
     rigs = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     assert len(rigs) == 1 and ob.parent == rigs[0] and rigs[0].parent == root
     assert [m.object for m in ob.modifiers if m.type == "ARMATURE"] == rigs
+    assert rigs[0].name == naming.full_name("AnatomicHand", "right")          # its name, not "….001"
+    # another object deformed by the earlier rig (a sleeve): the rig is kept, so the sleeve still follows it
+    sleeve = bpy.data.objects.new("sleeve", bpy.data.meshes.new("sleeve"))
+    scene.collection.objects.link(sleeve)
+    sleeve.modifiers.new("Armature", "ARMATURE").object = rigs[0]
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
+    assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
+    assert "is kept (it has animation, constraints or drivers of its own, or other" in capfd.readouterr().out
+    assert sleeve.modifiers["Armature"].object is not None and sleeve.modifiers["Armature"].object is not ob.parent
+    bpy.data.objects.remove(sleeve)
     # with animation on it, the earlier rig is kept and the artist told (the report, as Blender prints it)
+    rigs = [ob.parent]
     rigs[0].animation_data_create().action = bpy.data.actions.new("wave")
     bpy.context.view_layer.objects.active = ob
     ob.select_set(True)
     assert bpy.ops.anatomic_hand.rig_selected(side="right") == {"FINISHED"}
     assert "is kept (it has animation" in capfd.readouterr().out
-    kept = [o for o in bpy.data.objects if o.type == "ARMATURE" and o is not ob.parent]
-    assert len(kept) == 1 and kept[0].animation_data.action.name == "wave" and ob.parent.animation_data.action is None
+    waving = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.animation_data and o.animation_data.action]
+    assert len(waving) == 1 and waving[0].animation_data.action.name == "wave" and waving[0] is not ob.parent
