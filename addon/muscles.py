@@ -131,15 +131,18 @@ def _cache_path(arm) -> Path:
 def _drop_earlier_bake(arm, bone_names, first: float, last: float):
     """Remove the keys an earlier bake left on the bones' rotations outside this bake's frames ``first`` to
     ``last`` (a re-bake over a shorter range kept them, and the bones went on moving where the new cache
-    ended). Only within the earlier bake's own frames (its record), so an artist's keys elsewhere stay."""
+    ended): only on the frames the earlier bake keyed (its record), and only in the Action it keyed them in,
+    so an artist's keys on other frames, or in an Action assigned since, stay. A baked key the artist edited
+    on those frames goes with the bake it belonged to."""
     before = arm.get(BAKE_PROP)
-    if not before or "frame_start" not in before:
+    action = arm.animation_data.action
+    if not before or "frame_start" not in before or before.get("action") != action.name:
         return
-    lo, hi = float(before["frame_start"]), float(before["frame_end"])
+    baked = {float(f) for f in range(round(before["frame_start"]), round(before["frame_end"]) + 1)}
     paths = {f'pose.bones["{name}"].rotation_euler' for name in bone_names}
-    for fc in _fcurves(arm.animation_data.action):
+    for fc in _fcurves(action):
         if fc.data_path in paths:
-            stale = [k for k in fc.keyframe_points if lo <= k.co[0] <= hi and not first <= k.co[0] <= last]
+            stale = [k for k in fc.keyframe_points if k.co[0] in baked and not first <= k.co[0] <= last]
             for k in reversed(stale):
                 fc.keyframe_points.remove(k, fast=True)
             if stale:
@@ -235,6 +238,7 @@ class MuscleBake:
 
         skel = self.ref.skeleton
         arm = self.arm
+        path = self.writer.close()          # the cache first: nothing is changed in the scene if it fails
         if arm.animation_data is None:
             arm.animation_data_create()
         if arm.animation_data.action is None:
@@ -253,7 +257,6 @@ class MuscleBake:
                 pb.rotation_mode = rig.EULER_MODE
                 pb.rotation_euler = e
                 pb.keyframe_insert("rotation_euler", frame=fr.frame, group=name)
-        path = self.writer.close()
         mods = self.skin.modifiers
         mod = mods.get(CACHE_MODIFIER) or mods.new(CACHE_MODIFIER, "MESH_CACHE")
         # right after the Armature modifier: the cache replaces its skin, vertex for vertex, before anything that
@@ -269,7 +272,7 @@ class MuscleBake:
         measured = [fr for fr in self.frames if fr.high is not None]
         contact = animate.interpenetration(self.ref, [fr.frame for fr in measured], [fr.high for fr in measured],
                                            most=len(measured))
-        arm[BAKE_PROP] = {"frames": len(self.frames), "cache": str(path),
+        arm[BAKE_PROP] = {"frames": len(self.frames), "cache": str(path), "action": arm.animation_data.action.name,
                           "frame_start": float(self.frames[0].frame), "frame_end": float(self.frames[-1].frame),
                                      "max_spring_strain": float(self.sim.max_strain),
                                      "max_range_violation_deg": float(self.sim.max_violation),

@@ -429,10 +429,16 @@ class ANATOMIC_HAND_OT_bake_muscles(bpy.types.Operator):
                 return {"FINISHED"}
         return {"RUNNING_MODAL"}
 
+    def cancel(self, context):               # Blender ends the modal bake itself (a file opened, quitting)
+        if self._bake is not None:
+            self._bake.cancel()              # its half-written point cache goes too
+        self._end(context)
+
     def _end(self, context):
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
+            self._timer = None
         wm.progress_end()
         context.workspace.status_text_set(None)
 

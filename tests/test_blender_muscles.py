@@ -375,14 +375,25 @@ def test_a_long_bake_keeps_no_skins_in_memory_and_a_too_long_one_is_refused(tmp_
 
 
 def test_a_shorter_bake_replaces_the_earlier_bake_s_keys():
-    """Baked over frames 1-12, then again over 1-5: the bones have keys on 1-5 only (the first bake's keys on
-    6-12 stayed, so the bones moved on where the new skin cache had ended); an artist's key outside both stays."""
+    """Baked over frames 1-12, then again over 1-5: the bones have the bake's keys on 1-5 only (the first bake's
+    keys on 6-12 stayed, so the bones moved on where the new skin cache had ended); an artist's keys on other
+    frames stay, and so does an Action the artist assigned since."""
     arm, _ = keyed_hand(12)
     pip = naming.full_name("middle2", "right")
     assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
     pb = arm.pose.bones[pip]
-    pb.keyframe_insert("rotation_euler", frame=40)          # the artist's own key, after the bake
+    pb.keyframe_insert("rotation_euler", frame=40)          # the artist's own keys, after the bake
+    pb.keyframe_insert("rotation_euler", frame=8.5)         # (between two baked frames)
     bpy.context.scene.frame_end = 5
     assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
     fc = next(f for f in _fcurves(arm.animation_data.action) if f.data_path == f'pose.bones["{pip}"].rotation_euler')
-    assert sorted({k.co[0] for k in fc.keyframe_points}) == [1.0, 2.0, 3.0, 4.0, 5.0, 40.0]
+    assert sorted({k.co[0] for k in fc.keyframe_points}) == [1.0, 2.0, 3.0, 4.0, 5.0, 8.5, 40.0]
+    # an Action of the artist's assigned since: the bake keys into it and removes none of its keys
+    mine = arm.animation_data.action = bpy.data.actions.new("mine")
+    getattr(arm, MUSCLE_PROP).flexor_digitorum_superficialis_index = 1.0     # contracted, unkeyed in this Action
+    pb.keyframe_insert("rotation_euler", frame=3)
+    pb.keyframe_insert("rotation_euler", frame=4)
+    bpy.context.scene.frame_end = 3
+    assert bpy.ops.anatomic_hand.bake_muscles() == {"FINISHED"}
+    fc = next(f for f in _fcurves(mine) if f.data_path == f'pose.bones["{pip}"].rotation_euler')
+    assert sorted({k.co[0] for k in fc.keyframe_points}) == [1.0, 2.0, 3.0, 4.0]
