@@ -225,7 +225,7 @@ def build_personal_hand(context, ref, with_bones=True, correctives=False):
     layout written beside the .blend for Bake Muscles (``REFERENCE_PROP``); returns the armature and the presets'
     report.
     The layout is written first, into a folder of its own, so a write that fails (a read-only folder) leaves
-    nothing in the scene; returns the armature. ``correctives``: with the pose correctives as bone-driven
+    nothing in the scene. ``correctives``: with the pose correctives as bone-driven
     shape keys, the built-in hand's carried onto this skin (``True``: all of them, built at first use; or the
     built-in hand's :class:`~..backend.correctives.Correctives` of some DOFs), else plain linear blend
     skinning (``False``)."""
@@ -247,15 +247,14 @@ def build_personal_hand(context, ref, with_bones=True, correctives=False):
     return arm, presets[1]
 
 
-def presets_said(report: dict) -> str:
-    """A personal hand's presets (a :func:`..backend.preset_fit.fit_tuning` report) in a sentence: what those
-    short of their limits miss, or that they meet them (kept on the hand's record and said in the report)."""
+def presets_record(report: dict) -> dict:
+    """A personal hand's presets (a :func:`..backend.preset_fit.fit_tuning` report) for the hand's record and
+    the operator's report: ``meet_limits``, and in words what those short of their limits miss."""
     from ..backend import preset_fit
 
-    short = preset_fit.short_of_limits(report)
-    if not short:
-        return "its presets, fitted to its skin, meet their limits"
-    return "; ".join(f"in its {n.capitalize()} preset {preset_fit.misses(n, report['presets'][n])}" for n in short)
+    said = preset_fit.sentences(report)
+    return {"meet_limits": not said,
+            "said": "; ".join(said) if said else "its presets, fitted to its skin, meet their limits"}
 
 
 def set_pose_euler(arm, eulers: dict):

@@ -448,7 +448,7 @@ def demo_blend(out: Path):
     muscle contractions, and the personal hand warped from the example photo points beside it."""
     bpy = _bpy()
     from ..backend import io, naming, rig
-    from ..backend.reference_files import read_reference
+    from ..backend.reference_files import read_presets, read_reference
     from .build import build_hand
     from .muscles import bake_muscles
     from .operators import make_hand
@@ -470,7 +470,8 @@ def demo_blend(out: Path):
     scene = context.scene
     scene.frame_start, scene.frame_end = int(min(frames)), int(max(frames))
     personal, _ = read_reference(out / "personal_hand")
-    plan = rig.build_plan(personal, with_bones=True, with_landmarks=False)
+    plan = rig.build_plan(personal, with_bones=True, with_landmarks=False,
+                          tuning=read_presets(out / "personal_hand"))     # its presets, fitted to its skin
     plan = rig.RigPlan(**{**plan.__dict__, "armature_name": naming.full_name(naming.PERSONAL_ARMATURE, "right"),
                           "skin_name": naming.full_name(naming.PERSONAL_SKIN, "right")})
     other = build_hand(context, plan)

@@ -17,12 +17,12 @@ def hand_from_measurements(context, asked: dict, side="right", with_bones=True, 
     """Build the hand of the columns ``asked`` (column -> mm); returns ``(armature, backend MeasuredHand)``.
     ``correctives``: as :func:`.build.build_personal_hand` takes them."""
     from ..backend import from_measurements
-    from .build import build_personal_hand, presets_said
+    from .build import build_personal_hand, presets_record
 
     hand, ref = from_measurements.measured_hand(asked, side)
     arm, presets = build_personal_hand(context, ref, with_bones, correctives)
     arm[MEASURED_PROP] = {"asked": dict(hand.asked), "measured": dict(hand.measured),
-                          "distance_from_mean_sd": hand.norm_sd, "presets": presets_said(presets)}
+                          "distance_from_mean_sd": hand.norm_sd, "presets": presets_record(presets)}
     return arm, hand
 
 

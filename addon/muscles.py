@@ -16,6 +16,7 @@ import bpy
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
 from ..backend.muscles import table
+from ..backend.muscles.keys import MAX_FRAMES
 from .files import CACHE_MODIFIER, cache_folder
 from .record import (BAKE_PROP, CORRECTIVES_PROP, GRIDS_PROP, MUSCLE_PROP, hand_reference,
                      refuse_rigged_mesh)
@@ -149,8 +150,7 @@ def _drop_earlier_bake(arm, bone_names, first: float, last: float):
                 fc.update()
 
 
-# the longest bake (frames): as the command line's animate, about 3.4 GB of point cache on disk
-MAX_BAKE_FRAMES = 20000
+MAX_BAKE_FRAMES = MAX_FRAMES          # the longest bake (frames), as the command line's animate
 
 
 @dataclass(frozen=True)
@@ -202,9 +202,10 @@ class MuscleBake:
                 corr = corr.only(in_use)
         count = frames or (end - start + 1)
         if count > MAX_BAKE_FRAMES:
+            gb = MAX_BAKE_FRAMES * 12 * len(self.ref.skin_vertices) / 1e9      # float32 x, y, z a vertex
             raise AnatomicHandError(f"the scene's frame range holds {count} frames; a bake takes at most "
-                                    f"{MAX_BAKE_FRAMES} at a time (about {MAX_BAKE_FRAMES * 0.17 / 1000:.1f} GB of "
-                                    f"skin cache): bake a shorter range (Output properties > Frame Range)")
+                                    f"{MAX_BAKE_FRAMES} at a time (about {gb:.1f} GB of skin cache): bake a "
+                                    f"shorter range (Output properties > Frame Range)")
         self.sim = animate.Simulator(self.ref, k, frames=count, start=start,
                                      grids=muscle_grids(arm, self.ref, grids), correctives=corr)
         # each frame's skin goes straight to the point cache's file: a long bake keeps only the joint angles and

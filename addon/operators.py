@@ -633,11 +633,11 @@ class ANATOMIC_HAND_OT_warp_photo(bpy.types.Operator):
                                    use_outline=self.use_outline, correctives=self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
         r = res.report
-        said = arm[WARP_REPORT_PROP]["presets"]
-        self.report({"INFO"} if said.startswith("its presets") else {"WARNING"},
+        presets = arm[WARP_REPORT_PROP]["presets"]
+        self.report({"INFO"} if presets["meet_limits"] else {"WARNING"},
                     f"Personal {r['side']} hand, {len(r['points_used'])} points"
                     + (f", {r['outline_points']} outline constraints" if "outline_points" in r else "")
-                    + f", length {r['hand_length_mm']:.0f} mm; {said}")
+                    + f", length {r['hand_length_mm']:.0f} mm; {presets['said']}")
         return {"FINISHED"}
 
 
@@ -676,15 +676,10 @@ class ANATOMIC_HAND_OT_rig_selected(bpy.types.Operator):
 
         with progress_bar(context):
             arm, rigged, replaced = rig_selected(context, context.object, self.side)
-        warnings = rigged.report.get("fit_warnings", []) + ([replaced] if replaced else [])
-        short = preset_fit.short_of_limits(rigged.report["presets"])
+        warnings = (rigged.report.get("fit_warnings", []) + ([replaced] if replaced else [])
+                    + preset_fit.sentences(rigged.report["presets"]))
         if warnings:
             self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {'; '.join(warnings)}")
-        elif short:
-            said = "; ".join(f"in its {name.capitalize()} preset "
-                             f"{preset_fit.misses(name, rigged.report['presets']['presets'][name])}" for name in short)
-            self.report({"WARNING"}, f"Rigged a {rigged.side} hand, but {said}: check "
-                                     f"{'them' if len(short) > 1 else 'it'}")
         else:
             self.report({"INFO"}, f"Rigged a {rigged.side} hand ({100 * rigged.report['hand_match_fraction']:.0f}% "
                                   f"of the fitted hand within 3 mm of the mesh)")
@@ -744,10 +739,10 @@ class ANATOMIC_HAND_OT_hand_from_measurements(bpy.types.Operator):
         with progress_bar(context):
             arm, hand = hand_from_measurements(context, asked, self.side, self.with_bones, self.correctives)
         arm.location = context.scene.cursor.location      # where Blender's Add menu puts every new object
-        said = arm[MEASURED_PROP]["presets"]
-        self.report({"INFO"} if said.startswith("its presets") else {"WARNING"},
+        presets = arm[MEASURED_PROP]["presets"]
+        self.report({"INFO"} if presets["meet_limits"] else {"WARNING"},
                     f"{self.side.capitalize()} hand, {hand.norm_sd:.1f} SD from the mean: "
-                    + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked) + f"; {said}")
+                    + ", ".join(f"{k} {hand.measured[k]:.1f} mm" for k in asked) + f"; {presets['said']}")
         return {"FINISHED"}
 
 

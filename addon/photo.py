@@ -125,7 +125,7 @@ def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, w
     pixels) and build the rigged hand; returns (armature, backend result). Object mode. ``correctives``: as
     :func:`.build.build_personal_hand` takes them."""
     from ..backend import warp
-    from .build import build_personal_hand, presets_said
+    from .build import build_personal_hand, presets_record
 
     clicked = warp.parse_points(photo_document(photo), photo.name)
     if use_outline:
@@ -133,5 +133,5 @@ def warp_from_photo(context, photo, side="auto", view="dorsal", smoothing=0.0, w
     res = warp.from_photo(clicked, side=side, view=view, smoothing=smoothing)
     arm, presets = build_personal_hand(context, res.reference, with_bones, correctives)
     arm[WARP_REPORT_PROP] = {**{k: v for k, v in res.report.items() if isinstance(v, (int, float, str))},
-                             "presets": presets_said(presets)}
+                             "presets": presets_record(presets)}
     return arm, res

@@ -95,13 +95,17 @@ def refuse_library_hand(arm, elsewhere: str):
     hand linked from a library, or a library override of one, keeps its meshes, bones and Action in the
     library (Blender skips keys on a linked Action with only a console warning, and a linked armature cannot
     enter Edit mode). ``elsewhere``: what to do in the library's file instead."""
-    skin, bone_obs, _ = hand_parts(arm)
+    try:
+        skin, bone_obs, _ = hand_parts(arm)
+        meshes = (skin.data, *(ob.data for ob in bone_obs.values()))
+    except AnatomicHandError:             # no skin (an artist removed it): what needs it says so itself
+        meshes = ()
     action = arm.animation_data.action if arm.animation_data else None
-    locked = [d for d in (arm.data, skin.data, *(ob.data for ob in bone_obs.values()), action)
-              if d is not None and not d.is_editable]
+    locked = [d for d in (arm.data, *meshes, action) if d is not None and not d.is_editable]
     if locked or not arm.is_editable:
-        raise AnatomicHandError(f"{arm.name} comes from a library and its meshes, bones and keys cannot be changed "
-                                f"here: {elsewhere}, or make the hand local (Object > Relations > Make Local)")
+        raise AnatomicHandError(f"{arm.name} (or its Action) comes from a library and its meshes, bones and keys "
+                                f"cannot be changed here: {elsewhere}, or make it local (Object > Relations > Make "
+                                f"Local)")
 
 
 def add_shape_model(context, arm, model_path=None, model=None):

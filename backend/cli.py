@@ -17,10 +17,11 @@ import numpy as np
 
 from . import outputs
 from .errors import AnatomicHandError
+from .muscles.keys import MAX_FRAMES
 
 MAX_SYNTH_SCANS = 1000
 MAX_SAMPLES = 10000            # model-sample: hands (each ~0.5 MB of PLY)
-MAX_ANIMATION_FRAMES = 20000   # animate: about 5 minutes of simulation and 3 GB of point cache
+MAX_ANIMATION_FRAMES = MAX_FRAMES   # animate (muscles.keys.MAX_FRAMES, as Bake Muscles)
 MAX_POPULATION = 2000          # model: synthetic subjects
 MAX_WORKERS = 256
 
@@ -645,9 +646,8 @@ def warn_presets(report: dict, where: str):
     words (:func:`.preset_fit.misses`), naming the file that holds the figures."""
     from . import preset_fit
 
-    for name in preset_fit.short_of_limits(report):
-        print(f"warning: in the {name.capitalize()} preset {preset_fit.misses(name, report['presets'][name])} "
-              f"({where}): check it in Blender", file=sys.stderr)
+    for said in preset_fit.sentences(report):
+        print(f"warning: {said} ({where}): check it in Blender", file=sys.stderr)
 
 
 def cmd_rig(args, also=None):

@@ -100,9 +100,10 @@ def with_mcp_lateral_limit(skel: Skeleton, angles) -> np.ndarray:
 
 def fitted_angles(skel: Skeleton) -> np.ndarray:
     """``(D,)`` the anatomical angles at which a skeleton's rest pose holds its digits (the thumb's, ring's and
-    little finger's CMC and every digit's phalanges): zero for the reference's and the shape model's
+    little finger's CMC and every digit's phalanges): zero for the reference's and the shape model's slider
     skeletons; for a rig fitted to an artist's mesh (``rigging.rest_skeleton``: rest = the mesh as modelled)
-    the angles of its fit, by which the rig moved each range, read off the ranges against the bone table's.
+    the angles of its fit, and for a personal hand (``kinematics.with_rest_bend``: a photo's pose, a measured
+    hand's) the bend of its rest, by which each range was moved, read off the ranges against the bone table's.
     The wrist, forearm and elbow get 0: the controls leave them where they are."""
     out = np.zeros(skel.n_dofs)
     for i, (b, label) in enumerate(zip(skel.dof_bone, skel.dof_labels)):

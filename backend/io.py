@@ -370,34 +370,32 @@ def _check_model_arrays(path, meta, a):
 
 def write_pc2(path, frames, start_frame=1.0, sample_rate=1.0):
     """A point cache (``.pc2``, what Blender's Mesh Cache modifier reads): ``frames (F, n, 3)`` float32 in the
-    mesh's own coordinates; header ``POINTCACHE2\\0``, version 1, point count, start frame, sample rate, count."""
-    import struct
-
-    data = np.ascontiguousarray(np.asarray(frames, np.float32))
+    mesh's own coordinates (:class:`PC2Writer` has the format)."""
+    data = np.asarray(frames, np.float32)
     if data.ndim != 3 or data.shape[2] != 3 or not np.isfinite(data).all():
         raise AnatomicHandError("a point cache needs finite (frames, points, 3) positions")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, data.shape[1], float(start_frame), float(sample_rate),
-                                                   data.shape[0]))
-            fh.write(data.tobytes())
+    writer = PC2Writer(path, data.shape[1], data.shape[0], start_frame, sample_rate)
+    for frame in data:
+        writer.add(frame)
+    writer.close()
 
 
 class PC2Writer:
     """A point cache written a frame at a time (a long bake keeps no frames in memory): the header for
     ``count`` frames of ``n_points`` first, each :meth:`add` appends one ``(n_points, 3)`` frame (float32, the
-    mesh's own coordinates) to a temporary file beside ``path``, :meth:`close` renames it onto ``path`` once
-    all ``count`` are there, :meth:`abort` (or a failed ``close``) removes it, so ``path`` is never half written
-    (the format of :func:`write_pc2`)."""
+    mesh's own coordinates) to a temporary file beside ``path`` (:func:`atomic_path`), :meth:`close` renames it
+    onto ``path`` once all ``count`` are there, :meth:`abort` (or a failed ``close``) removes it, so ``path`` is
+    never half written. The format of :func:`write_pc2`: header ``POINTCACHE2\\0``, version 1, point count,
+    start frame, sample rate, count."""
 
     def __init__(self, path, n_points: int, count: int, start_frame=1.0, sample_rate=1.0):
         import struct
+        from contextlib import ExitStack
 
         self.path, self.n_points, self.count, self.written = Path(path), int(n_points), int(count), 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name[:80]}.", suffix=".tmp.pc2", dir=self.path.parent)
-        self.tmp = Path(tmp)
-        self._fh = os.fdopen(fd, "wb")
+        self._stack = ExitStack()
+        self.tmp = self._stack.enter_context(atomic_path(self.path))
+        self._fh = open(self.tmp, "wb")
         self._fh.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, self.n_points, float(start_frame),
                                                       float(sample_rate), self.count))
 
@@ -414,15 +412,13 @@ class PC2Writer:
         if self.written != self.count:
             self.abort()
             raise AnatomicHandError(f"the point cache {self.path} got {self.written} of its {self.count} frames")
-        os.chmod(self.tmp, 0o666 & ~umask())
-        os.replace(self.tmp, self.path)
+        self._stack.close()                   # atomic_path's rename onto path
         return self.path
 
     def abort(self):
         if not self._fh.closed:
             self._fh.close()
-        if self.tmp.exists():
-            self.tmp.unlink()
+        self._stack.__exit__(AnatomicHandError, AnatomicHandError("aborted"), None)    # removes the temporary
 
 
 def read_pc2(path):

@@ -1,4 +1,5 @@
-"""Presets fitted to a hand's own skin, for a rig of an artist's mesh (``rigging.rig_mesh``).
+"""Presets fitted to a hand's own skin: a rig of an artist's mesh (``rigging.rig_mesh``) and a personal hand
+from a photo or from measurements (:func:`for_reference`, written as the folder's presets.json).
 
 :mod:`.controls` designs the Fist, Point and Pinch on the reference's proportions. Another hand's fingers,
 palm and thumb have others: on the MakeHuman hand the Fist's index sinks 4.2 mm into the palm and the Pinch
@@ -81,11 +82,18 @@ DIGIT_NAMES = {1: "thumb", 2: "index", 3: "middle finger", 4: "ring finger", 5: 
 
 
 def misses(name: str, r: dict) -> str:
-    """What a preset's report figures (:func:`figures`) miss, in words: "the Fist's thumb lies 6.2 mm from the
-    middle phalanges (limit 5)"; "" when it meets the limits."""
+    """What a preset's report figures (:func:`figures`) miss, in words ("the thumb 6.2 mm from the index's and
+    middle finger's middle phalanges (limit 5)"); "" when it meets the limits."""
     out = _misses(name, r, lambda x, limit: x > limit)
     # a preset short by less than the figures' rounding: the figures at their limits are what it misses
     return "; ".join(out or _misses(name, r, lambda x, limit: x >= limit))
+
+
+def sentences(report: dict) -> list[str]:
+    """What each preset of a :func:`fit_tuning` report short of its limits misses, one sentence a preset ("in
+    the Fist preset the thumb 6.2 mm from ..."); empty when every preset meets them."""
+    return [f"in the {name.capitalize()} preset {misses(name, report['presets'][name])}"
+            for name in short_of_limits(report)]
 
 
 def _misses(name: str, r: dict, over) -> list:

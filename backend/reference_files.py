@@ -3,7 +3,8 @@ into a :class:`~.anatomy.reference.Reference` so every command takes a warped ha
 
 Files: ``skin.ply``, ``skin_low.ply``, ``embedding.npz``, ``bones/<bone>.ply``, ``skeleton.json`` (with each
 bone's ``mass_kg``), ``landmarks.json``, ``feature_points.json``, ``weights.npz``, ``muscles.json`` (the
-geometric muscles' grids on ``skin_low.ply``).
+geometric muscles' grids on ``skin_low.ply``), and for a personal hand ``presets.json`` (its presets fitted to
+its skin, :func:`read_presets`).
 """
 from __future__ import annotations
 
@@ -102,7 +103,7 @@ def write_reference(ref: Reference, out, grids=None, presets=None):
     io.write_json(out / "muscles.json", {"mesh": "skin_low.ply", "muscles": {g.id: g.to_dict() for g in grids}})
     if presets is not None:
         tuning, report = presets
-        io.write_json(out / PRESETS_FILE, {"written_by": "anatomic-hand", "tuning": tuning.record(),
+        io.write_json(out / PRESETS_FILE, {"written_by": io.written_by("preset fit"), "tuning": tuning.record(),
                                            "presets": report["presets"]})
 
 

@@ -69,7 +69,8 @@ def test_a_measured_hand_s_presets_are_fitted_to_its_skin():
     arm = bpy.data.objects[naming.full_name(naming.ARMATURE, "right")]
     tuning = read_presets(arm[REFERENCE_PROP])
     assert tuning != control_drivers.Tuning() and json.loads(arm[TUNING_PROP]) == tuning.record()
-    assert arm[MEASURED_PROP]["presets"] == "its presets, fitted to its skin, meet their limits"
+    presets = arm[MEASURED_PROP]["presets"]
+    assert presets["meet_limits"] and presets["said"] == "its presets, fitted to its skin, meet their limits"
     bpy.context.view_layer.objects.active = arm
     assert bpy.ops.anatomic_hand.apply_pose(pose="FIST") == {"FINISHED"}
     skel, _ = resolve_reference(arm[REFERENCE_PROP])

@@ -98,6 +98,20 @@ def test_add_hand_takes_a_warped_folder(photo_doc, tmp_path):
     co = np.empty(len(skin.data.vertices) * 3)
     skin.data.vertices.foreach_get("co", co)
     assert np.abs(co.reshape(-1, 3) - rig.to_blender(expect.skin_vertices)).max() < 1e-5
+    # its finger controls take the presets warp fitted to its skin (presets.json); a damaged file is refused
+    from anatomic_hand.addon.record import TUNING_PROP
+    from anatomic_hand.backend.control_drivers import Tuning
+    from anatomic_hand.backend.reference_files import read_presets
+
+    arm = bpy.data.objects[naming.full_name(naming.ARMATURE, "right")]
+    tuning = read_presets(tmp_path / "me")
+    assert (json.loads(arm[TUNING_PROP]) == tuning.record()) if tuning != Tuning() else TUNING_PROP not in arm
+    (tmp_path / "me" / "presets.json").write_text('{"tuning": {"reach": [1, 2]}}')
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    with pytest.raises(RuntimeError, match="presets.json is damaged"):
+        bpy.ops.anatomic_hand.add_hand(folder=str(tmp_path / "me"))
+    assert not bpy.data.objects
+    (tmp_path / "me" / "presets.json").unlink()               # without one: the presets as designed
     # and headless: anatomic-hand blend --reference
     r = subprocess.run([sys.executable, "-m", "anatomic_hand.cli", "blend", "--reference", str(tmp_path / "me"),
                         "--out", str(tmp_path / "me.blend")], capture_output=True, text=True)

@@ -15,6 +15,10 @@ import numpy as np
 
 from .. import schema
 
+# the longest simulation at a time (frames), for `animate` and Blender's Bake Muscles: about 5 minutes of
+# simulation and, at 12 bytes a vertex a frame, 3.3 GB of the 13,792-vertex skin's point cache
+MAX_FRAMES = 20000
+
 MAX_FRAME = 1e6         # keys beyond this frame are refused (a typo, not an animation)
 
 
