@@ -106,10 +106,9 @@ def fitted_angles(skel: Skeleton) -> np.ndarray:
     hand's) the bend of its rest, by which each range was moved, read off the ranges against the bone table's.
     The wrist, forearm and elbow get 0: the controls leave them where they are."""
     out = np.zeros(skel.n_dofs)
-    for i, (b, label) in enumerate(zip(skel.dof_bone, skel.dof_labels)):
-        base = skel.base_names[b]
-        lo = _TABLE_MIN_DEG.get((base, label))
-        if lo is not None and base != naming.HAND_ROOT and naming.digit_of(base) is not None:
+    for i in np.flatnonzero(skel.digit_dofs):
+        lo = _TABLE_MIN_DEG.get((skel.base_names[skel.dof_bone[i]], skel.dof_labels[i]))
+        if lo is not None:
             out[i] = np.radians(lo) - skel.dof_min[i]
     return out
 

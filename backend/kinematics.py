@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import naming
 from .skeleton import Skeleton
 from .rotations import axis_angle, rotvec_to_matrix
 
@@ -201,10 +200,7 @@ def with_rest_bend(reference: Skeleton, moved: Skeleton) -> Skeleton:
     controls leave them where they are."""
     frames = np.transpose(moved.frames, (0, 2, 1))          # bone-to-world, as forward's posed frames
     angles, _ = angles_from_frames(reference, frames)
-    angles = np.clip(angles, reference.dof_min, reference.dof_max)
-    bases = [reference.base_names[b] for b in reference.dof_bone]
-    digit = np.array([naming.digit_of(b) is not None and b != naming.HAND_ROOT for b in bases])
-    angles = np.where(digit, angles, 0.0)
+    angles = np.where(reference.digit_dofs, np.clip(angles, reference.dof_min, reference.dof_max), 0.0)
     return replace(moved, dof_min=reference.dof_min - angles, dof_max=reference.dof_max - angles)
 
 

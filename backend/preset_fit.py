@@ -82,8 +82,8 @@ DIGIT_NAMES = {1: "thumb", 2: "index", 3: "middle finger", 4: "ring finger", 5: 
 
 
 def misses(name: str, r: dict) -> str:
-    """What a preset's report figures (:func:`figures`) miss, in words ("the thumb 6.2 mm from the index's and
-    middle finger's middle phalanges (limit 5)"); "" when it meets the limits."""
+    """What a preset's report figures (:func:`figures`) miss, in words ("the thumb 6.2 mm from the middle
+    finger's middle phalanx (limit 5)"); "" when it meets the limits."""
     out = _misses(name, r, lambda x, limit: x > limit)
     # a preset short by less than the figures' rounding: the figures at their limits are what it misses
     return "; ".join(out or _misses(name, r, lambda x, limit: x >= limit))
@@ -105,9 +105,12 @@ def _misses(name: str, r: dict, over) -> list:
                if over(x, TIP_TO_PALM_MM)]
         if far:
             out.append(", ".join(far) + f" from the palm (limit {TIP_TO_PALM_MM:g})")
-        if over(max(r["thumb_over_mm"]), THUMB_OVER_MM):
-            out.append(f"the thumb {max(r['thumb_over_mm']):.1f} mm from the index's and middle finger's middle "
-                       f"phalanges (limit {THUMB_OVER_MM:g})")
+        far = [(who, x) for who, x in zip(("index's", "middle finger's"), r["thumb_over_mm"]) if over(x, THUMB_OVER_MM)]
+        if len(far) == 2:
+            out.append(f"the thumb {far[0][1]:.1f} and {far[1][1]:.1f} mm from the index's and middle finger's "
+                       f"middle phalanges (limit {THUMB_OVER_MM:g})")
+        elif far:
+            out.append(f"the thumb {far[0][1]:.1f} mm from the {far[0][0]} middle phalanx (limit {THUMB_OVER_MM:g})")
     if name == "pinch" and over(r["pad_gap_mm"], PAD_GAP_MM):
         out.append(f"the thumb's and index's pads {r['pad_gap_mm']:.1f} mm apart (limit {PAD_GAP_MM:g})")
     return out

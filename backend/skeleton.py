@@ -55,6 +55,13 @@ class Skeleton:
         return {n: i for i, n in enumerate(self.base_names)}
 
     @cached_property
+    def digit_dofs(self) -> np.ndarray:
+        """``(D,) bool``: the DOFs of the digits' bones (CMC joints of metacarpals I, IV, V and every phalanx;
+        not the third metacarpal, the hand's root, whose DOFs are the wrist's): what the finger controls move."""
+        bases = [self.base_names[b] for b in self.dof_bone]
+        return np.array([naming.digit_of(b) is not None and b != naming.HAND_ROOT for b in bases], bool)
+
+    @cached_property
     def neutral_rotations(self) -> np.ndarray:
         """``N_b (B, 3, 3)``: each bone's rest rotation in its parent's frame (the root's is its world frame)."""
         Q = np.transpose(self.frames, (0, 2, 1))

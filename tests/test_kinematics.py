@@ -176,8 +176,7 @@ def test_a_moved_skeleton_s_rest_bend_moves_its_digits_ranges(side, rng):
     from anatomic_hand.backend import controls
 
     skel = build_reference_skeleton(side)
-    digit = np.array([naming.digit_of(skel.base_names[b]) is not None and skel.base_names[b] != naming.HAND_ROOT
-                      for b in skel.dof_bone])
+    digit = skel.digit_dofs
     bend = np.where(digit, rng.uniform(0.4 * skel.dof_min, 0.4 * skel.dof_max), 0.0)
     bend[skel.dof(naming.proximal(1), "flexion")] = skel.dof_min[skel.dof(naming.proximal(1), "flexion")] - 0.1
     st = K.forward(skel, K.Pose(angles=bend))

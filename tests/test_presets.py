@@ -180,8 +180,10 @@ def test_a_preset_s_misses_are_said_in_words():
 
     fist = {"deepest_mm": 0.4, "tips_to_palm_mm": [1.0, 6.5, 0.5, 0.2], "thumb_over_mm": [0.3, 6.2], "pad_gap_mm": 30}
     said = preset_fit.misses("fist", fist)
-    assert said == ("the middle finger's tip 6.5 mm from the palm (limit 5); the thumb 6.2 mm from the index's and "
-                    "middle finger's middle phalanges (limit 5)")
+    assert said == ("the middle finger's tip 6.5 mm from the palm (limit 5); the thumb 6.2 mm from the middle "
+                    "finger's middle phalanx (limit 5)")
+    both = preset_fit.misses("fist", {**fist, "tips_to_palm_mm": [1, 1, 1, 1], "thumb_over_mm": [5.5, 7.25]})
+    assert both == "the thumb 5.5 and 7.2 mm from the index's and middle finger's middle phalanges (limit 5)"
     assert preset_fit.misses("pinch", {**fist, "pad_gap_mm": 4.1}) == ("the thumb's and index's pads 4.1 mm apart "
                                                                       "(limit 3)")
     assert preset_fit.misses("fist", {**fist, "tips_to_palm_mm": [1, 1, 1, 1], "thumb_over_mm": [1, 1]}) == ""
