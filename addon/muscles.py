@@ -275,13 +275,13 @@ class MuscleBake:
                                            most=len(measured))
         arm[BAKE_PROP] = {"frames": len(self.frames), "cache": str(path), "action": arm.animation_data.action.name,
                           "frame_start": float(self.frames[0].frame), "frame_end": float(self.frames[-1].frame),
-                                     "max_spring_strain": float(self.sim.max_strain),
-                                     "max_range_violation_deg": float(self.sim.max_violation),
-                                     "deepest_digit_in_another_mm": contact["deepest_mm"],
-                                     "deepest_at_frame": contact["frame"] or 0.0,
-                                     "frames_measured_for_contact": contact["frames_measured"],
-                                     "finger_controls": "off (the bake's keys pose the digits; Finger Controls: On "
-                                                        "gives them back to the controls)"}
+                          "max_spring_strain": float(self.sim.max_strain),
+                          "max_range_violation_deg": float(self.sim.max_violation),
+                          "deepest_digit_in_another_mm": contact["deepest_mm"],
+                          "deepest_at_frame": contact["frame"] or 0.0,
+                          "frames_measured_for_contact": contact["frames_measured"],
+                          "finger_controls": "off (the bake's keys pose the digits; Finger Controls: On gives "
+                                             "them back to the controls)"}
         return path
 
     def cancel(self):
