@@ -193,8 +193,8 @@ def with_rest_bend(reference: Skeleton, moved: Skeleton) -> Skeleton:
     """``moved`` (the reference's bones carried to a personal hand: a photo's warp, a shape model's hand) with
     each digit joint's range moved by the angle its rest holds against the ``reference``'s rest (its digits
     straight: :func:`angles_from_frames` of the moved frames), as ``rigging.rest_skeleton`` moves a fitted
-    rig's. The joints keep their anatomical ranges (a photo's thumb held 15 degrees back is 15 degrees nearer
-    its extension limit), and the controls and presets bend the digits from the anatomical neutral
+    rig's. The joints keep their anatomical ranges (a finger photographed 8 degrees apart is 8 degrees nearer
+    its abduction limit), and the controls and presets bend the digits from the anatomical neutral
     (``controls.fitted_angles``), not from the pose the hand was photographed in. Each angle is clipped into
     its range, so the rest stays a pose the joint can take. The wrist, forearm and elbow keep their ranges: the
     controls leave them where they are."""
