@@ -113,9 +113,12 @@ def _as_made(old, new) -> bool:
         return False
     if old.animation_data is not None and old.animation_data.action is not None:
         return False
-    drivers = lambda ob: sorted((d.data_path, d.array_index) for d in ob.animation_data.drivers) \
-        if ob.animation_data else []                                                      # noqa: E731
-    constraints = lambda ob: sorted((pb.name, c.type, c.name) for pb in ob.pose.bones for c in pb.constraints)  # noqa: E731
+    def drivers(ob):
+        return sorted((d.data_path, d.array_index) for d in ob.animation_data.drivers) if ob.animation_data else []
+
+    def constraints(ob):
+        return sorted((pb.name, c.type, c.name) for pb in ob.pose.bones for c in pb.constraints)
+
     if drivers(old) != drivers(new) or constraints(old) != constraints(new) or old.constraints:
         return False
     users = bpy.data.user_map(subset={old})[old]

@@ -99,10 +99,19 @@ class Tuning:
 
     @classmethod
     def from_record(cls, doc) -> "Tuning":
+        """Inverse of :meth:`record` (an empty record: the presets as designed); a record that is not a tuning
+        (missing fields, words, a reach not of the five digits, not finite) raises ``ValueError``."""
         if not doc:
             return cls()
-        return cls(tuple(float(x) for x in doc["reach"]), float(doc["thumb_lift_deg"]), float(doc["pinch_index"]),
-                   float(doc["pinch_thumb"]), float(doc.get("thumb_across_deg", 0.0)))
+        try:
+            t = cls(tuple(float(x) for x in doc["reach"]), float(doc["thumb_lift_deg"]), float(doc["pinch_index"]),
+                    float(doc["pinch_thumb"]), float(doc.get("thumb_across_deg", 0.0)))
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ValueError(f"not a presets' tuning ({e!r})") from None
+        if len(t.reach) != 5 or not np.isfinite([*t.reach, t.thumb_lift_deg, t.pinch_index, t.pinch_thumb,
+                                                 t.thumb_across_deg]).all():
+            raise ValueError("not a presets' tuning (a reach for each of the five digits, finite numbers)")
+        return t
 
 
 def control_angles(skel: Skeleton, values: dict, tuning: Tuning = Tuning(), _ends=None, clip=True) -> np.ndarray:

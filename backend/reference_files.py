@@ -53,6 +53,9 @@ def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
     return ref, grids
 
 
+PRESETS_FILE = "presets.json"      # a personal hand's presets fitted to its skin (optional: else as designed)
+
+
 def read_presets(folder):
     """The presets' :class:`~.control_drivers.Tuning` of a reference folder: fitted to a personal hand's skin
     (:data:`PRESETS_FILE`), or as designed when the folder has none (the reference, a folder written before)."""
@@ -63,18 +66,10 @@ def read_presets(folder):
         return Tuning()
     doc = io.read_json(path, "presets file")
     try:
-        tuning = Tuning.from_record(doc["tuning"])
-        ok = len(tuning.reach) == 5 and all(np.isfinite([*tuning.reach, tuning.thumb_lift_deg, tuning.pinch_index,
-                                                          tuning.pinch_thumb, tuning.thumb_across_deg]))
+        return Tuning.from_record(doc["tuning"])
     except (KeyError, TypeError, ValueError):
-        ok = False
-    if not ok:
         raise AnatomicHandError(f"{path} is damaged (its 'tuning' is not the presets' tuning); delete it to use the "
-                                f"presets as designed, or build the hand again")
-    return tuning
-
-
-PRESETS_FILE = "presets.json"      # a personal hand's presets fitted to its skin (optional: else as designed)
+                                f"presets as designed, or build the hand again") from None
 
 
 def write_reference(ref: Reference, out, grids=None, presets=None):
