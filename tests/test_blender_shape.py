@@ -186,26 +186,30 @@ def test_lost_shape_keys_are_reported_not_a_traceback(model_file):
         bpy.ops.anatomic_hand.reset_shape()
 
 
-def test_a_hand_from_a_library_is_refused_before_anything_changes(tmp_path):
-    """A hand linked from another .blend as a library override: its meshes stay the library's, so Built-in
-    Model says so and writes nothing (it used to write the model's keys onto the library's mesh, then fail)."""
-    arm, _ = fresh_hand(with_bones=False)
-    lib = tmp_path / "lib.blend"
+def _override_of_this_file(lib):
+    """The scene's hand saved as ``lib``, then, in a new file, linked from it as a library override: its
+    ``(armature, skin)``, the armature active."""
     bpy.ops.wm.save_as_mainfile(filepath=str(lib))
     bpy.ops.wm.read_factory_settings(use_empty=True)
     with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
         dst.collections = [c for c in src.collections if c.startswith("AnatomicHand")]
-    coll = dst.collections[0]
     inst = bpy.data.objects.new("HandInstance", None)
-    inst.instance_type, inst.instance_collection = "COLLECTION", coll
+    inst.instance_type, inst.instance_collection = "COLLECTION", dst.collections[0]
     bpy.context.scene.collection.objects.link(inst)
-    coll.override_hierarchy_create(bpy.context.scene, bpy.context.view_layer, reference=inst)
+    dst.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer, reference=inst)
     bpy.context.view_layer.update()
     arm = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.override_library is not None)
-    skin = next(o for o in arm.children if o.type == "MESH")
+    bpy.context.view_layer.objects.active = arm
+    return arm, next(o for o in arm.children if o.type == "MESH")
+
+
+def test_a_hand_from_a_library_is_refused_before_anything_changes(tmp_path):
+    """A hand linked from another .blend as a library override: its meshes stay the library's, so Built-in
+    Model says so and writes nothing (it used to write the model's keys onto the library's mesh, then fail)."""
+    fresh_hand(with_bones=False)
+    arm, skin = _override_of_this_file(tmp_path / "lib.blend")
     keys = skin.data.shape_keys
     before = None if keys is None else [k.name for k in keys.key_blocks]
-    bpy.context.view_layer.objects.active = arm
     with pytest.raises(RuntimeError, match="comes from a library .* Make Local"):
         bpy.ops.anatomic_hand.add_shape_model(builtin=True)
     keys = skin.data.shape_keys
@@ -224,19 +228,7 @@ def test_every_operator_that_writes_refuses_a_library_override_hand(tmp_path):
     assert bpy.ops.anatomic_hand.add_shape_model(builtin=True) == {"FINISHED"}
     getattr(arm, MUSCLE_PROP).flexor_digitorum_superficialis_index = 1.0
     arm.keyframe_insert(f"{MUSCLE_PROP}.flexor_digitorum_superficialis_index", frame=1)
-    lib = tmp_path / "lib.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(lib))
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
-        dst.collections = [c for c in src.collections if c.startswith("AnatomicHand")]
-    inst = bpy.data.objects.new("HandInstance", None)
-    inst.instance_type, inst.instance_collection = "COLLECTION", dst.collections[0]
-    bpy.context.scene.collection.objects.link(inst)
-    dst.collections[0].override_hierarchy_create(bpy.context.scene, bpy.context.view_layer, reference=inst)
-    bpy.context.view_layer.update()
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o.override_library is not None)
-    skin = next(o for o in arm.children if o.type == "MESH")
-    bpy.context.view_layer.objects.active = arm
+    arm, skin = _override_of_this_file(tmp_path / "lib.blend")
     sliders = list(arm["anatomic_hand_shape"]["applied"])
     ops = bpy.ops.anatomic_hand
     for op, args in ((ops.reset_shape, {}), (ops.random_shape, {"seed": 3}), (ops.muscle_preset, {"pose": "POINT"}),
