@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import outputs
-from .errors import AnatomicHandError
+from .errors import AnatomicHandError, Stopped, raise_if_stopped
 from .muscles.keys import MAX_FRAMES
 
 MAX_SYNTH_SCANS = 1000
@@ -1027,6 +1027,7 @@ def main(argv=None, parser=None):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")     # numerical warnings are not messages a user can act on
             args.func(args)
+            raise_if_stopped()                  # a stop that library code swallowed still ends in its status
     except AnatomicHandError as e:
         Progress.close()
         print(f"{name}: error: {_one_line(e)}", file=sys.stderr)
@@ -1039,7 +1040,7 @@ def main(argv=None, parser=None):
     except MemoryError:
         print(f"{name}: error: out of memory (a smaller input or count needs less)", file=sys.stderr)
         return 2
-    except outputs.Stopped as e:
+    except Stopped as e:
         Progress.close()
         print(f"{name}: stopped by signal {e.signum}; nothing partial was left", file=sys.stderr)
         return 128 + e.signum

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import schema
-from .errors import AnatomicHandError, MeshError, UnitsError
+from .errors import AnatomicHandError, MeshError, UnitsError, raise_if_stopped
 
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 WRITTEN_BY = "anatomic-hand"       # the mark of our JSON outputs and .npz archives (:mod:`.outputs`)
@@ -90,6 +90,7 @@ def atomic_path(path, fresh=False):
         if not os.path.isfile(tmp):
             raise AnatomicHandError(f"nothing was written to {path}")
         os.chmod(tmp, 0o666 & ~umask())      # mkstemp makes private files; the result gets the usual mode
+        raise_if_stopped()
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -15,8 +15,9 @@ The rules, which the README's "What the tool refuses" repeats for users:
   deleted, a file is never written through a symbolic link, and a command never replaces its own input.
 - An existing file is replaced only when the same command wrote it (:func:`file_is_ours`) or with
   ``overwrite``.
-- SIGTERM and SIGHUP end a command like Ctrl-C (:func:`stop_on_signals`); the temporary folder of a run that
-  was killed outright is removed by the next run into the same place.
+- SIGTERM and SIGHUP end a command like Ctrl-C (:func:`stop_on_signals`), and nothing is moved into place
+  after any of the three arrived; the temporary folder of a run that was killed outright is removed by the
+  next run into the same place.
 - New folders and files get the mode the user's umask gives.
 """
 from __future__ import annotations
@@ -30,7 +31,7 @@ import zipfile
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
-from .errors import OutputError
+from .errors import STOPS_RECEIVED, OutputError, Stopped, raise_if_stopped
 from .io import WRITTEN_BY, atomic_path, umask, written_by
 
 MARKER = ".anatomic-hand.json"     # in every output folder: who wrote it and which files
@@ -222,6 +223,7 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=Fa
     files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
     if not files:
         raise OutputError(f"{command} wrote nothing into {target}")
+    raise_if_stopped()
     if not existing:
         _write_marker(tmp, command, files)
         try:
@@ -270,10 +272,12 @@ def _signals_held():
 
     held = {sig for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None}
     if not hasattr(signal, "pthread_sigmask"):
+        raise_if_stopped()
         yield
         return
     before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
     try:
+        raise_if_stopped()            # a stop whose exception was swallowed: nothing is moved into place
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, before)
@@ -387,21 +391,16 @@ def marked_folder(path, command: str, overwrite=False):
             _remove_if_empty(made)
 
 
-class Stopped(KeyboardInterrupt):
-    """SIGTERM or SIGHUP, raised where the program is so that every output's cleanup runs."""
-
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
 def stop_on_signals():
-    """Turn SIGTERM and SIGHUP into :class:`Stopped` (what Ctrl-C does with KeyboardInterrupt)."""
+    """Turn SIGTERM and SIGHUP into :class:`Stopped` and keep Ctrl-C's ``KeyboardInterrupt``, recording each
+    (:func:`.errors.raise_if_stopped`). A signal the command was started with ignored stays ignored (``nohup``
+    ignores SIGHUP, a shell's background job SIGINT)."""
     import signal
 
     def stop(signum, _frame):
-        raise Stopped(signum)
+        STOPS_RECEIVED.append(signum)
+        raise KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
 
-    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-        if sig is not None:
+    for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None and signal.getsignal(sig) not in (signal.SIG_IGN, None):
             signal.signal(sig, stop)

@@ -795,6 +795,57 @@ def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
     assert sorted(os.listdir(tmp_path)) == [], os.listdir(tmp_path)
 
 
+def test_a_stop_that_library_code_swallows_still_publishes_nothing(tmp_path):
+    """A signal's exception can be caught on its way up by code that catches everything around a callback;
+    the stop is recorded, and no writer moves its output into place after it."""
+    script = f"""
+import os, signal, sys, time
+from pathlib import Path
+from anatomic_hand.backend import io, outputs
+from anatomic_hand.backend.errors import Stopped
+outputs.stop_on_signals()
+try:                                  # library code that swallows everything
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(1)
+except BaseException:
+    pass
+base = Path({str(tmp_path)!r})
+def folder():
+    with outputs.output_folder(base / "f", "x") as tmp:
+        (tmp / "b").write_text("b")
+for write in (lambda: io.write_json(base / "a.json", {{}}), folder):
+    try:
+        write()
+        print("written")
+    except Stopped as e:
+        print("stopped", e.signum)
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                       preexec_fn=_as_from_a_shell)
+    assert r.returncode == 0 and r.stdout.split() == ["stopped", str(int(signal.SIGTERM))] * 2, r
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+@pytest.mark.slow
+def test_a_command_started_with_sighup_ignored_keeps_ignoring_it(ws, tmp_path):
+    """``nohup anatomic-hand ...`` survives the terminal closing."""
+    def ignoring_hup():
+        _as_from_a_shell()
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    out = tmp_path / "some"
+    p = subprocess.Popen([sys.executable, "-m", "anatomic_hand.cli", "model-sample", str(ws / "model.npz"), "--count",
+                          "300", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=ignoring_hup)
+    t0 = time.time()
+    while time.time() < t0 + 60 and not list(tmp_path.glob(".some.*")):
+        time.sleep(0.02)
+    p.send_signal(signal.SIGHUP)
+    stdout, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert len(list(out.glob("hand_*.ply"))) == 300
+
+
 def test_a_killed_runs_temporary_folder_goes_with_the_next_run(ws, tmp_path):
     from anatomic_hand.backend import outputs
 
