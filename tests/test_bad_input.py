@@ -763,9 +763,11 @@ def test_output_files_the_tool_did_not_write_are_kept(ws, tmp_path):
 
 
 def _as_from_a_shell():
-    """In a command's child process before it starts: SIGINT at its default and not blocked, as a user's shell
-    starts it (a test worker's own handling would be inherited otherwise)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    """In a command's child process before it starts: SIGINT, SIGTERM and SIGHUP at their defaults and not
+    blocked, as a user's shell starts it (a test worker's own handling would be inherited otherwise, and a suite
+    run under ``nohup`` passes SIGHUP on ignored, which the command then rightly keeps ignoring)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
 
 
