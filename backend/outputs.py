@@ -397,6 +397,8 @@ def stop_on_signals():
     ignores SIGHUP, a shell's background job SIGINT)."""
     import signal
 
+    STOPS_RECEIVED.clear()            # a command run in the same process after a stopped one starts afresh
+
     def stop(signum, _frame):
         STOPS_RECEIVED.append(signum)
         raise KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)

@@ -821,11 +821,14 @@ for write in (lambda: io.write_json(base / "a.json", {{}}), folder):
         print("written")
     except Stopped as e:
         print("stopped", e.signum)
+from anatomic_hand.backend import cli               # a command after it, in the same process, starts afresh
+print("exit", cli.main(["solve-contractions", "--preset", "rest", "--out", str(base / "c.json")]))
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
                        preexec_fn=_as_from_a_shell)
-    assert r.returncode == 0 and r.stdout.split() == ["stopped", str(int(signal.SIGTERM))] * 2, r
-    assert sorted(os.listdir(tmp_path)) == []
+    assert r.returncode == 0 and r.stdout.split()[:4] == ["stopped", str(int(signal.SIGTERM))] * 2, r
+    assert r.stdout.split()[-2:] == ["exit", "0"], r
+    assert sorted(os.listdir(tmp_path)) == ["c.json"]
 
 
 @pytest.mark.slow
