@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import outputs
-from .errors import AnatomicHandError, Stopped, raise_if_stopped
+from . import outputs, stops
+from .errors import AnatomicHandError
+from .stops import Stopped
 from .muscles.keys import MAX_FRAMES
 
 MAX_SYNTH_SCANS = 1000
@@ -256,7 +257,8 @@ def _progress(k, n, item):
 
 def _stop_pool(pool):
     """Cancel a process pool's waiting jobs and end the running ones: SIGTERM makes each worker clean up its
-    temporary output (the workers inherit :func:`.outputs.stop_on_signals`)."""
+    temporary output (forked workers inherit :func:`.stops.install`'s handlers; workers started afresh, as
+    on macOS, are ended without their cleanup, and their temporary folders go with the next run)."""
     workers = list(getattr(pool, "_processes", {}).values())   # the standard library offers no public handle
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in workers:
@@ -1017,17 +1019,18 @@ def build_parser():
 def main(argv=None, parser=None):
     """Run one command; its errors print one line on stderr. Exit status: 0 done, 2 refused (bad input, an
     output that may not be written, failed scans of a batch), 3 an internal error (a bug: please report it;
-    ANATOMIC_HAND_DEBUG=1 shows its traceback), 130 interrupted (nothing partial is left)."""
+    ANATOMIC_HAND_DEBUG=1 shows its traceback), 128 + the signal when stopped (130 Ctrl-C, 143 SIGTERM, 129
+    SIGHUP; nothing partial is left)."""
     import warnings
 
     args = (parser or build_parser()).parse_args(argv)
     name = f"anatomic-hand {args.command}"
-    outputs.stop_on_signals()
+    handlers = stops.install()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")     # numerical warnings are not messages a user can act on
             args.func(args)
-            raise_if_stopped()                  # a stop that library code swallowed still ends in its status
+            stops.raise_if_stopped()            # a stop that library code swallowed still ends in its status
     except AnatomicHandError as e:
         Progress.close()
         print(f"{name}: error: {_one_line(e)}", file=sys.stderr)
@@ -1054,6 +1057,8 @@ def main(argv=None, parser=None):
         print(f"{name}: internal error: {type(e).__name__}: {_one_line(e)} (please report it; set "
               f"ANATOMIC_HAND_DEBUG=1 for the traceback)", file=sys.stderr)
         return 3
+    finally:
+        stops.restore(handlers)            # a command run in-process leaves the caller's handlers as they were
     return 0
 
 

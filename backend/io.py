@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from . import schema
-from .errors import AnatomicHandError, MeshError, UnitsError, raise_if_stopped
+from . import schema, stops
+from .errors import AnatomicHandError, MeshError, UnitsError
 
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 WRITTEN_BY = "anatomic-hand"       # the mark of our JSON outputs and .npz archives (:mod:`.outputs`)
@@ -81,20 +81,23 @@ def atomic_path(path, fresh=False):
     Blender does, then keeps none); the block must create it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:80]}.", suffix=".tmp" + path.suffix, dir=path.parent)
-    os.close(fd)
-    if fresh:
-        os.unlink(tmp)
+    tmp = None
     try:
+        with stops.held():               # a stop here cannot leave a temporary file the cleanup does not know
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:80]}.", suffix=".tmp" + path.suffix, dir=path.parent)
+            os.close(fd)
+        if fresh:
+            os.unlink(tmp)
         yield Path(tmp)
         if not os.path.isfile(tmp):
             raise AnatomicHandError(f"nothing was written to {path}")
         os.chmod(tmp, 0o666 & ~umask())      # mkstemp makes private files; the result gets the usual mode
-        raise_if_stopped()
+        stops.raise_if_stopped()
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        with stops.held(raise_after=False):
+            if tmp is not None and os.path.exists(tmp):
+                os.unlink(tmp)
 
 
 def write_json(path, data):

@@ -15,9 +15,10 @@ The rules, which the README's "What the tool refuses" repeats for users:
   deleted, a file is never written through a symbolic link, and a command never replaces its own input.
 - An existing file is replaced only when the same command wrote it (:func:`file_is_ours`) or with
   ``overwrite``.
-- SIGTERM and SIGHUP end a command like Ctrl-C (:func:`stop_on_signals`), and nothing is moved into place
-  after any of the three arrived; the temporary folder of a run that was killed outright is removed by the
-  next run into the same place.
+- Ctrl-C, SIGTERM and SIGHUP end a command (:mod:`.stops`): no output is moved into place once one has
+  arrived (a batch folder's marker, which lists what was finished, excepted), and a folder's files are
+  replaced all or none; the temporary folder of a run that was killed outright is removed by the next run
+  into the same place.
 - New folders and files get the mode the user's umask gives.
 """
 from __future__ import annotations
@@ -31,7 +32,8 @@ import zipfile
 from contextlib import contextmanager
 from pathlib import Path, PurePosixPath
 
-from .errors import STOPS_RECEIVED, OutputError, Stopped, raise_if_stopped
+from . import stops
+from .errors import OutputError
 from .io import WRITTEN_BY, atomic_path, umask, written_by
 
 MARKER = ".anatomic-hand.json"     # in every output folder: who wrote it and which files
@@ -202,11 +204,16 @@ def _write_marker(folder: Path, command: str, files):
     """The marker listing ``files`` (relative names, present in ``folder``) with their size and time."""
     stamps = {rel: list(_stamp(folder / rel)) for rel in sorted(files) if (folder / rel).is_file()}
     doc = {"written_by": WRITTEN_BY, "command": command, "files": stamps}
-    fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(doc, fh, indent=1)
-    os.chmod(tmp, 0o666 & ~umask())
-    os.replace(tmp, folder / MARKER)
+    with stops.held():         # the marker says what the folder holds: written whole, even by a stopped batch
+        fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                json.dump(doc, fh, indent=1)
+            os.chmod(tmp, 0o666 & ~umask())
+            os.replace(tmp, folder / MARKER)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
 
 def _inside_links(target: Path, rel: str) -> bool:
@@ -223,7 +230,7 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=Fa
     files = sorted(str(p.relative_to(tmp).as_posix()) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
     if not files:
         raise OutputError(f"{command} wrote nothing into {target}")
-    raise_if_stopped()
+    stops.raise_if_stopped()
     if not existing:
         _write_marker(tmp, command, files)
         try:
@@ -248,7 +255,7 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=Fa
     if theirs and not overwrite:
         raise OutputError(f"{target} holds {', '.join(theirs[:3])}, which {command} did not write or which "
                           f"changed since; nothing was replaced (pass --overwrite to replace them)")
-    with _signals_held():             # a signal cannot leave the folder half old, half new
+    with stops.held():                # a stop cannot leave the folder half old, half new
         for rel in files:
             dst = target / rel
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -263,24 +270,6 @@ def _install(tmp: Path, target: Path, command: str, existing: bool, overwrite=Fa
                 parent.rmdir()
                 parent = parent.parent
         _write_marker(target, command, files)
-
-
-@contextmanager
-def _signals_held():
-    """Hold SIGINT, SIGTERM and SIGHUP back for the block (delivered when it ends), where the platform can."""
-    import signal
-
-    held = {sig for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if sig is not None}
-    if not hasattr(signal, "pthread_sigmask"):
-        raise_if_stopped()
-        yield
-        return
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
-        raise_if_stopped()            # a stop whose exception was swallowed: nothing is moved into place
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 PARTIAL = ".partial"
@@ -342,10 +331,11 @@ def output_folder(path, command: str, overwrite=False, inputs=()):
         _install(tmp, target, command, existing, overwrite, inputs)
         done = True
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if not done:
-            _remove_if_empty(made)
+        with stops.held(raise_after=False):       # a second stop does not cut the cleanup short
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+            if not done:
+                _remove_if_empty(made)
 
 
 @contextmanager
@@ -382,27 +372,12 @@ def marked_folder(path, command: str, overwrite=False):
     try:
         yield target
     finally:
-        new = {p.name for p in target.iterdir() if p.is_file() and p.name not in before and not p.name.startswith(".")}
-        mine = {rel for rel in listed if "/" not in rel and (target / rel).is_file()}
-        if MARKER not in before or folder_is_ours(target, command):
-            _write_marker(target, command, mine | new)
-        if made and not any(p for p in target.iterdir() if p.name != MARKER):
-            (target / MARKER).unlink()
-            _remove_if_empty(made)
-
-
-def stop_on_signals():
-    """Turn SIGTERM and SIGHUP into :class:`Stopped` and keep Ctrl-C's ``KeyboardInterrupt``, recording each
-    (:func:`.errors.raise_if_stopped`). A signal the command was started with ignored stays ignored (``nohup``
-    ignores SIGHUP, a shell's background job SIGINT)."""
-    import signal
-
-    STOPS_RECEIVED.clear()            # a command run in the same process after a stopped one starts afresh
-
-    def stop(signum, _frame):
-        STOPS_RECEIVED.append(signum)
-        raise KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
-
-    for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-        if sig is not None and signal.getsignal(sig) not in (signal.SIG_IGN, None):
-            signal.signal(sig, stop)
+        with stops.held(raise_after=False):     # what was finished, listed whole, stopped or not
+            new = {p.name for p in target.iterdir()
+                   if p.is_file() and p.name not in before and not p.name.startswith(".")}
+            mine = {rel for rel in listed if "/" not in rel and (target / rel).is_file()}
+            if MARKER not in before or folder_is_ours(target, command):
+                _write_marker(target, command, mine | new)
+            if made and not any(p for p in target.iterdir() if p.name != MARKER):
+                (target / MARKER).unlink()
+                _remove_if_empty(made)

@@ -798,14 +798,17 @@ def test_a_stopped_command_leaves_nothing_partial(ws, tmp_path, sig):
 
 
 def test_a_stop_that_library_code_swallows_still_publishes_nothing(tmp_path):
-    """A signal's exception can be caught on its way up by code that catches everything around a callback;
-    the stop is recorded, and no writer moves its output into place after it."""
+    """A signal's exception can be caught on its way up by code that catches everything around a call
+    (numpy's C wrapper of npy_ctypes_check, reached from trimesh's PLY writer, clears it): the stop is
+    recorded, no writer moves its output into place after it, and the command ends with its status. A
+    command after it in the same process starts afresh; a held block finishes before the stop."""
     script = f"""
 import os, signal, sys, time
 from pathlib import Path
 from anatomic_hand.backend import io, outputs
-from anatomic_hand.backend.errors import Stopped
-outputs.stop_on_signals()
+from anatomic_hand.backend import stops
+from anatomic_hand.backend.stops import Stopped
+stops.install()
 try:                                  # library code that swallows everything
     os.kill(os.getpid(), signal.SIGTERM)
     time.sleep(1)
@@ -823,11 +826,29 @@ for write in (lambda: io.write_json(base / "a.json", {{}}), folder):
         print("stopped", e.signum)
 from anatomic_hand.backend import cli               # a command after it, in the same process, starts afresh
 print("exit", cli.main(["solve-contractions", "--preset", "rest", "--out", str(base / "c.json")]))
+import argparse                                     # a command that swallows its stop still ends stopped
+ap = argparse.ArgumentParser()
+def swallowing(args):
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1)
+    except BaseException:
+        pass
+ap.add_subparsers(dest="command").add_parser("swallow").set_defaults(func=swallowing)
+print("exit", cli.main(["swallow"], ap))
+stops.install()                                     # a held block finishes; the stop comes after it
+try:
+    with stops.held():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.5)
+        print("held")
+except Stopped:
+    print("after")
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
                        preexec_fn=_as_from_a_shell)
     assert r.returncode == 0 and r.stdout.split()[:4] == ["stopped", str(int(signal.SIGTERM))] * 2, r
-    assert r.stdout.split()[-2:] == ["exit", "0"], r
+    assert r.stdout.split()[-6:] == ["exit", "0", "exit", str(128 + signal.SIGTERM), "held", "after"], r
     assert sorted(os.listdir(tmp_path)) == ["c.json"]
 
 
@@ -843,8 +864,9 @@ def test_a_command_started_with_sighup_ignored_keeps_ignoring_it(ws, tmp_path):
                           "300", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=ignoring_hup)
     t0 = time.time()
-    while time.time() < t0 + 60 and not list(tmp_path.glob(".some.*")):
+    while time.time() < t0 + 60 and sum(len(list(d.iterdir())) for d in tmp_path.glob(".some.*")) < 5:
         time.sleep(0.02)
+    assert p.poll() is None           # signalled while it writes
     p.send_signal(signal.SIGHUP)
     stdout, err = p.communicate(timeout=120)
     assert p.returncode == 0, err
