@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -1044,14 +1045,12 @@ def main(argv=None, parser=None):
         print(f"{name}: error: out of memory (a smaller input or count needs less)", file=sys.stderr)
         return 2
     except Stopped as e:
-        Progress.close()
-        print(f"{name}: stopped by signal {e.signum}; nothing partial was left", file=sys.stderr)
-        return 128 + e.signum
+        return _stopped(name, e.signum)
     except KeyboardInterrupt:
-        Progress.close()
-        print(f"{name}: interrupted; nothing partial was left", file=sys.stderr)
-        return 130
+        return _stopped(name, signal.SIGINT)
     except Exception as e:     # a bug, not the user's input: one line, the traceback on request
+        if stops.received() is not None:      # a swallowed stop that left library code broken (a half import)
+            return _stopped(name, stops.received())
         if os.environ.get("ANATOMIC_HAND_DEBUG"):
             raise
         print(f"{name}: internal error: {type(e).__name__}: {_one_line(e)} (please report it; set "
@@ -1060,6 +1059,15 @@ def main(argv=None, parser=None):
     finally:
         stops.restore(handlers)            # a command run in-process leaves the caller's handlers as they were
     return 0
+
+
+def _stopped(name: str, signum: int) -> int:
+    Progress.close()
+    if signum == signal.SIGINT:
+        print(f"{name}: interrupted; nothing partial was left", file=sys.stderr)
+    else:
+        print(f"{name}: stopped by signal {signum}; nothing partial was left", file=sys.stderr)
+    return 128 + signum
 
 
 def _one_line(e) -> str:

@@ -10,7 +10,10 @@ Two things can still go wrong with an exception raised from a signal handler, an
   ``npy_ctypes_check`` clears any error (reached from trimesh's PLY writer about once in 120 stops, measured),
   and trimesh catches ``BaseException`` around its optional imports. So the stop is recorded before it is
   raised, and every writer calls :func:`raise_if_stopped` before it moves an output into place: a stopped
-  command publishes nothing even when its exception was lost, and ``cli.main`` ends with the stop's status.
+  command publishes nothing even when its exception was lost, and ``cli.main`` ends with the stop's status
+  (also when the lost stop broke what it interrupted: an import of trimesh cut short leaves the module
+  without ``trimesh.exchange``, and the error that follows is reported as the stop).
+  ``tools/stop_probe.py`` stops a PLY writer at random moments and counts what is left.
 - **It can land in the middle of a step that must not be split** (a temporary file created but its name not
   yet known to the cleanup; a folder's files half replaced). Inside :func:`held` a stop is only recorded, and
   raised when the block ends. Python runs signal handlers in the main thread only, so this holds whatever
@@ -67,6 +70,11 @@ def restore(before: dict):
     for sig, handler in before.items():
         signal.signal(sig, handler)
     _received.clear()
+
+
+def received() -> int | None:
+    """The first stop signal the running command received, or None."""
+    return _received[0] if _received else None
 
 
 def raise_if_stopped():

@@ -834,8 +834,14 @@ def swallowing(args):
         time.sleep(1)
     except BaseException:
         pass
-ap.add_subparsers(dest="command").add_parser("swallow").set_defaults(func=swallowing)
+def broken(args):                                   # ... and one whose swallowed stop broke a half-done import
+    swallowing(args)
+    raise AttributeError("module 'trimesh' has no attribute 'exchange'")
+sub = ap.add_subparsers(dest="command")
+sub.add_parser("swallow").set_defaults(func=swallowing)
+sub.add_parser("broken").set_defaults(func=broken)
 print("exit", cli.main(["swallow"], ap))
+print("exit", cli.main(["broken"], ap))
 stops.install()                                     # a held block finishes; the stop comes after it
 try:
     with stops.held():
@@ -848,7 +854,9 @@ except Stopped:
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
                        preexec_fn=_as_from_a_shell)
     assert r.returncode == 0 and r.stdout.split()[:4] == ["stopped", str(int(signal.SIGTERM))] * 2, r
-    assert r.stdout.split()[-6:] == ["exit", "0", "exit", str(128 + signal.SIGTERM), "held", "after"], r
+    stopped = str(128 + signal.SIGTERM)
+    assert r.stdout.split()[-8:] == ["exit", "0", "exit", stopped, "exit", stopped, "held", "after"], r
+    assert "internal error" not in r.stderr, r.stderr
     assert sorted(os.listdir(tmp_path)) == ["c.json"]
 
 
