@@ -204,16 +204,8 @@ def _write_marker(folder: Path, command: str, files):
     """The marker listing ``files`` (relative names, present in ``folder``) with their size and time."""
     stamps = {rel: list(_stamp(folder / rel)) for rel in sorted(files) if (folder / rel).is_file()}
     doc = {"written_by": WRITTEN_BY, "command": command, "files": stamps}
-    with stops.held():         # the marker says what the folder holds: written whole, even by a stopped batch
-        fd, tmp = tempfile.mkstemp(prefix=f"{MARKER}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                json.dump(doc, fh, indent=1)
-            os.chmod(tmp, 0o666 & ~umask())
-            os.replace(tmp, folder / MARKER)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+    with stops.held(), atomic_path(folder / MARKER) as tmp:   # written whole, even by a stopped batch
+        tmp.write_text(json.dumps(doc, indent=1))
 
 
 def _inside_links(target: Path, rel: str) -> bool:

@@ -78,8 +78,9 @@ def received() -> int | None:
 
 
 def raise_if_stopped():
-    """Raise a stop that was received, if any (its exception may have been swallowed on its way up)."""
-    if _received:
+    """Raise a stop that was received, if any (its exception may have been swallowed on its way up); inside
+    :func:`held` the block's end does it."""
+    if _received and not _holding:
         _raise(_received[0])
 
 
@@ -95,5 +96,5 @@ def held(raise_after=True):
         yield
     finally:
         _holding -= 1
-    if raise_after and not _holding:
+    if raise_after:
         raise_if_stopped()
