@@ -487,6 +487,12 @@ def _loop_length(surface: Surface, loop) -> float:
 # --- The wrist and the side ---------------------------------------------------------------------------------
 SIDE_FULL_TURN = np.radians(20.0)   # the fingers' mean curl that makes the side certain
 SIDE_TIP_RINGS = 3                  # rings at the tip left out of a finger's curl (their centres wander)
+# The curl is summed over chords of the axis this long, not ring to ring: the rings' centres wander by a
+# fraction of a millimetre with the skin's bumps, and over 2 mm steps that read as a curl of up to 15 degrees
+# on straight fingers (a right hand of survey proportions came out "left, 56% sure" and was refused as a
+# right one). Over 12 mm chords straight fingers read within 2.3 degrees, curled ones 116-141 (measured on
+# the rigging family and 10 survey people, docs/rigging.md).
+SIDE_CHORD_MM = 12.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -556,10 +562,11 @@ def wrist_at(found: Digits, level: float, props: Proportions):
 def side_from_shape(found: Digits, centre) -> tuple[str, float]:
     """The side the shape suggests, and how surely (0-1), for the wrist's ``centre``. Fingers flex toward
     the palm, so each finger's axis (its rings' centres, base to tip) turns about one direction: the sum of
-    the turns ``t_i x t_i+1`` of its unit steps. A right hand's flexion turns positively about its radial
-    direction (from the little finger's base to the index's), a left hand's negatively. The mean turn of
-    the four fingers, over :data:`SIDE_FULL_TURN`, is the confidence: a flat hand tells nothing, and a fist
-    (a curl beyond half a turn) still tells, where a tip's position would not."""
+    the turns ``t_i x t_i+1`` of its unit steps (chords of :data:`SIDE_CHORD_MM`). A right hand's flexion
+    turns positively about its radial direction (from the little finger's base to the index's), a left
+    hand's negatively. The mean turn of the four fingers, over :data:`SIDE_FULL_TURN`, is the confidence: a
+    flat hand tells nothing, and a fist (a curl beyond half a turn) still tells, where a tip's position
+    would not."""
     knuckles = np.mean([found.digits[d].base for d in naming.FINGERS], axis=0)
     distal = knuckles - centre
     distal /= np.linalg.norm(distal)
@@ -571,7 +578,7 @@ def side_from_shape(found: Digits, centre) -> tuple[str, float]:
         axis = found.digits[d].axis[::-1]                     # base to tip
         axis = axis[np.all(np.isfinite(axis), axis=1)]
         axis = axis[:len(axis) - SIDE_TIP_RINGS]                  # the tip's smallest rings wander
-        steps = np.diff(axis, axis=0)
+        steps = np.diff(axis[::max(1, round(SIDE_CHORD_MM / RING_STEP_MM))], axis=0)
         steps /= np.maximum(np.linalg.norm(steps, axis=1, keepdims=True), 1e-9)
         turns.append(float(np.cross(steps[:-1], steps[1:]).sum(axis=0) @ radial) if len(steps) > 1 else 0.0)
     cue = float(np.mean(turns))

@@ -127,7 +127,7 @@ def test_non_hands_are_refused_with_the_reason(shape, tmp_path):
 
 def test_the_wrong_side_is_refused_where_the_shape_is_sure(makehuman, tmp_path):
     """A right hand rigged as a left one is refused, as a fit refuses a scan of the other side: the MakeHuman
-    hand's fingers curl like a right hand's (86% sure), and nothing is written."""
+    hand's fingers curl like a right hand's (68% sure), and nothing is written."""
     v, f, *_ = makehuman
     with pytest.raises(MeshError, match="looks like a right hand, not a left one .* side right or auto"):
         rigging.rig_mesh(v, f, side="left")
@@ -136,6 +136,25 @@ def test_the_wrong_side_is_refused_where_the_shape_is_sure(makehuman, tmp_path):
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2 and "looks like a right hand" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_straight_fingers_of_other_proportions_name_no_side_they_do_not_show(ref):
+    """Straight fingers say nothing about the side, whatever the hand's proportions: right hands of survey
+    people (ANSUR II's distribution, reference topology) at rest are never read as surely left (before the
+    curl was taken over chords, the seventh of these read "left, 66% sure" and was refused when rigged as
+    the right hand it is), and rigged as a right hand it is."""
+    from anatomic_hand.backend import population
+
+    props = rigging.reference_proportions("right")
+    people = population.subjects(ref, 8, 2112)
+    for person in people:
+        v = person.shape.vertices
+        found = hand_features.find_digits(v, ref.skin_faces)
+        centre = hand_features.wrist_at(found, hand_features.wrist_level(found, props), props)[0]
+        side, sure = hand_features.side_from_shape(found, centre)
+        assert side == "right" or sure < rigging.SIDE_SURE, (person.person.values, side, sure)
+    fit = rigging.fit_skeleton(people[6].shape.vertices, ref.skin_faces, side="right")
+    assert fit.side == "right"
 
 
 def test_a_rod_is_no_hand_and_says_how_many_digits_it_found():
