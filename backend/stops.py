@@ -23,6 +23,7 @@ Two things can still go wrong with an exception raised from a signal handler, an
 from __future__ import annotations
 
 import signal
+import threading
 from contextlib import contextmanager
 
 SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
@@ -55,9 +56,13 @@ def install() -> dict:
     """Stop the command on SIGINT, SIGTERM and SIGHUP, with no stop on record yet; returns the handlers it
     replaced (for :func:`restore`). A signal the process was started with ignored stays ignored (``nohup``
     ignores SIGHUP; a non-interactive shell starts a background job with SIGINT ignored), and one whose
-    handler Python does not know (set by C code, as Blender's) is left alone."""
+    handler Python does not know (set by C code, as Blender's) is left alone. Called from another thread than
+    the main one (a command run in-process by a caller's worker thread) it installs nothing: only the main
+    thread may set handlers, and there the signals are the caller's to handle."""
     _received.clear()
     before = {}
+    if threading.current_thread() is not threading.main_thread():
+        return before
     for sig in SIGNALS:
         current = signal.getsignal(sig)
         if current not in (signal.SIG_IGN, None):

@@ -860,6 +860,30 @@ except Stopped:
     assert sorted(os.listdir(tmp_path)) == ["c.json"]
 
 
+def test_a_command_run_in_process_from_a_worker_thread_runs(tmp_path):
+    """Only the main thread may set signal handlers: a caller that runs a command in its own worker thread
+    gets the command's result, not "signal only works in main thread", and its handlers stay its own."""
+    import threading
+
+    from anatomic_hand import cli as anatomic_cli
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    result = {}
+
+    def run():
+        try:
+            result["rc"] = anatomic_cli.main(["solve-contractions", "--preset", "rest", "--out",
+                                              str(tmp_path / "c.json")])
+        except BaseException as e:       # noqa: BLE001 (what the caller's thread would have died of)
+            result["error"] = repr(e)
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    worker.join(120)
+    assert result == {"rc": 0} and json.loads((tmp_path / "c.json").read_text())
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
 @pytest.mark.slow
 def test_a_command_started_with_sighup_ignored_keeps_ignoring_it(ws, tmp_path):
     """``nohup anatomic-hand ...`` survives the terminal closing."""
