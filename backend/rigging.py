@@ -42,6 +42,12 @@ SIDE_SURE = 0.5             # a side_from_shape confidence from which only that 
 TIP_TERMS = True
 GEOMETRY_DIGIT_STARTS = 1   # candidates fitted in each digit's first search when the tips are held ...
 GEOMETRY_REFRESHES = 2      # ... and correspondence refreshes per level (the fit's default 3 gave the same joints)
+# A fit from the geometry that lies poorly on the mesh is fitted again from the next best-placed wrist levels,
+# and the best kept: the best-placed start can lead the fit into a wrong basin (the MakeHuman hand spread, from
+# a start 25 mm distal of the usual one, ended with its ring finger in the middle finger's skin, 73% on the
+# mesh; the rigging family's good fits lie 84-100% on it; docs/rigging.md).
+RETRY_MATCH = 0.8
+RETRY_LEVELS = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,6 +203,7 @@ class _Start:
     side: str
     landmarks: dict
     terms: dict | None
+    others: tuple = ()          # the same side's starts at the other wrist levels, best placed first
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,6 +247,23 @@ def _articulated_fit(ref, index, faces, start: _Start, digit_starts) -> _Fitted:
                    report)
 
 
+def _fitted_again(index, faces, start: _Start, res: _Fitted, digit_starts, log) -> tuple[_Fitted, int]:
+    """``res`` (the fit from ``start``), or where it lies on the mesh under :data:`RETRY_MATCH`, the best of it
+    and the fits from the start's next :data:`RETRY_LEVELS` wrist levels; and how many levels were fitted."""
+    fitted = 1
+    for other in start.others[:RETRY_LEVELS]:
+        if res.match >= RETRY_MATCH:
+            break
+        again = _articulated_fit(res.ref, index, faces, other, digit_starts)
+        fitted += 1
+        if log:
+            log(f"only {100 * res.match:.0f}% of the fitted hand lies on the mesh: from another wrist level "
+                f"{100 * again.match:.0f}%")
+        if again.match > res.match:
+            res = again
+    return res, fitted
+
+
 def _geometry_starts(skin_v, fk, index, sides, log):
     """The starts from the hand's geometry, per side the best-placed of the wrist levels tried. ``sides``: the
     sides to try (``None``: what the shape says, both when it cannot tell). Returns ``(the digits found,
@@ -276,9 +300,10 @@ def _geometry_starts(skin_v, fk, index, sides, log):
                 score = _placement_score(ref, index, lms, hand, hand_binding)
             except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a start
                 continue
-            if s not in best or score < best[s].score:
-                best[s] = _Start(score, s, lms, terms)
-    return found, [best[s] for s in sides if s in best], shape_side, sure
+            best.setdefault(s, []).append(_Start(score, s, lms, terms))
+    ranked = {s: sorted(starts, key=lambda st: st.score) for s, starts in best.items()}
+    return (found, [replace(ranked[s][0], others=tuple(ranked[s][1:])) for s in sides if s in ranked], shape_side,
+            sure)
 
 
 def _landmark_starts(index, landmarks, sides):
@@ -349,10 +374,13 @@ def fit_skeleton(vertices, faces, landmarks=None, side="auto", log=None) -> Skel
     st, res = best
     if quick:
         res = _articulated_fit(res.ref, index, fk, st, digit_starts)
+    res, levels_fitted = _fitted_again(index, fk, st, res, digit_starts, log)
     if landmarks and res.match < MIN_MATCH:
         raise MeshError(f"the mesh does not fit a right or a left hand (at best {100 * res.match:.0f}% of the "
                         f"fitted hand lies within 3 mm of it): check that it is a hand, and the landmarks")
     skel = rest_skeleton(res.ref.skeleton, res.pose)
+    if found is not None:
+        shape["wrist_levels_fitted"] = levels_fitted
     report = {**res.report, "side": st.side, **shape, "hand_match_fraction": res.match,
               "landmarks_from": "file" if landmarks else "geometry",
               "joints_outside_skin": joints_outside_skin(skel, *hand_features.closed_skin(skin_v, fk))}

@@ -157,6 +157,28 @@ def test_straight_fingers_of_other_proportions_name_no_side_they_do_not_show(ref
     assert fit.side == "right"
 
 
+def test_a_fit_that_lies_poorly_on_the_mesh_is_fitted_again_from_another_wrist_level(ref, makehuman):
+    """The MakeHuman hand spread, from a start at a wrist level 0.3 palm lengths distal of the estimate (where
+    the survey-proportioned reference's estimate put it): the fit ends in a wrong basin, under RETRY_MATCH on
+    the mesh (67%); fitted again from the next wrist level it lies on the mesh (88%)."""
+    from conftest import MAKEHUMAN
+    from anatomic_hand.backend.registration.correspond import ScanIndex
+
+    hand = shapes.makehuman_hand(MAKEHUMAN, "spread")
+    keep, fk = rigging.largest_component(hand.vertices, hand.faces)
+    v = hand.vertices[keep]
+    index = ScanIndex.build(v, fk)
+    found, starts, *_ = rigging._geometry_starts(v, fk, index, ("right",), None)
+    props = rigging.reference_proportions("right")
+    palm = props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
+    far = rigging.start_landmarks(ref, found, props, hand_features.wrist_level(found, props) + 0.3 * palm)
+    bad = rigging._Start(0.0, "right", far, starts[0].terms, others=(starts[0],))
+    first = rigging._articulated_fit(ref, index, fk, bad, rigging.GEOMETRY_DIGIT_STARTS)
+    assert first.match < rigging.RETRY_MATCH
+    res, fitted = rigging._fitted_again(index, fk, bad, first, rigging.GEOMETRY_DIGIT_STARTS, None)
+    assert fitted == 2 and res.match >= rigging.RETRY_MATCH
+
+
 def test_a_rod_is_no_hand_and_says_how_many_digits_it_found():
     v, f = shapes.rod(200.0, 8.0)
     assert geometry.mesh_topology_report(v, f)["watertight"]

@@ -98,6 +98,7 @@ def evaluate(hand, log=None) -> dict:
     return {"name": hand.name, "vertices": len(hand.vertices), "found": True, "side": r.side, "true_side": hand.side,
             "side_from_shape": r.report.get("side_from_shape"), "side_sureness": r.report.get("side_sureness"),
             "wrist_end": r.report.get("wrist_end"), "hand_match_fraction": round(r.report["hand_match_fraction"], 3),
+            "wrist_levels_fitted": r.report.get("wrist_levels_fitted"),
             "joints_outside_skin": [skel.names[b] for b, ok in zip(joints, inside) if not ok],
             "fingertip_bones_in_their_digit": len(tips), "joint_error_mm": round(float(np.mean(err)), 2),
             "joint_error_max_mm": round(float(np.max(err)), 2), "fit_warnings": r.report["fit_warnings"],
