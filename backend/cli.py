@@ -258,8 +258,9 @@ def _progress(k, n, item):
 
 def _stop_pool(pool):
     """Cancel a process pool's waiting jobs and end the running ones: SIGTERM makes each worker clean up its
-    temporary output (forked workers inherit :func:`.stops.install`'s handlers; workers started afresh, as
-    on macOS, are ended without their cleanup, and their temporary folders go with the next run)."""
+    temporary output (forked workers inherit :func:`.stops.install`'s handlers, when the command runs in the
+    main thread; workers started afresh, as on macOS, and those of a command run by another thread are ended
+    without their cleanup, and their temporary folders go with the next run)."""
     workers = list(getattr(pool, "_processes", {}).values())   # the standard library offers no public handle
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in workers:

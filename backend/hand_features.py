@@ -487,11 +487,11 @@ def _loop_length(surface: Surface, loop) -> float:
 # --- The wrist and the side ---------------------------------------------------------------------------------
 SIDE_FULL_TURN = np.radians(20.0)   # the fingers' mean curl that makes the side certain
 SIDE_TIP_RINGS = 3                  # rings at the tip left out of a finger's curl (their centres wander)
-# The curl is summed over chords of the axis this long, not ring to ring: the rings' centres wander by a
-# fraction of a millimetre with the skin's bumps, and over 2 mm steps that read as a curl of up to 15 degrees
-# on straight fingers (a right hand of survey proportions came out "left, 56% sure" and was refused as a
-# right one). Over 12 mm chords straight fingers read within 2.3 degrees, curled ones 116-141 (measured on
-# the rigging family and 10 survey people, docs/rigging.md).
+# The curl is summed over chords of the axis about this long, not ring to ring: the rings' centres wander by
+# a fraction of a millimetre with the skin's bumps, and over 2 mm steps that read as a curl of up to 15
+# degrees on straight fingers (a right hand of survey proportions came out "left, 66% sure" and was refused
+# when rigged as the right hand it is). Over 12 mm chords the straight fingers of 24 survey people read
+# within 23% either way, the curled hands of the rigging family 100% (docs/rigging.md).
 SIDE_CHORD_MM = 12.0
 
 
@@ -562,11 +562,11 @@ def wrist_at(found: Digits, level: float, props: Proportions):
 def side_from_shape(found: Digits, centre) -> tuple[str, float]:
     """The side the shape suggests, and how surely (0-1), for the wrist's ``centre``. Fingers flex toward
     the palm, so each finger's axis (its rings' centres, base to tip) turns about one direction: the sum of
-    the turns ``t_i x t_i+1`` of its unit steps (chords of :data:`SIDE_CHORD_MM`). A right hand's flexion
-    turns positively about its radial direction (from the little finger's base to the index's), a left
-    hand's negatively. The mean turn of the four fingers, over :data:`SIDE_FULL_TURN`, is the confidence: a
-    flat hand tells nothing, and a fist (a curl beyond half a turn) still tells, where a tip's position
-    would not."""
+    the turns ``t_i x t_i+1`` of its unit steps (chords of about :data:`SIDE_CHORD_MM`; each the sine of its
+    turn). A right hand's flexion turns positively about its radial direction (from the little finger's base
+    to the index's), a left hand's negatively. The mean turn of the four fingers, over
+    :data:`SIDE_FULL_TURN`, is the confidence: a flat hand tells nothing, and a fist (a curl beyond half a
+    turn) still tells, where a tip's position would not."""
     knuckles = np.mean([found.digits[d].base for d in naming.FINGERS], axis=0)
     distal = knuckles - centre
     distal /= np.linalg.norm(distal)
@@ -578,7 +578,10 @@ def side_from_shape(found: Digits, centre) -> tuple[str, float]:
         axis = found.digits[d].axis[::-1]                     # base to tip
         axis = axis[np.all(np.isfinite(axis), axis=1)]
         axis = axis[:len(axis) - SIDE_TIP_RINGS]                  # the tip's smallest rings wander
-        steps = np.diff(axis[::max(1, round(SIDE_CHORD_MM / RING_STEP_MM))], axis=0)
+        # chords of about SIDE_CHORD_MM over the whole axis, its last ring included, and at least two
+        chords = max(2, round((len(axis) - 1) * RING_STEP_MM / SIDE_CHORD_MM))
+        picks = np.unique(np.round(np.linspace(0, len(axis) - 1, min(chords + 1, len(axis)))).astype(int))
+        steps = np.diff(axis[picks], axis=0)
         steps /= np.maximum(np.linalg.norm(steps, axis=1, keepdims=True), 1e-9)
         turns.append(float(np.cross(steps[:-1], steps[1:]).sum(axis=0) @ radial) if len(steps) > 1 else 0.0)
     cue = float(np.mean(turns))

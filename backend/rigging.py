@@ -44,8 +44,8 @@ GEOMETRY_DIGIT_STARTS = 1   # candidates fitted in each digit's first search whe
 GEOMETRY_REFRESHES = 2      # ... and correspondence refreshes per level (the fit's default 3 gave the same joints)
 # A fit from the geometry that lies poorly on the mesh is fitted again from the next best-placed wrist levels,
 # and the best kept: the best-placed start can lead the fit into a wrong basin (the MakeHuman hand spread, from
-# a start 25 mm distal of the usual one, ended with its ring finger in the middle finger's skin, 73% on the
-# mesh; the rigging family's good fits lie 84-100% on it; docs/rigging.md).
+# a start 0.3 palm lengths distal of the estimate, ended with its ring finger in the middle finger's skin, 67%
+# on the mesh; the rigging family's good fits lie 83-100% on it; docs/rigging.md). At worst three fits.
 RETRY_MATCH = 0.8
 RETRY_LEVELS = 2
 

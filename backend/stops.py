@@ -38,8 +38,14 @@ class Stopped(KeyboardInterrupt):
         self.signum = signum
 
 
-_received: list[int] = []      # the stop signals of the running command, in order
+_received: list[int] = []      # the stop signals of the main thread's running command, in order
 _holding = 0                   # how many held() blocks the main thread is in
+
+
+def _in_main_thread() -> bool:
+    """Signals reach the main thread's handlers only, so the record is the main thread's command's: a
+    command run by another thread neither reads it nor clears it (nor defers it)."""
+    return threading.current_thread() is threading.main_thread()
 
 
 def _stop(signum, _frame):
@@ -52,17 +58,18 @@ def _raise(signum):
     raise KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
 
 
-def install() -> dict:
+def install() -> dict | None:
     """Stop the command on SIGINT, SIGTERM and SIGHUP, with no stop on record yet; returns the handlers it
     replaced (for :func:`restore`). A signal the process was started with ignored stays ignored (``nohup``
     ignores SIGHUP; a non-interactive shell starts a background job with SIGINT ignored), and one whose
     handler Python does not know (set by C code, as Blender's) is left alone. Called from another thread than
-    the main one (a command run in-process by a caller's worker thread) it installs nothing: only the main
-    thread may set handlers, and there the signals are the caller's to handle."""
+    the main one (a command run in-process by a caller's worker thread) it installs nothing and returns None:
+    only the main thread may set handlers, the signals are the caller's to handle, and such a command is
+    not stopped by them (the main thread's record of stops is left alone)."""
+    if not _in_main_thread():
+        return None
     _received.clear()
     before = {}
-    if threading.current_thread() is not threading.main_thread():
-        return before
     for sig in SIGNALS:
         current = signal.getsignal(sig)
         if current not in (signal.SIG_IGN, None):
@@ -70,22 +77,26 @@ def install() -> dict:
     return before
 
 
-def restore(before: dict):
-    """Put back the handlers :func:`install` replaced and forget the stops (for a command run in-process)."""
+def restore(before: dict | None):
+    """Put back the handlers :func:`install` replaced and forget the stops (for a command run in-process;
+    ``None``, what another thread's install returned: nothing to do)."""
+    if before is None:
+        return
     for sig, handler in before.items():
         signal.signal(sig, handler)
     _received.clear()
 
 
 def received() -> int | None:
-    """The first stop signal the running command received, or None."""
-    return _received[0] if _received else None
+    """The first stop signal the running command received, or None (always None in another thread than
+    the main one)."""
+    return _received[0] if _received and _in_main_thread() else None
 
 
 def raise_if_stopped():
     """Raise a stop that was received, if any (its exception may have been swallowed on its way up); inside
-    :func:`held` the block's end does it."""
-    if _received and not _holding:
+    :func:`held` the block's end does it. Only in the main thread (:func:`install`)."""
+    if _received and not _holding and _in_main_thread():
         _raise(_received[0])
 
 
@@ -94,8 +105,12 @@ def held(raise_after=True):
     """A block no stop interrupts: a signal arriving in it is recorded and raised when the block ends
     normally (a block that raises passes its own exception on; the stop stays on record for the next
     check). ``raise_after=False`` for cleanup that runs while an exception may be on its way out (a
-    ``finally``): the stop is left to the next check."""
+    ``finally``): the stop is left to the next check. In another thread than the main one no stop reaches
+    the block, and it defers none of the main thread's."""
     global _holding
+    if not _in_main_thread():
+        yield
+        return
     _holding += 1
     try:
         yield

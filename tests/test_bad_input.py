@@ -862,13 +862,16 @@ except Stopped:
 
 def test_a_command_run_in_process_from_a_worker_thread_runs(tmp_path):
     """Only the main thread may set signal handlers: a caller that runs a command in its own worker thread
-    gets the command's result, not "signal only works in main thread", and its handlers stay its own."""
+    gets the command's result, not "signal only works in main thread", and its handlers stay its own; the
+    main thread's record of stops is its command's: the worker's command neither raises it nor clears it."""
     import threading
 
     from anatomic_hand import cli as anatomic_cli
+    from anatomic_hand.backend import stops
 
-    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    before = {s: signal.getsignal(s) for s in stops.SIGNALS}
     result = {}
+    stops._received.append(signal.SIGTERM)       # a stop the main thread's command has on record
 
     def run():
         try:
@@ -877,9 +880,13 @@ def test_a_command_run_in_process_from_a_worker_thread_runs(tmp_path):
         except BaseException as e:       # noqa: BLE001 (what the caller's thread would have died of)
             result["error"] = repr(e)
 
-    worker = threading.Thread(target=run)
-    worker.start()
-    worker.join(120)
+    try:
+        worker = threading.Thread(target=run)
+        worker.start()
+        worker.join(120)
+        assert stops.received() == signal.SIGTERM
+    finally:
+        stops._received.clear()
     assert result == {"rc": 0} and json.loads((tmp_path / "c.json").read_text())
     assert {s: signal.getsignal(s) for s in before} == before
 

@@ -260,6 +260,8 @@ def test_fists_claws_and_cut_hands_are_rigged_inside_with_each_fingertip_in_its_
     hand, fitted = family_fit(name)
     skel = fitted.skeleton
     assert fitted.side == hand.side and fitted.report["fit_warnings"] == []
+    # each lay on the mesh from its best-placed wrist level: no second fit (RETRY_MATCH)
+    assert fitted.report["wrist_levels_fitted"] == 1 and fitted.report["hand_match_fraction"] >= rigging.RETRY_MATCH
     assert fitted.report["hand_match_fraction"] >= rigging.MIN_MATCH
     joints = [b for b, base in enumerate(skel.base_names)
               if skel.deform[b] and naming.collection_of(base) != "Arm" and base != naming.WRIST]

@@ -1,6 +1,7 @@
 """Fits of hands proportioned like real people (issue 21's foreign family) beside our own family's.
 
-Survey people: ANSUR II's distribution (``population.draw_survey``), each solved onto the reference
+Survey people: independent draws from ANSUR II's distribution (``population.draw_person``; not moment-matched,
+so a few hands carry chance), each solved onto the reference
 (``population.subject_scales``: the reference's scaling groups set so that ``measure`` reads that person's six
 columns), with the individual surface variation; our own family: ``synth.make_subject``. Both are in the
 reference's topology, so their joints are known. Each hand is rigged without landmarks
@@ -82,7 +83,7 @@ def main(argv=None):
                 rows.append((fam, what, joints, marks))
                 extra = f", landmarks {marks:.2f}" if marks is not None else ""
                 print(f"{fam:6s} {k:2d} {what:18s} joints {joints:.2f} mm{extra}", flush=True)
-    print("\nfamily  " + "  ".join(f"{w:>18s}" for w in [f"rig {p}" for p in RIG_POSES] + ["scan joints / marks"]))
+    print("\nfamily  " + "  ".join(f"{w:>18s}" for w in [f"rig {p}" for p in RIG_POSES]) + "  scan joints / marks")
     for fam in ("survey", "own"):
         cells = []
         for what in [f"rig {p}" for p in RIG_POSES]:
@@ -90,8 +91,8 @@ def main(argv=None):
             cells.append(f"{np.mean(v):.2f} (max {np.max(v):.2f})")
         j = [j for f, w, j, _ in rows if f == fam and w == "scan random pose"]
         m = [m for f, w, _, m in rows if f == fam and w == "scan random pose"]
-        cells.append(f"{np.mean(j):.2f} / {np.mean(m):.2f}")
-        print(f"{fam:7s} " + "  ".join(f"{c:>18s}" for c in cells))
+        cells.append(f"{np.mean(j):.2f} / {np.mean(m):.2f} (max {np.max(j):.2f} / {np.max(m):.2f})")
+        print(f"{fam:7s} " + "  ".join(f"{c:>18s}" for c in cells[:-1]) + "  " + cells[-1])
 
 
 if __name__ == "__main__":
