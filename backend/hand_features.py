@@ -525,12 +525,18 @@ def proportions(ref) -> Proportions:
                        wrist_width=float(np.linalg.norm(ref.landmarks["wrist_radial"] - ref.landmarks["wrist_ulnar"])))
 
 
+def palm_length(found: Digits, props: Proportions) -> float:
+    """The palm's length the found digits suggest (mm along the surface): the reference's palm length per
+    finger length, times the fingers' median length."""
+    return props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
+
+
 def wrist_level(found: Digits, props: Proportions) -> float:
     """The geodesic distance from the wrist end at which the wrist lies: the reference's palm length, scaled
-    by the fingers' lengths, before the fingers' bases (negative: beyond a cut across the palm)."""
+    by the fingers' lengths (:func:`palm_length`), before the fingers' bases (negative: beyond a cut across
+    the palm)."""
     knuckles = np.mean([found.base_level(d) for d in naming.FINGERS])
-    finger = np.median([found.digits[d].length for d in naming.FINGERS])
-    return float(knuckles - props.palm_per_finger * finger)
+    return float(knuckles - palm_length(found, props))
 
 
 def wrist_at(found: Digits, level: float, props: Proportions):

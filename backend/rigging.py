@@ -265,16 +265,16 @@ def _fitted_again(index, faces, start: _Start, res: _Fitted, digit_starts, log) 
 
 
 def _geometry_starts(skin_v, fk, index, sides, log):
-    """The starts from the hand's geometry, per side the best-placed of the wrist levels tried. ``sides``: the
-    sides to try (``None``: what the shape says, both when it cannot tell). Returns ``(the digits found,
-    starts, the side the shape says, how surely)``."""
+    """The starts from the hand's geometry, per side the best-placed of the wrist levels tried (the others, best
+    placed first, in its ``others``). ``sides``: the sides to try (``None``: what the shape says, both when it
+    cannot tell). Returns ``(the digits found, starts, the side the shape says, how surely)``."""
     from .anatomy.reference import reference
     from .registration.articulated import hand_vertices
 
     found = hand_features.find_digits(skin_v, fk)
     props = reference_proportions("right")
     level = hand_features.wrist_level(found, props)
-    palm = props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
+    palm = hand_features.palm_length(found, props)
     shape_side, sure = hand_features.side_from_shape(found, hand_features.wrist_at(found, level, props)[0])
     if log:
         log(f"found five digits and the wrist end ({found.end}); the fingers' curl says a {shape_side} hand "
@@ -288,7 +288,7 @@ def _geometry_starts(skin_v, fk, index, sides, log):
                         f"{100 * sure:.0f}% sure): rig it with side {shape_side} or auto")
     levels = [level + k * palm for k in WRIST_OFFSETS]
     terms = found.tips() if TIP_TERMS else {}
-    best = {}
+    placed = {}
     for s in sides:
         ref = reference(s)
         props_s = reference_proportions(s)
@@ -300,8 +300,8 @@ def _geometry_starts(skin_v, fk, index, sides, log):
                 score = _placement_score(ref, index, lms, hand, hand_binding)
             except (ValueError, np.linalg.LinAlgError):     # a degenerate placement: not a start
                 continue
-            best.setdefault(s, []).append(_Start(score, s, lms, terms))
-    ranked = {s: sorted(starts, key=lambda st: st.score) for s, starts in best.items()}
+            placed.setdefault(s, []).append(_Start(score, s, lms, terms))
+    ranked = {s: sorted(starts, key=lambda st: st.score) for s, starts in placed.items()}
     return (found, [replace(ranked[s][0], others=tuple(ranked[s][1:])) for s in sides if s in ranked], shape_side,
             sure)
 

@@ -170,8 +170,8 @@ def test_a_fit_that_lies_poorly_on_the_mesh_is_fitted_again_from_another_wrist_l
     index = ScanIndex.build(v, fk)
     found, starts, *_ = rigging._geometry_starts(v, fk, index, ("right",), None)
     props = rigging.reference_proportions("right")
-    palm = props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
-    far = rigging.start_landmarks(ref, found, props, hand_features.wrist_level(found, props) + 0.3 * palm)
+    level = hand_features.wrist_level(found, props) + 0.3 * hand_features.palm_length(found, props)
+    far = rigging.start_landmarks(ref, found, props, level)
     bad = rigging._Start(0.0, "right", far, starts[0].terms, others=(starts[0],))
     first = rigging._articulated_fit(ref, index, fk, bad, rigging.GEOMETRY_DIGIT_STARTS)
     assert first.match < rigging.RETRY_MATCH

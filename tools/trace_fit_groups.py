@@ -35,7 +35,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     import shapes
-    from anatomic_hand.backend import hand_features, kinematics, naming, rigging, skinning
+    from anatomic_hand.backend import hand_features, kinematics, rigging, skinning
     from anatomic_hand.backend.anatomy.reference import reference
     from anatomic_hand.backend.registration import articulated
     from anatomic_hand.backend.registration.correspond import ScanIndex
@@ -51,28 +51,26 @@ def main(argv=None):
     start = starts[0]
     if args.wrist_offset is not None:
         props = rigging.reference_proportions("right")
-        palm = props.palm_per_finger * float(np.median([found.digits[d].length for d in naming.FINGERS]))
-        level = hand_features.wrist_level(found, props) + args.wrist_offset * palm
+        level = hand_features.wrist_level(found, props) + args.wrist_offset * hand_features.palm_length(found, props)
         start = replace(start, landmarks=rigging.start_landmarks(ref, found, props, level))
-    terms = [n for n in start.terms if n in ref.landmark_vertices]
-    marks = (np.array([ref.landmark_vertices[n] for n in terms], int),
-             np.array([start.terms[n] for n in terms], float).reshape(-1, 3))
-    ctx = articulated.FitContext(ref, index, marks, rigging.GEOMETRY_REFRESHES)
     state = initial_state(ref, index, start.landmarks, faces)
 
     def line(label, state):
-        pose = state.pose(skel)
-        heads = kinematics.forward(skel, pose).heads
-        posed = skinning.pose_vertices(kinematics.forward(skel, pose), ref.binding, ref.skin_vertices)
-        errs = "  ".join(f"{j} {np.linalg.norm(heads[skel.bone(j)] - hand.joints[j]):5.1f}" for j in args.joints)
+        fk = kinematics.forward(skel, state.pose(skel))
+        posed = skinning.pose_vertices(fk, ref.binding, ref.skin_vertices)
+        errs = "  ".join(f"{j} {np.linalg.norm(fk.heads[skel.bone(j)] - hand.joints[j]):5.1f}" for j in args.joints)
         print(f"{label:10s} {errs}  on the mesh {100 * hand_match_fraction(ref, index, posed, to_surface=True):3.0f}%",
               flush=True)
 
     line("start", state)
-    for group in articulated.without_elbow(articulated.hierarchy(rigging.GEOMETRY_DIGIT_STARTS)):
-        state, _ = articulated._run_group(ctx, state, group, False, None)
+    # the fit rigging.fit_skeleton runs from a start of the geometry, one group at a time
+    groups = articulated.without_elbow(articulated.hierarchy(rigging.GEOMETRY_DIGIT_STARTS))
+    for k, group in enumerate(groups):
+        state, _ = articulated.fit_articulated(ref, index, state, outer_iterations=rigging.GEOMETRY_REFRESHES,
+                                               has_elbow=False, landmarks=start.terms,
+                                               digit_starts=rigging.GEOMETRY_DIGIT_STARTS, groups_from=k,
+                                               groups_run=k + 1)
         line(group.name, state)
-
 
 if __name__ == "__main__":
     main()
