@@ -18,8 +18,12 @@ joint's range is moved by the angle it was fitted at, so the anatomical range of
 """
 from __future__ import annotations
 
+import copy
 import functools
+import hashlib
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -48,6 +52,10 @@ GEOMETRY_REFRESHES = 2      # ... and correspondence refreshes per level (the fi
 # on the mesh; the rigging family's good fits lie 83-100% on it; docs/rigging.md). At worst three fits.
 RETRY_MATCH = 0.8
 RETRY_LEVELS = 2
+# The last rigs of this process, by what they were computed from: a rig is deterministic, so rigging the same
+# mesh again with the same landmarks and side (Blender's Adjust Last Operation panel, a second Rig Selected to
+# replace the first, undo and rig again) takes the earlier result at once instead of 10-20 s of fitting.
+RIGS_KEPT = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,12 +182,24 @@ def joints_outside_skin(skel, vertices, faces) -> list | None:
 
 def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None, fitted=None) -> Rigged:
     """Rig a hand mesh (millimetres): the skeleton fitted into it (:func:`fit_skeleton`, or ``fitted``, its
-    result for this mesh), heat weights, and the presets fitted to its skin (:mod:`.preset_fit`)."""
+    result for this mesh), heat weights, and the presets fitted to its skin (:mod:`.preset_fit`). A mesh
+    rigged a moment ago with the same landmarks and side gets a copy of that rig (:data:`RIGS_KEPT`)."""
     from .weights import heat_weights, separate_digits
 
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
-    fitted = fitted if fitted is not None else fit_skeleton(v, f, landmarks, side, log)
+    key = None
+    if fitted is None:
+        key = _rig_key(v, f, landmarks, side)
+        with _recent_lock:
+            earlier = _recent_rigs.get(key)
+            if earlier is not None:
+                _recent_rigs.move_to_end(key)
+        if earlier is not None:
+            if log:
+                log("the same mesh, landmarks and side as a rig a moment ago: its result is taken again")
+            return copy.deepcopy(earlier)
+        fitted = fit_skeleton(v, f, landmarks, side, log)
     skel = fitted.skeleton
     W = separate_digits(heat_weights(v, f, skel.heads, skel.tails, deform=skel.deform, parents=skel.parents), skel)
     tuning, presets = preset_fit.fit_tuning(skel, v, f, W)
@@ -187,8 +207,32 @@ def rig_mesh(vertices, faces, landmarks=None, side="auto", log=None, fitted=None
         log("presets fitted to the mesh's skin: " + ", ".join(
             f"{n} {'ok' if r['meets_limits'] else 'NOT within the limits'} (deepest {r['deepest_mm']:.1f} mm)"
             for n, r in presets["presets"].items()))
-    return Rigged(skeleton=skel, weights=W, landmarks=fitted.landmarks, side=fitted.side,
-                  report={**fitted.report, "presets": presets}, tuning=tuning)
+    rigged = Rigged(skeleton=skel, weights=W, landmarks=fitted.landmarks, side=fitted.side,
+                    report={**fitted.report, "presets": presets}, tuning=tuning)
+    if key is not None:
+        with _recent_lock:
+            _recent_rigs[key] = copy.deepcopy(rigged)
+            while len(_recent_rigs) > RIGS_KEPT:
+                _recent_rigs.popitem(last=False)
+    return rigged
+
+
+_recent_rigs: OrderedDict = OrderedDict()       # key (_rig_key) -> Rigged, the newest last
+_recent_lock = threading.Lock()
+
+
+def _rig_key(v, f, landmarks, side) -> str:
+    """A digest of everything a rig is computed from: the mesh's coordinates and triangles, the landmarks
+    (name and point) and the side."""
+    h = hashlib.sha256()
+    for a in (v, f):
+        h.update(str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(str(side).encode())
+    for name in sorted(landmarks or {}):
+        h.update(name.encode())
+        h.update(np.asarray(landmarks[name], float).tobytes())
+    return h.hexdigest()
 
 
 

@@ -47,6 +47,20 @@ def test_bent_fingers_are_rigged_where_the_joints_are(ref):
     err = [np.linalg.norm(rigged.skeleton.heads[b] - bent.joints[k])               # hand below)
            for k, b in ref.joint_bones().items() if k != "elbow"]
     assert np.mean(err) < 2.0
+    # rigged again unchanged (Blender's Adjust Last Operation, a second Rig Selected): the same rig at once, a
+    # copy of its own; anything changed, a vertex moved by a micrometre or another side, is fitted anew
+    logged = []
+    again = rigging.rig_mesh(bent.posed_vertices, bent.faces, side="right", log=logged.append)
+    assert logged == ["the same mesh, landmarks and side as a rig a moment ago: its result is taken again"]
+    assert again is not rigged and again.skeleton is not rigged.skeleton
+    assert np.array_equal(again.skeleton.heads, rigged.skeleton.heads)
+    assert (again.weights != rigged.weights).nnz == 0 and again.report == rigged.report
+    moved = bent.posed_vertices.copy()
+    moved[0, 0] += 1e-3
+    key = rigging._rig_key(bent.posed_vertices, bent.faces, None, "right")
+    assert rigging._rig_key(moved, bent.faces, None, "right") != key
+    assert rigging._rig_key(bent.posed_vertices, bent.faces, None, "auto") != key
+    assert rigging._rig_key(bent.posed_vertices, bent.faces, {"tip2": [0.0, 0.0, 0.0]}, "right") != key
 
 
 def test_curling_a_finger_leaves_the_others_and_every_vertex_is_weighted(makehuman, rigged):
