@@ -16,15 +16,18 @@ $(READY): pyproject.toml requirements-dev.txt
 	touch $@
 
 # the suite runs on every core (pytest-xdist; tests/conftest.py keeps each module, and the modules that share
-# the MakeHuman fit, on one worker)
+# the MakeHuman fit, on one worker); one worker per core, so each does its linear algebra on one thread (with
+# OpenBLAS's default of a thread per core the workers' threads fight over the cores: the correctives' build ran
+# 30% slower that way on two cores)
+ONE_THREAD := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 test: $(READY)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -n auto --dist loadgroup tests
+	$(ONE_THREAD) $(PY) -m pytest -q -n auto --dist loadgroup tests
 
 # the quick tier while working (under 2 minutes): no fits, no Blender, no extension build
 test-fast: $(READY)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -n auto --dist loadgroup -m "not slow and not blender" tests
+	$(ONE_THREAD) $(PY) -m pytest -q -n auto --dist loadgroup -m "not slow and not blender" tests
 
 demo: $(READY)
 	$(PY) -m anatomic_hand.cli demo --out demo

@@ -14,20 +14,26 @@ VOLUME_CM3 = 0.5        # the issue's bound on the volume change of a DOF alone 
 PIP_SHARE = 0.9         # ... and on the flexed PIP's bisector cross-section, as a share of its rest area
 
 # a representative set of DOFs at both ends of their range (the whole sweep, the elbow and the presets with every
-# key: tools/eval_correctives.py and docs/correctives.md; every DOF's keys take 3.7 minutes to build, these few
-# under a minute)
+# key: tools/eval_correctives.py and docs/correctives.md; every DOF's keys take 3.7 minutes to build, these and
+# the presets' DOFs, built once for the module, under two)
 LIMIT_DOFS = [("proximal2", "flexion"), ("middle2", "flexion"), ("distal2", "flexion"),
               ("proximal3", "ulnar_deviation"), ("proximal4", "flexion"), ("metacarpal1", "flexion"),
               ("metacarpal5", "ulnar_deviation"), ("distal1", "flexion"), ("metacarpal3", "flexion")]
 SECTION_DOFS = [(naming.middle(d), "flexion") for d in (3, 4, 5)]
 
 
-@pytest.fixture(scope="session")
+PRESETS = ("fist", "point", "pinch", "spread")
+
+
+@pytest.fixture(scope="module")
 def corr(ref):
-    """The built-in right hand's correctives of :data:`LIMIT_DOFS` and :data:`SECTION_DOFS` (``build`` with
-    those DOFs: the same code as every DOF's, :func:`correctives.of_reference`)."""
+    """The built-in right hand's single keys of :data:`LIMIT_DOFS`, :data:`SECTION_DOFS` and every DOF the
+    presets move (``build`` with those DOFs: the same code as every DOF's, :func:`correctives.of_reference`),
+    built once for both the tests of single DOFs and the presets' (which only add the combination keys)."""
     skel = ref.skeleton
-    return correctives.build(ref, dofs=[skel.dof(b, label) for b, label in LIMIT_DOFS + SECTION_DOFS])
+    dofs = {skel.dof(b, label) for b, label in LIMIT_DOFS + SECTION_DOFS}
+    dofs |= {int(d) for p in PRESETS for d in np.flatnonzero(controls.pose_angles(skel, p))}
+    return correctives.build(ref, dofs=sorted(dofs))
 
 
 def _pose(ref, corr, angles):
@@ -248,13 +254,10 @@ def test_combination_keys_follow_the_sum_of_their_dofs(ref, ref_left, corr, tmp_
 
 
 @pytest.fixture(scope="module")
-def preset_keys(ref):
-    """The single keys of every DOF the presets move, and the combination keys of the Fist and the Point."""
-    skel = ref.skeleton
-    dofs = sorted({int(d) for p in ("fist", "point", "pinch", "spread") for d in
-                   np.flatnonzero(controls.pose_angles(skel, p))})
-    singles = correctives.build(ref, dofs=dofs)
-    return singles, correctives.joined(singles, correctives.combined(ref, singles))
+def preset_keys(ref, corr):
+    """The single keys (:func:`corr`, every DOF the presets move among them), and those with the combination
+    keys of the Fist and the Point."""
+    return corr, correctives.joined(corr, correctives.combined(ref, corr))
 
 
 @pytest.mark.slow
