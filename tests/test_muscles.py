@@ -459,14 +459,16 @@ def test_a_muscle_bake_of_the_presets_leaves_no_digit_inside_another(ref, system
     lies more than 1 mm inside another digit or the palm (backend/contact.py, the presets' measure) on any
     frame of the Fist and on every third frame of the others, because the digits meet (muscles/collide.py);
     without the contacts the thumb passes 4.9 mm through the index on its way into the Fist. Two seconds on,
-    the Fist is closed and the Pinch's pads meet."""
+    the Fist is closed; four seconds on, the Pinch's pads meet (the thumb settles slowest: at its IP the
+    paper's friction over the joint's stiffness is a time constant of 1.3 s, and two seconds on the pads are
+    still 2.7 mm apart, 0.6 at four)."""
     from anatomic_hand.backend import contact
 
     skel = ref.skeleton
     parts = contact.parts(skel, ref.skin_vertices, ref.skin_faces, ref.weights)
-    for name in ("fist", "point", "pinch"):
+    for name, last in (("fist", 52), ("point", 52), ("pinch", 100)):
         sol = solve.solve(system, controls.pose_angles(skel, name))
-        pairs = {m: [(1, 0.0), (13, float(c)), (52, float(c))] for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
+        pairs = {m: [(1, 0.0), (13, float(c)), (last, float(c))] for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
         k = keys.parse_keys(keys.keys_document(24, pairs), system.ids)
         anim = animate.simulate(ref, k)
         most = len(anim.frames) if name == "fist" else len(anim.frames) // 3
