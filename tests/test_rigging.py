@@ -172,9 +172,11 @@ def test_straight_fingers_of_other_proportions_name_no_side_they_do_not_show(ref
 
 
 def test_a_fit_that_lies_poorly_on_the_mesh_is_fitted_again_from_another_wrist_level(ref, makehuman):
-    """The MakeHuman hand spread, from a start at a wrist level 0.3 palm lengths distal of the estimate (where
-    the survey-proportioned reference's estimate put it): the fit ends in a wrong basin, under RETRY_MATCH on
-    the mesh (67%); fitted again from the next wrist level it lies on the mesh (88%)."""
+    """The MakeHuman hand spread, from a start at a wrist level 0.8 palm lengths distal of the estimate (as a
+    hand proportioned far from the reference would mislead the estimate): the fit ends in a wrong basin, under
+    RETRY_MATCH on the mesh (51%); fitted again from the best-placed wrist levels, up to RETRY_LEVELS of them,
+    it lies on the mesh (the survey-proportioned reference of docs/survey_reference.patch needs both: its
+    best-placed start alone ends at 73%)."""
     from conftest import MAKEHUMAN
     from anatomic_hand.backend.registration.correspond import ScanIndex
 
@@ -184,13 +186,13 @@ def test_a_fit_that_lies_poorly_on_the_mesh_is_fitted_again_from_another_wrist_l
     index = ScanIndex.build(v, fk)
     found, starts, *_ = rigging._geometry_starts(v, fk, index, ("right",), None)
     props = rigging.reference_proportions("right")
-    level = hand_features.wrist_level(found, props) + 0.3 * hand_features.palm_length(found, props)
+    level = hand_features.wrist_level(found, props) + 0.8 * hand_features.palm_length(found, props)
     far = rigging.start_landmarks(ref, found, props, level)
-    bad = rigging._Start(0.0, "right", far, starts[0].terms, others=(starts[0],))
+    bad = rigging._Start(0.0, "right", far, starts[0].terms, others=(starts[0], *starts[0].others))
     first = rigging._articulated_fit(ref, index, fk, bad, rigging.GEOMETRY_DIGIT_STARTS)
     assert first.match < rigging.RETRY_MATCH
     res, fitted = rigging._fitted_again(index, fk, bad, first, rigging.GEOMETRY_DIGIT_STARTS, None)
-    assert fitted == 2 and res.match >= rigging.RETRY_MATCH
+    assert 2 <= fitted <= 1 + rigging.RETRY_LEVELS and res.match >= rigging.RETRY_MATCH
 
 
 def test_a_rod_is_no_hand_and_says_how_many_digits_it_found():
