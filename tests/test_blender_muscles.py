@@ -78,17 +78,24 @@ def test_bake_writes_an_action_and_a_mesh_cache(ref, tmp_path):
     bpy.context.scene.frame_set(1)
     assert max(map(abs, pip.rotation_euler)) < 1e-6
     assert arm["anatomic_hand_bake"]["max_range_violation_deg"] == 0.0
-    # the cached skin starts at rest (0.000015 mm measured: float32) and the index fingertip closes on the palm
-    # frame after frame (136.8 -> 72.9 mm, each step 0.96 mm or more), the middle fingertip stays (0.8 mm measured)
+    # the cached skin starts at rest (0.000015 mm measured: float32); the index fingertip closes onto the palm's
+    # skin (contact.measure's tip_palm, 85.6 -> 7.6 mm), never backing off by more than a millimetre (0.7 on the
+    # first frame, where the straight finger's tip is nearest the palm's distal edge and swings past it); the
+    # middle fingertip stays where it was on the hand (0.8 mm from the palm's skin over the middle metacarpal:
+    # the superficial flexor flexes the wrist too, so the whole hand moves)
+    from anatomic_hand.backend import contact
+
     mm = rig.from_blender(frames.astype(float))
     assert np.abs(mm[0] - ref.skin_vertices).max() < 1e-4
+    parts = contact.parts(ref.skeleton, ref.skin_vertices, ref.skin_faces, ref.weights)
+    index = np.array([contact.measure(parts, x).tip_palm[2] for x in mm])
+    assert index[0] - index[-1] > 50.0 and np.diff(index).max() < 1.0 and index[-1] < 10.0, np.round(index, 1)
     skel, v = ref.skeleton, ref.skin_vertices
     m3 = skel.bone("metacarpal3")
     mid = 0.5 * (skel.heads[m3] + skel.tails[m3])
     palmar = np.flatnonzero((v - mid) @ skel.frames[m3][0] > 0)
-    palm = palmar[np.argmin(np.linalg.norm(v[palmar] - mid, axis=1))]     # the palm's skin over the middle metacarpal
-    index, middle = (np.linalg.norm(mm[:, ref.landmark_vertices[t]] - mm[:, palm], axis=1) for t in ("tip2", "tip3"))
-    assert np.all(np.diff(index) < -0.3) and index[0] - index[-1] > 50.0, np.round(index, 1)
+    palm = palmar[np.argmin(np.linalg.norm(v[palmar] - mid, axis=1))]
+    middle = np.linalg.norm(mm[:, ref.landmark_vertices["tip3"]] - mm[:, palm], axis=1)
     assert np.abs(middle - middle[0]).max() < 3.0, np.round(middle, 1)
 
 
