@@ -484,3 +484,32 @@ def test_a_muscle_bake_of_the_presets_leaves_no_digit_inside_another(ref, system
             assert animate.interpenetration(ref, bare.frames, bare.skin, most=20)["deepest_mm"] > 3.0
         if name == "pinch":
             assert end.pad_gap <= 3.0, end.pad_gap
+
+
+def test_the_digits_contacts_follow_the_pose_within_a_frame(ref):
+    """The contacts' linear model (muscles/collide.py) has the overlaps' derivatives of finite differences, and
+    a finger flexed hard into the adducted thumb holds still: with the contacts taken once a frame for the pairs
+    already touching, the index PIP went 73 <-> 100 degrees from frame to frame under the full deep flexor and
+    adductor pollicis."""
+    from anatomic_hand.backend.muscles import collide, table
+
+    skel = ref.skeleton
+    caps, moves = collide.capsules(ref), collide.moving_dofs(skel)
+    angles = controls.pose_angles(skel, "fist")
+    model = collide.contacts(skel, caps, angles, moves)
+    assert model.deepest > 0.0
+    step = np.random.default_rng(0).normal(0.0, 1e-4, skel.n_dofs)
+    numeric = collide.contacts(skel, caps, angles + step, moves).overlap0 - model.overlap0
+    assert np.abs(model.G @ step - numeric).max() < 2e-3 * np.abs(numeric).max()
+    torque, stiffness = model.at(angles)
+    assert (stiffness <= 0.0).all() and np.abs(torque).max() > 0.0
+    rest = collide.contacts(skel, caps, np.zeros(skel.n_dofs), moves)
+    assert rest.deepest == 0.0 and rest.at(rest.phi0) is None          # the rest pose is free
+    doc = {"fps": 24, "keys": [{"frame": 1, "muscles": {"flexor_digitorum_profundus_index": 0.0,
+                                                        "adductor_pollicis": 0.0}},
+                               {"frame": 8, "muscles": {"flexor_digitorum_profundus_index": 1.0,
+                                                        "adductor_pollicis": 1.0}}]}
+    k = keys.parse_keys(doc, tuple(m.id for m in table.PSEUDO_MUSCLES))
+    pip = skel.dof(naming.middle(2), "flexion")
+    held = np.degrees([fr.angles[pip] for fr in animate.Simulator(ref, k, frames=24)])[-10:]
+    assert held.min() > 60.0 and np.abs(np.diff(held)).max() < 0.5, np.round(held, 1)

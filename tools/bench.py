@@ -14,7 +14,7 @@
 * the rest-skeleton rebuild of the add-on after a shape slider moves, in bpy (target under 50 ms)
 
 Timings are best-of-N wall times of this machine: compare figures only from one machine and one run.
-``--weights`` prints the heat-weights figures alone.
+``--weights`` prints the heat-weights figures alone, ``--muscles`` the muscle animation's.
 """
 from __future__ import annotations
 
@@ -303,6 +303,9 @@ def main():
         return 0
     if "--weights" in sys.argv:         # the heat-weights figures alone
         bench_all_weights()
+        return 0
+    if "--muscles" in sys.argv:         # the muscle animation's alone
+        bench_muscles()
         return 0
     bench_reference()
     bench_pose()

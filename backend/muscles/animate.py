@@ -216,22 +216,16 @@ class Simulator:
         return lbs.T                                    # (n, 3), a view of coordinate rows
 
     def _contacts(self):
-        """The digits' contacts at the current angles as a function of the angles a substep reaches (the torques
-        followed along their diagonal stiffness, none where a contact would pull), or None without collisions
-        or contact."""
+        """The digits' contacts linearised about the current angles (:class:`.collide.Contacts`), which every
+        substep of the frame follows, or None without collisions. Taken once a frame for the pairs already
+        touching alone, and followed along their diagonal stiffness, a finger flexed hard into the thumb
+        chattered: pushed out of the contact over one frame, pulled 25 degrees into it over the next (the index
+        PIP 73 <-> 100 degrees from frame to frame under the full deep flexor and adductor pollicis)."""
         if self.capsules is None:
             return None
-        phi0 = self.state.angles.copy()
-        torque, stiffness, overlap = collide.contact_torques(self.skel, self.capsules, phi0, self.moving_dofs,
-                                                             self.posed)
-        self.max_capsule_overlap = max(self.max_capsule_overlap, overlap)
-        if not overlap:
-            return None
-
-        def at(angles):
-            now = torque + stiffness * (angles - phi0)
-            return np.where(now * torque > 0.0, now, 0.0), stiffness
-        return at
+        found = collide.contacts(self.skel, self.capsules, self.state.angles, self.moving_dofs, self.posed)
+        self.max_capsule_overlap = max(self.max_capsule_overlap, found.deepest)
+        return found
 
     def _high(self, low) -> np.ndarray:
         """The high-res skin ``(n_high, 3)`` on the mechanical one ``low (n, 3)``: ``Embedding.positions`` with
@@ -257,9 +251,9 @@ class Simulator:
             cs = self.substep_contractions[k - 1]
             h = self.dt / self.n_pseudo
             J = pseudo.frame_inertias(self.system, self.state.angles)
-            contacts = self._contacts()       # once a frame, as the inertias, and followed to first order
+            contacts = self._contacts()
             for c in cs:
-                self.state = pseudo.step(self.system, self.state, c, h, J, contacts and contacts(self.state.angles))
+                self.state = pseudo.step(self.system, self.state, c, h, J, contacts and contacts.at(self.state.angles))
             c_now = cs[-1]
         skel = self.skel
         viol = np.maximum(np.maximum(self.state.angles - skel.dof_max, skel.dof_min - self.state.angles), 0.0)

@@ -24,6 +24,10 @@ from ..synth import phalanx_radii, skin_radii
 CONTACT_STIFFNESS_N_PER_MM = 3.0   # penalty force per mm of overlap (estimate: stiffer than the muscles' pull
                                    # at the fingertip, a few N, over 1-2 mm of soft tissue)
 RADIUS_SHARE = 1.0                 # a phalanx capsule's radius, of the skin's median distance from the bone
+# Pairs within this gap at a frame's start are followed through its substeps (:class:`Contacts`); farther ones
+# first act at the frame after they meet. A muscle-driven fist closes in about half a second, its fingertips
+# moving under 10 mm a frame at 24 frames/s (design)
+NEAR_MM = 10.0
 PALM_PERCENTILE = 25               # a metacarpal's capsule reaches the palm skin nearest its axis (the volar side)
 
 
@@ -85,44 +89,65 @@ def capsules(ref) -> Capsules:
     return Capsules(bones=bones, radii=r, pairs=pairs, reach=reach)
 
 
-def contact_torques(skel, caps: Capsules, angles, ancestors_dofs, state=None) -> tuple[np.ndarray, np.ndarray, float]:
-    """The contact torques ``(D,)`` N m on every DOF at ``angles``, their (negative) diagonal stiffness ``(D,)``
-    N m / rad, and the deepest overlap (mm). ``ancestors_dofs[b]`` lists the DOFs that move bone b; ``state``
-    the skeleton posed at ``angles`` when the caller has it (:func:`..kinematics.forward`)."""
-    pose = kinematics.Pose.rest(skel).with_(angles=angles)
+@dataclass(frozen=True, eq=False)
+class Contacts:
+    """The overlaps of the capsule pairs within :data:`NEAR_MM` of touching, linearised about the angles
+    ``phi0 (D,)``: ``overlap0 (P,)`` mm (negative: apart) and ``G (P, D)`` mm / rad, each overlap's derivative
+    in each angle. Within a frame the pseudo muscles' substeps follow every pair through it (:meth:`at`), so a
+    contact that begins or ends between two frames acts from the substep it does; the model is taken again each
+    frame."""
+
+    phi0: np.ndarray
+    overlap0: np.ndarray
+    G: np.ndarray
+
+    @property
+    def deepest(self) -> float:
+        """The deepest overlap at ``phi0`` (mm; 0 when nothing touches)."""
+        return float(max(self.overlap0.max(initial=0.0), 0.0))
+
+    def at(self, angles):
+        """``(torques (D,) N m, their diagonal stiffness (D,) N m / rad)`` at ``angles``, or None where no pair
+        overlaps: each overlapping pair pushes its capsules apart with a penalty force of
+        :data:`CONTACT_STIFFNESS_N_PER_MM` per mm."""
+        overlap = self.overlap0 + self.G @ (np.asarray(angles, float) - self.phi0)
+        on = overlap > 0.0
+        if not on.any():
+            return None
+        g = self.G[on] * 1e-3                                      # m / rad
+        k = CONTACT_STIFFNESS_N_PER_MM * 1000.0                    # N / m
+        return -k * (overlap[on] * 1e-3) @ g, -k * (g * g).sum(axis=0)
+
+
+def contacts(skel, caps: Capsules, angles, moves, state=None) -> Contacts:
+    """The contacts at ``angles`` (:class:`Contacts`). ``moves (D, B)``: whether DOF k turns bone b
+    (:func:`moving_dofs`); ``state`` the skeleton posed at ``angles`` when the caller has it. A DOF turns a
+    capsule's closest point ``p`` at ``axis x (p - joint centre)``; the pair's distance changes by that along
+    the normal between the two points (a DOF that turns both digits, the wrist's, moves both points)."""
+    phi0 = np.asarray(angles, float)
+    pose = kinematics.Pose.rest(skel).with_(angles=phi0)
     state = state if state is not None else kinematics.forward(skel, pose)
     h, t = _segments(skel, state, caps.bones)
     a, b = caps.pairs[:, 0], caps.pairs[:, 1]
     pa, pb = _segment_closest(h[a], t[a], h[b], t[b])
     gap = pa - pb
     dist = np.linalg.norm(gap, axis=1)
-    overlap = caps.reach - dist
-    torque, stiffness = np.zeros(skel.n_dofs), np.zeros(skel.n_dofs)
-    hit = np.flatnonzero(overlap > 0.0)
-    if not len(hit):
-        return torque, stiffness, 0.0
-    axes = kinematics.dof_world_axes(skel, pose, state)
-    centres = state.heads[skel.dof_bone]
-    k = CONTACT_STIFFNESS_N_PER_MM * 1000.0                  # N / m
-    normal = gap[hit] / np.maximum(dist[hit], 1e-9)[:, None]  # from b's capsule toward a's
-    # every (contact, side, DOF moving that side's bone) at once: a's capsule is pushed along the normal, b's back
-    rows, dofs, points, signs = [], [], [], []
-    for r, p in enumerate(hit):
-        for bone, point, sign in ((caps.bones[a[p]], pa[p], 1.0), (caps.bones[b[p]], pb[p], -1.0)):
-            d = ancestors_dofs[bone]
-            rows.append(np.full(len(d), r))
-            dofs.append(d)
-            points.append(np.broadcast_to(point, (len(d), 3)))
-            signs.append(np.full(len(d), sign))
-    rows, dofs, points, signs = map(np.concatenate, (rows, dofs, points, signs))
-    lever = np.cross(axes[dofs], (points - centres[dofs]) * 1e-3)          # m: d(contact point) / d(angle)
-    along = np.einsum("ij,ij->i", lever, normal[rows])
-    np.add.at(torque, dofs, signs * k * overlap[hit][rows] * 1e-3 * along)   # N m
-    np.add.at(stiffness, dofs, -k * along ** 2)
-    return torque, stiffness, float(overlap[hit].max())
+    near = np.flatnonzero(caps.reach - dist > -NEAR_MM)
+    if not len(near):
+        return Contacts(phi0=phi0, overlap0=np.zeros(0), G=np.zeros((0, skel.n_dofs)))
+    a, b, pa, pb, gap, dist = a[near], b[near], pa[near], pb[near], gap[near], dist[near]
+    normal = gap / np.maximum(dist, 1e-9)[:, None]              # from b's capsule toward a's
+    axes = kinematics.dof_world_axes(skel, pose, state)          # (D, 3)
+    centres = state.heads[skel.dof_bone]                         # (D, 3) mm
+    # d dist / d angle: the normal's component of each point's motion, a's less b's;
+    # (axis x (p - c)) . n = (p x n) . axis - n . (axis x c), two small matrix products per side
+    about = normal @ np.cross(axes, centres).T                   # (P, D)
+    along_a = np.cross(pa, normal) @ axes.T - about
+    along_b = np.cross(pb, normal) @ axes.T - about
+    ddist = along_a * moves[:, caps.bones[a]].T - along_b * moves[:, caps.bones[b]].T
+    return Contacts(phi0=phi0, overlap0=caps.reach[near] - dist, G=-ddist)
 
 
-def moving_dofs(skel) -> list:
-    """``[bone] -> DOF indices that move it`` (its own and its ancestors')."""
-    below = kinematics.descendants(skel)
-    return [np.flatnonzero(below[skel.dof_bone, b]) for b in range(skel.n_bones)]
+def moving_dofs(skel) -> np.ndarray:
+    """``(D, B)`` bool: whether DOF k turns bone b (its own bone or an ancestor's)."""
+    return kinematics.descendants(skel)[skel.dof_bone]
