@@ -26,6 +26,12 @@ from .correspond import ScanIndex, surface_match
 SCHEDULE = (60.0, 25.0, 10.0, 4.0, 2.0)
 ITERATIONS_PER_STEP = 2
 LANDMARK_WEIGHT = 2.0
+# A step that would turn a face over is solved again with that face's vertices and their neighbours held where
+# the last step left them, at this weight against a match's 1: a triangle the articulated fit's skinning already
+# squeezed small in a flexion crease flips at a sub-millimetre move, and redoing the whole step stiffer (the
+# rule before) kept one such face of the MakeHuman hand's ring PIP at four times the schedule's stiffness for
+# the whole stage, 0.29 mm from the scan on average where the schedule reaches 0.14
+HOLD_WEIGHT = 10.0
 # The system matrix is symmetric positive definite: a symmetric fill-reducing ordering and no pivoting
 # (SuperLU's symmetric mode) factor it in half the time of the general LU
 SPD_FACTOR = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
@@ -88,6 +94,7 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
     floor = 0.0
     solver = StiffnessSolver(LtL)
     smooth_rhs = LtL @ X0
+    adjacency = geometry.adjacency(faces, n).tocsr()
     for lam in schedule:
         lam = max(lam, floor)
         for _ in range(iterations):
@@ -101,12 +108,20 @@ def elastic(X0, faces, index: ScanIndex, landmark_ids=None, landmark_targets=Non
             c[rows] = 1.0
             rhs = np.zeros((n, 3))
             rhs[rows] = q
-            for _attempt in range(4):   # never fold: a step that flips faces is redone stiffer
-                X_new = solver.solve(c + lm_c, lam, rhs + lm_rhs + lam * smooth_rhs)
-                if (np.einsum("ij,ij->i", geometry.face_normals(X_new, faces), n0) > 0).all():
+            hold = np.zeros(n, bool)
+            for _attempt in range(4):   # never fold: where a step flips faces, their vertices hold this step
+                held = HOLD_WEIGHT * hold
+                X_new = solver.solve(c + lm_c + held, lam, rhs + lm_rhs + held[:, None] * X + lam * smooth_rhs)
+                flipped = np.einsum("ij,ij->i", geometry.face_normals(X_new, faces), n0) <= 0
+                if not flipped.any():
                     break
-                lam *= 2.0
-                floor = lam            # and the schedule does not go softer than that any more
+                more = np.zeros(n, bool)
+                more[faces[flipped].ravel()] = True
+                more[adjacency[more].indices] = True
+                if not (more & ~hold).any():   # held already and still folding: stiffer, for the rest of it
+                    lam *= 2.0
+                    floor = lam
+                hold |= more
             X = X_new
             steps.append({"stiffness": lam, "matches": int(len(rows)),
                           "rms_mm": round(float(np.sqrt(np.mean(np.sum((X[rows] - q) ** 2, axis=1)))), 4)
