@@ -401,6 +401,31 @@ def test_stiffness_solver_answers_as_a_fresh_factorisation(ref, rng):
         assert np.abs(got - want).max() < 1e-8 * np.abs(want).max()
 
 
+def test_a_step_that_would_fold_holds_the_folding_faces_not_the_whole_stage():
+    """The elastic stage never turns a face over: where a step would (here a landmark pulls a vertex 2 mm across
+    a column of thin triangles, 0.2 mm wide, as the skinning squeezes a flexion crease), that face's vertices and
+    their neighbours hold where they were and the step is solved again at its own stiffness, so the stage
+    follows the schedule to its end (the rule before redid the step stiffer and ended at 10 times the
+    schedule's last stiffness here)."""
+    from anatomic_hand.backend import geometry
+    from anatomic_hand.backend.registration import elastic as E
+    from anatomic_hand.backend.registration.correspond import ScanIndex
+
+    k = 15
+    xs = np.arange(k) * 2.0
+    xs[8:] -= 1.8
+    x, y = np.meshgrid(xs, np.arange(k) * 2.0)
+    v = np.column_stack([x.ravel(), y.ravel(), np.zeros(k * k)])
+    q = np.arange(k * k).reshape(k, k)[:-1, :-1].ravel()
+    f = np.concatenate([np.column_stack([q, q + 1, q + k + 1]), np.column_stack([q, q + k + 1, q + k])])
+    pulled = 7 * k + 8
+    X, rep = E.elastic(v, f, ScanIndex.build(v, f), np.array([pulled]), v[[pulled]] - [2.0, 0.0, 0.0])
+    assert rep["flipped_faces"] == 0
+    assert (np.einsum("ij,ij->i", geometry.face_normals(X, f), geometry.face_normals(v, f)) > 0).all()
+    assert [step["stiffness"] for step in rep["steps"]] == [lam for lam in E.SCHEDULE for _ in range(2)]
+    assert 0.2 < v[pulled, 0] - X[pulled, 0]                  # it moves toward its landmark, short of folding
+
+
 def test_levenberg_marquardt_is_least_squares_lm(ref, rng):
     """``_minimise`` (MINPACK's lmder through leastsq) ends where ``least_squares(method="lm")`` ends, with the
     same residuals and evaluations, on a finger's level with scale factors; and the objective's kept last

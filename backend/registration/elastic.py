@@ -27,11 +27,11 @@ SCHEDULE = (60.0, 25.0, 10.0, 4.0, 2.0)
 ITERATIONS_PER_STEP = 2
 LANDMARK_WEIGHT = 2.0
 # A step that would turn a face over is solved again with that face's vertices and their neighbours held where
-# the last step left them, at this weight against a match's 1: a triangle the articulated fit's skinning already
-# squeezed small in a flexion crease flips at a sub-millimetre move, and redoing the whole step stiffer (the
-# rule before) kept one such face of the MakeHuman hand's ring PIP at four times the schedule's stiffness for
-# the whole stage, 0.29 mm from the scan on average where the schedule reaches 0.14
-HOLD_WEIGHT = 10.0
+# the last step left them, at this weight against a match's 1 (firmly: at 10 a landmark, at 2, still pulled one
+# across): a triangle the articulated fit's skinning squeezed small in a flexion crease flips at a
+# sub-millimetre move, and redoing the whole step stiffer (the rule before) kept one such face of the MakeHuman
+# hand's ring PIP at four times the schedule's stiffness for the rest of the stage (docs/registration.md)
+HOLD_WEIGHT = 1000.0
 # The system matrix is symmetric positive definite: a symmetric fill-reducing ordering and no pivoting
 # (SuperLU's symmetric mode) factor it in half the time of the general LU
 SPD_FACTOR = {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
