@@ -1,0 +1,68 @@
+"""A Workbench contact sheet of muscle bakes, for looking at them side by side: one row per ``skin.pc2`` (what
+``anatomic-hand animate`` writes, the built-in right hand's skin), one column per frame, the hand alone (the
+forearm left out), all seen from one orthographic camera.
+
+usage: python tools/bake_sheet.py OUT.png FRAMES SKIN.pc2 [SKIN.pc2 ...]
+       FRAMES: comma-separated frame numbers, 1 = the first frame of the cache (e.g. 20,21,22,23)
+
+Session 22 looked at the tree before and after the contacts' fix this way (the full index deep flexor and
+adductor pollicis keyed from rest: the curled index jumped in length from frame to frame before, and holds
+still now).
+"""
+import sys
+
+import bpy
+import numpy as np
+
+from anatomic_hand.backend import io
+from anatomic_hand.backend.anatomy.reference import reference
+from anatomic_hand.backend.registration.articulated import hand_vertices
+
+GAP_M = (0.15, 0.22)        # the copies' spacing across (columns) and down (rows), metres
+
+
+def main(argv):
+    if len(argv) < 3:
+        print(__doc__)
+        return 2
+    out, frames, paths = argv[0], [int(k) - 1 for k in argv[1].split(",")], argv[2:]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ref = reference("right")
+    keep = hand_vertices(ref)
+    faces = ref.skin_faces[keep[ref.skin_faces].all(axis=1)]
+    used = np.unique(faces)
+    renumber = np.full(len(ref.skin_vertices), -1)
+    renumber[used] = np.arange(len(used))
+    faces = renumber[faces].tolist()
+    scene = bpy.context.scene
+    points = []
+    for row, path in enumerate(paths):
+        cache, _, _ = io.read_pc2(path)
+        for col, k in enumerate(frames):
+            v = cache[k].astype(float)[used] + np.array([col * GAP_M[0], 0.0, -row * GAP_M[1]])
+            me = bpy.data.meshes.new(f"bake{row}_{k + 1}")
+            me.from_pydata(v.tolist(), [], faces)
+            me.shade_smooth()
+            scene.collection.objects.link(bpy.data.objects.new(me.name, me))
+            points.append(v)
+    points = np.concatenate(points)
+    lo, hi = np.percentile(points, 1, axis=0), np.percentile(points, 99, axis=0)
+    centre = 0.5 * (lo + hi)
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    cam.data.type = "ORTHO"
+    cam.location = (centre[0], centre[1] - 1.0, centre[2])       # looking along +Y (Blender), at the palm
+    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
+    cam.data.ortho_scale = 1.15 * max(hi[0] - lo[0], hi[2] - lo[2])
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "STUDIO"
+    scene.render.resolution_x, scene.render.resolution_y = 1600, 1000
+    scene.render.filepath = out
+    bpy.ops.render.render(write_still=True)
+    print(f"wrote {out}: {len(paths)} bakes x frames {argv[1]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
