@@ -488,9 +488,9 @@ def test_a_muscle_bake_of_the_presets_leaves_no_digit_inside_another(ref, system
 
 def test_the_digits_contacts_follow_the_pose_within_a_frame(ref):
     """The contacts' linear model (muscles/collide.py) has the overlaps' derivatives of finite differences, and
-    a finger flexed hard into the adducted thumb holds still: with the contacts taken once a frame for the pairs
-    already touching, the index PIP went 73 <-> 100 degrees from frame to frame under the full deep flexor and
-    adductor pollicis."""
+    a finger flexed hard into the adducted thumb holds still and stays out of it: with the contacts taken once
+    a frame for the pairs already touching, the index PIP went 73 <-> 100 degrees from frame to frame under the
+    full deep flexor and adductor pollicis."""
     from anatomic_hand.backend.muscles import collide, table
 
     skel = ref.skeleton
@@ -511,5 +511,9 @@ def test_the_digits_contacts_follow_the_pose_within_a_frame(ref):
                                                         "adductor_pollicis": 1.0}}]}
     k = keys.parse_keys(doc, tuple(m.id for m in table.PSEUDO_MUSCLES))
     pip = skel.dof(naming.middle(2), "flexion")
-    held = np.degrees([fr.angles[pip] for fr in animate.Simulator(ref, k, frames=24)])[-10:]
+    sim = animate.Simulator(ref, k, frames=24)
+    held = np.degrees([fr.angles[pip] for fr in sim])[-10:]
     assert held.min() > 60.0 and np.abs(np.diff(held)).max() < 0.5, np.round(held, 1)
+    # the pairs that can meet within a frame are followed (collide.NEAR_MM): with a 10 mm margin the thumb went
+    # 10.6 mm into the curled index's capsule on the way, the index closing over 20 mm a frame (2.2 mm now)
+    assert sim.max_capsule_overlap < 3.0

@@ -25,9 +25,10 @@ CONTACT_STIFFNESS_N_PER_MM = 3.0   # penalty force per mm of overlap (estimate: 
                                    # at the fingertip, a few N, over 1-2 mm of soft tissue)
 RADIUS_SHARE = 1.0                 # a phalanx capsule's radius, of the skin's median distance from the bone
 # Pairs within this gap at a frame's start are followed through its substeps (:class:`Contacts`); farther ones
-# first act at the frame after they meet. A muscle-driven fist closes in about half a second, its fingertips
-# moving under 10 mm a frame at 24 frames/s (design)
-NEAR_MM = 10.0
+# first act at the frame after they meet. Under full contractions keyed over a quarter second a fingertip moves
+# over 20 mm in a frame at 24 frames/s: with 10 mm the thumb went 10.6 mm into the curled index's capsule before
+# the contact acted (the full index deep flexor and adductor pollicis; 2.2 mm with 30)
+NEAR_MM = 30.0
 PALM_PERCENTILE = 25               # a metacarpal's capsule reaches the palm skin nearest its axis (the volar side)
 
 
