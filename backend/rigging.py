@@ -235,8 +235,6 @@ def _rig_key(v, f, landmarks, side) -> str:
     return h.hexdigest()
 
 
-
-
 @dataclass(frozen=True, eq=False)
 class _Start:
     """One start of the fit: the reference of one ``side``, its initialisation ``landmarks`` and the soft

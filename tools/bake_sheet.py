@@ -45,19 +45,21 @@ def main(argv):
             me.shade_smooth()
             scene.collection.objects.link(bpy.data.objects.new(me.name, me))
             points.append(v)
-    points = np.concatenate(points)
-    lo, hi = np.percentile(points, 1, axis=0), np.percentile(points, 99, axis=0)
-    centre = 0.5 * (lo + hi)
+    from correctives_sheet import camera_along       # this folder's other Workbench sheet
+    from mathutils import Matrix
+
+    width, height = 1600, 1000
+    frame, scale = camera_along(np.concatenate(points), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
+                                aspect=width / height)         # from the palm's side (Blender's -Y)
     cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
     scene.collection.objects.link(cam)
     scene.camera = cam
     cam.data.type = "ORTHO"
-    cam.location = (centre[0], centre[1] - 1.0, centre[2])       # looking along +Y (Blender), at the palm
-    cam.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    cam.data.ortho_scale = 1.15 * max(hi[0] - lo[0], hi[2] - lo[2])
+    cam.matrix_world = Matrix(frame.tolist())
+    cam.data.ortho_scale = scale
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
-    scene.render.resolution_x, scene.render.resolution_y = 1600, 1000
+    scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.render.filepath = out
     bpy.ops.render.render(write_still=True)
     print(f"wrote {out}: {len(paths)} bakes x frames {argv[1]}")
