@@ -143,6 +143,21 @@ def fist_keys(system, frames=24):
     return keys.parse_keys(keys.keys_document(24, pairs), system.ids)
 
 
+def test_a_compressed_edge_pushes_back_with_its_share():
+    """A skin shrunk by a tenth is pushed back with ``COMPRESSION`` of the force an edge as stiff in compression
+    as in tension would give; stretched, with the whole force. A share outside 0-1 is refused."""
+    v, f = np.array([[0.0, 0, 0], [10.0, 0, 0], [0, 10.0, 0]]), np.array([[0, 1, 2]])
+    soft, even = skin.build(v, f), skin.build(v, f, compression=1.0)
+    x0, still = v * 0.001, np.zeros((3, 3))
+    centre = x0.mean(axis=0)
+    for scale, share in ((0.9, skin.COMPRESSION), (1.1, 1.0)):
+        x = centre + scale * (x0 - centre)
+        got, full = (skin.forces(s, x, still, x) for s in (soft, even))
+        assert np.abs(full).max() > 0 and np.allclose(got, share * full, rtol=1e-12, atol=0)
+    with pytest.raises(AnatomicHandError):
+        skin.build(v, f, compression=1.5)
+
+
 @pytest.mark.parametrize("attach_hz,edge_hz", [(a, e) for a in skin.ATTACH_RANGE_HZ
                                                for e in (skin.EDGE_RANGE_HZ[0], skin.EDGE_RANGE_HZ[1] * a)]
                          + [(skin.ATTACH_HZ, skin.EDGE_HZ)])
@@ -490,7 +505,8 @@ def test_the_digits_contacts_follow_the_pose_within_a_frame(ref):
     """The contacts' linear model (muscles/collide.py) has the overlaps' derivatives of finite differences, and
     a finger flexed hard into the adducted thumb holds still and stays out of it: with the contacts taken once
     a frame for the pairs already touching, the index PIP went 73 <-> 100 degrees from frame to frame under the
-    full deep flexor and adductor pollicis."""
+    full deep flexor and adductor pollicis. The skin's crease at the index MCP stays the right way out (with the
+    edges as stiff in compression as in tension, one triangle there turned 100 degrees over)."""
     from anatomic_hand.backend.muscles import collide, table
 
     skel = ref.skeleton
@@ -514,6 +530,7 @@ def test_the_digits_contacts_follow_the_pose_within_a_frame(ref):
     sim = animate.Simulator(ref, k, frames=24)
     held = np.degrees([fr.angles[pip] for fr in sim])[-10:]
     assert held.min() > 60.0 and np.abs(np.diff(held)).max() < 0.5, np.round(held, 1)
+    assert sim.report(1.0)["max_inverted_triangles"] == 0
     # the pairs that can meet within a frame are followed (collide.NEAR_MM): with a 10 mm margin the thumb went
     # 10.6 mm into the curled index's capsule on the way, the index closing over 20 mm a frame (2.2 mm now)
     assert sim.max_capsule_overlap < 3.0

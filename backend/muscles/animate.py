@@ -153,12 +153,13 @@ class Simulator:
 
     def __init__(self, ref: Reference, keys: ContractionKeys, frames=None, mech: MechanicalSkin | None = None,
                  grids=None, attach_hz=spring_skin.ATTACH_HZ, edge_hz=spring_skin.EDGE_HZ, start=None,
-                 collisions=True, correctives=None):
+                 collisions=True, correctives=None, compression=spring_skin.COMPRESSION):
         """Frames run from ``start`` (default: the first key) for ``frames`` frames (default: to the last key);
         the hand is at rest at the first frame. ``collisions``: the digits meet instead of passing through
         each other (:mod:`.collide`; False: paper 2's model). ``correctives``: the pose correctives of the
         reference's skin (:class:`..correctives.Correctives`), which the mechanical skin's anchors then follow
-        (None: linear blend skinning, paper 2's model)."""
+        (None: linear blend skinning, paper 2's model). ``attach_hz``, ``edge_hz``, ``compression``: the
+        mass-spring skin's (:func:`.skin.build`)."""
         self.ref = ref
         self.skel = ref.skeleton
         self.keys = keys
@@ -176,7 +177,8 @@ class Simulator:
         self.muscles = geometric.fit_muscles(grids, self.skel, self.mech.vertices, self.mech.faces, self.mech.weights,
                                              ref.bones)
         self.geo_index = np.array([self.system.index(m) if m in self.system.ids else -1 for m in self.muscles.ids])
-        self.springs = spring_skin.build(self.mech.vertices, self.mech.faces, attach_hz, edge_hz)
+        self.springs = spring_skin.build(self.mech.vertices, self.mech.faces, attach_hz, edge_hz,
+                                        compression=compression)
         self.measures = _SurfaceMeasures(self.mech.faces, self.springs)
         first = keys.first_frame if start is None else int(start)
         last = max(keys.last_frame, first)

@@ -21,6 +21,14 @@ linearised substep contracts every mode (spectral radius at most 0.85 at ``MIN_D
 
 Stiffness is given as natural frequencies (Hz) of a node on its attachment spring and on its edges, which is
 independent of the mesh's resolution and units.
+
+An edge spring pushes back against compression with :data:`COMPRESSION` of its stiffness in tension. Skin is
+stiff when stretched and gives way when pushed together: it wrinkles (the J-shaped stress-strain curve of
+skin; Fung, Biomechanics: Mechanical Properties of Living Tissues, 2nd ed. 1993). A spring as stiff in
+compression as in tension turns the squeezed skin of a palmar crease out of its plane and over. Measured under
+the full deep flexor of the index and adductor pollicis: one triangle at the index MCP's crease of the
+built-in hand and one at the index PIP's of a photo-warped hand turned 100-127 degrees; at half, none. The
+softer compression keeps every mode's bound (the tangent stiffness stays at most ``k_edge``).
 """
 from __future__ import annotations
 
@@ -47,6 +55,9 @@ MODE_TOLERANCE = 1e-6             # relative accuracy of the Lanczos estimate of
 MODE_MARGIN = 1e-3                # ... and the share it is raised by, so that it stays above the true one
 DENSE_MODES_BELOW = 400           # nodes: smaller skins take every eigenvalue (Lanczos needs more nodes)
 MIN_DAMPING = 0.35                # below it the explicit edge forces can outrun the damping at the stiffest edges
+COMPRESSION = 0.5                 # an edge spring's stiffness in compression, a share of its stiffness in tension
+                                  # (modelling estimate: at 0.6 and below, in steps of 0.1, no triangle turned over
+                                  # in either crease above; half leaves a margin)
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,12 +74,17 @@ class SpringSkin:
     c: np.ndarray
     omega_max: float
     incidence: object = None      # (n, S) sparse: +1 at each edge's first node, -1 at its second
+    compression: float = COMPRESSION   # share of ``k_edge`` an edge pushes back with when shorter than its rest
 
     def substeps(self, dt_frame: float) -> int:
         return max(1, int(np.ceil(dt_frame * self.omega_max / (2.0 * SAFETY))))
 
 
-def build(rest_vertices_mm, faces, attach_hz=ATTACH_HZ, edge_hz=EDGE_HZ, damping=DAMPING) -> SpringSkin:
+def build(rest_vertices_mm, faces, attach_hz=ATTACH_HZ, edge_hz=EDGE_HZ, damping=DAMPING,
+          compression=COMPRESSION) -> SpringSkin:
+    if not 0.0 <= compression <= 1.0:
+        raise AnatomicHandError(f"skin compression {compression!r} must be a share of the edges' stiffness in "
+                                f"tension, from 0 to 1; use {COMPRESSION} (the default)")
     if not damping >= MIN_DAMPING:
         raise AnatomicHandError(f"skin damping {damping!r} is below {MIN_DAMPING} of critical, where the skin's "
                                 f"integration is no longer stable; use {DAMPING} (the default) or more")
@@ -88,7 +104,7 @@ def build(rest_vertices_mm, faces, attach_hz=ATTACH_HZ, edge_hz=EDGE_HZ, damping
     incidence = sp.csr_matrix((np.r_[np.ones(S), -np.ones(S)], (edges.T.ravel(), np.r_[np.arange(S), np.arange(S)])),
                               shape=(len(v), S))
     return SpringSkin(edges=edges, rest=rest, mass=mass, k_edge=k_edge, k_attach=k_attach, c=c, omega_max=omega_max,
-                      incidence=incidence)
+                      incidence=incidence, compression=float(compression))
 
 
 def fastest_edge_mode(edges, k_edge, mass) -> float:
@@ -128,7 +144,8 @@ def forces(skin: SpringSkin, x, v, anchors) -> np.ndarray:
     of what :func:`advance` integrates; :func:`advance` evaluates the same sum in place)."""
     d = x[skin.edges[:, 1]] - x[skin.edges[:, 0]]
     length = np.linalg.norm(d, axis=1)
-    f_edge = (skin.k_edge * (length - skin.rest) / np.maximum(length, 1e-12))[:, None] * d
+    tension = skin.k_edge * (length - skin.rest) / np.maximum(length, 1e-12)
+    f_edge = np.where(tension < 0, skin.compression * tension, tension)[:, None] * d
     return skin.incidence @ f_edge - skin.k_attach[:, None] * (x - anchors) - skin.c[:, None] * v
 
 
@@ -185,9 +202,10 @@ class _EdgeShifts:
         self.first = np.ascontiguousarray(skin.edges[:, 0])
         self.second = np.ascontiguousarray(skin.edges[:, 1])
         self.k_rest = skin.k_edge * skin.rest
+        self.softening = 1.0 - skin.compression
         S = len(self.first)
         self.d, self.d_first = np.empty((3, S)), np.empty((3, S))
-        self.length = np.empty(S)
+        self.length, self.pushing = np.empty(S), np.empty(S)
         self.out = np.empty((3, shift.shape[0]))
 
     def __call__(self, x) -> np.ndarray:
@@ -202,6 +220,10 @@ class _EdgeShifts:
         np.maximum(length, 1e-12, out=length)
         np.divide(self.k_rest, length, out=length)
         np.subtract(self.k_edge, length, out=length)
+        if self.softening:       # a compressed edge (negative coefficient) pushes back with its share only
+            np.minimum(length, 0.0, out=self.pushing)
+            self.pushing *= self.softening
+            length -= self.pushing
         d *= length
         for k in range(3):
             self.out[k] = self.shift @ d[k]
