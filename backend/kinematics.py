@@ -6,11 +6,13 @@ frame at rest) is fixed, and the joint angles rotate the bone away from it:
 
     Q_b = Q_p N_b J_b,   J_b = prod_k Rot(a_k, theta_k)   (DOFs in table order: flexion z, then x, then y)
     T_b = Q_b Q^_b^T                                      (rest-to-pose rotation, eq. 2)
-    S_b = Q_b diag(s_perp, s_par, s_perp) Q_b^T           (eq. 3, about the posed bone axes)
+    S_b = Q_b diag(s_x, s_par, s_z) Q_b^T                 (eq. 3, about the posed bone axes)
     F_b = g S_b T_b,   t_b = h_b - F_b h^_b               (eq. 4 and eq. 5's translation, g = global scale)
     h_b = h_p + F_p (h^_b - h^_p)                         (the joint centre moves with its parent)
 
 With three DOFs ``J_b = Rz(alpha) Rx(beta) Ry(gamma)`` is the ISB Cardan sequence (Z-X-Y) of the hand.
+Paper 1 scales a bone by ``s_perp`` across (``s_x = s_z``); here x (palm to back) may differ from z (across),
+for the palm's thickness (:attr:`.skeleton.Skeleton.scale_groups`).
 """
 from __future__ import annotations
 
@@ -28,7 +30,9 @@ class Pose:
 
     ``angles (D,)`` radians, in :attr:`Skeleton.dof_names` order; ``root_rotation (3,)`` a rotation vector
     about the root joint centre; ``root_translation (3,)`` mm, the root joint centre's displacement;
-    ``scales (B, 2)`` per-bone ``(s_perp, s_par)``; ``global_scale`` a uniform factor about the root.
+    ``scales (B, 3)`` per-bone scaling along its axes ``(s_x, s_par, s_z)`` (a ``(B, 2)`` ``(s_perp,
+    s_par)``, paper 1's, is read as ``s_x = s_z = s_perp``: :func:`axis_scales`); ``global_scale`` a uniform
+    factor about the root.
     """
 
     angles: np.ndarray
@@ -39,7 +43,7 @@ class Pose:
 
     @classmethod
     def rest(cls, skel: Skeleton) -> "Pose":
-        return cls(angles=np.zeros(skel.n_dofs), scales=np.ones((skel.n_bones, 2)))
+        return cls(angles=np.zeros(skel.n_dofs), scales=np.ones((skel.n_bones, 3)))
 
     def with_(self, **changes) -> "Pose":
         values = {k: getattr(self, k) for k in ("angles", "root_rotation", "root_translation", "scales",
@@ -92,21 +96,34 @@ def joint_rotations(skel: Skeleton, angles) -> np.ndarray:
     return J
 
 
+def axis_scales(skel: Skeleton, scales) -> np.ndarray:
+    """Per-bone scaling along the bone axes, ``(..., B, 3)``: ``scales`` as given when ``(..., B, 3)``, paper 1's
+    ``(s_perp, s_par)`` pairs ``(..., B, 2)`` as ``(s_perp, s_par, s_perp)``, None as no scaling."""
+    B = skel.n_bones
+    if scales is None:
+        return np.ones((B, 3))
+    s = np.asarray(scales, dtype=float)
+    if s.ndim < 2 or s.shape[-2] != B or s.shape[-1] not in (2, 3):
+        raise ValueError(f"scales must have shape ({B}, 3) (or ({B}, 2), s_perp and s_par), got {s.shape}")
+    return s[..., [0, 1, 0]] if s.shape[-1] == 2 else s
+
+
 def forward(skel: Skeleton, pose: Pose) -> PoseState:
     """Forward kinematics (paper 1 eq. 1-4), walking the ``parents`` array generically."""
-    B = skel.n_bones
-    scales = np.ones((B, 2)) if pose.scales is None else np.asarray(pose.scales, dtype=float)
-    if scales.shape != (B, 2):
-        raise ValueError(f"scales must have shape ({B}, 2), got {scales.shape}")
+    scales = axis_scales(skel, pose.scales)
+    if scales.ndim != 2:
+        raise ValueError(f"scales must have shape ({skel.n_bones}, 3), got {scales.shape}")
     return _forward(skel, np.asarray(pose.angles, float), rotvec_to_matrix(pose.root_rotation),
                     np.asarray(pose.root_translation, float), scales, np.asarray(pose.global_scale, float))
 
 
 def forward_many(skel: Skeleton, angles, rotations, translations, scales, global_scales) -> PoseState:
     """:func:`forward` of ``k`` poses at once, given as arrays: ``angles (k, D)``, root rotation matrices
-    ``(k, 3, 3)``, root translations ``(k, 3)``, per-bone scales ``(k, B, 2)``, global scales ``(k,)``. The
+    ``(k, 3, 3)``, root translations ``(k, 3)``, per-bone scales ``(k, B, 3)`` (or ``(k, B, 2)``), global
+    scales ``(k,)``. The
     result's arrays have a leading axis of ``k`` (:meth:`PoseState.at` gives one)."""
-    return _forward(skel, *(np.asarray(a, float) for a in (angles, rotations, translations, scales, global_scales)))
+    return _forward(skel, *(np.asarray(a, float) for a in (angles, rotations, translations,
+                                                          axis_scales(skel, scales), global_scales)))
 
 
 def _forward(skel: Skeleton, angles, root_R, root_t, scales, g) -> PoseState:
@@ -122,7 +139,7 @@ def _forward(skel: Skeleton, angles, root_R, root_t, scales, g) -> PoseState:
     for bs in levels[1:]:
         Q[..., bs, :, :] = (Q[..., parents[bs], :, :] @ N[bs]) @ J[..., bs, :, :]
     T = Q @ skel.frames                                    # Q Q^T with Q^ = frames^T
-    QD = Q * scales[..., None, [0, 1, 0]]                  # Q diag(s_perp, s_par, s_perp)
+    QD = Q * scales[..., None, :]                          # Q diag(s_x, s_par, s_z)
     F = g[..., None, None, None] * (QD @ skel.frames)
     h_rest = skel.heads
     heads = np.empty(batch + (B, 3))
@@ -251,20 +268,21 @@ def clamp_angles(skel: Skeleton, angles) -> np.ndarray:
 # Anthropometric scaling groups (paper 1 sec. 2.1, plus per-phalanx factors)
 # ---------------------------------------------------------------------------------------------------------
 def scale_groups(skel: Skeleton) -> dict[str, tuple[np.ndarray, int]]:
-    """Scaling parameters: name -> (bone indices, component) with component 0 = s_perp, 1 = s_par; computed
-    once per skeleton (:attr:`Skeleton.scale_groups`)."""
+    """Scaling parameters: name -> (bone indices, the bone axes it scales); computed once per skeleton
+    (:attr:`Skeleton.scale_groups`)."""
     return skel.scale_groups
 
 
 def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:
-    """Per-bone ``(B, 2)`` (s_perp, s_par) from scaling-group values (missing groups are 1)."""
+    """Per-bone ``(B, 3)`` scaling along the bone axes (:class:`Pose`'s ``scales``) from scaling-group values
+    (missing groups are 1)."""
     slots = skel.scale_slots
     unknown = set(values) - set(slots)
     if unknown:
         raise ValueError(f"unknown scaling groups: {sorted(unknown)}")
-    s = np.ones(2 * skel.n_bones)
+    s = np.ones(3 * skel.n_bones)
     if not values:
-        return s.reshape(-1, 2)
+        return s.reshape(-1, 3)
     factors = np.array([float(v) for v in values.values()])
     bad = ~(np.isfinite(factors) & (factors > 0))
     if bad.any():
@@ -273,7 +291,7 @@ def bone_scales(skel: Skeleton, values: dict[str, float]) -> np.ndarray:
     index = [slots[name] for name in values]
     # in the dict's order, factor after factor, as the groups multiply
     np.multiply.at(s, np.concatenate(index), np.repeat(factors, [len(i) for i in index]))
-    return s.reshape(-1, 2)
+    return s.reshape(-1, 3)
 
 
 def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:
@@ -297,14 +315,11 @@ def dof_world_axes(skel: Skeleton, pose: Pose, state: PoseState) -> np.ndarray:
 
 def scale_picks(skel: Skeleton, groups) -> np.ndarray:
     """``(k, B, 3)``: for each of ``k`` scaling groups, how many times its factor multiplies each bone's
-    scaling along each axis (x and z take ``s_perp``, y ``s_par``; :attr:`Skeleton.scale_slots`), the input of
-    :func:`scale_derivatives`."""
+    scaling along each axis (:attr:`Skeleton.scale_slots`), the input of :func:`scale_derivatives`."""
     picks = np.zeros((len(groups), skel.n_bones, 3))
     for c, g in enumerate(groups):
         flat = skel.scale_slots[g]
-        bones, comp = flat // 2, flat % 2
-        for axis, of in ((0, 0), (1, 1), (2, 0)):               # the axes each component scales
-            np.add.at(picks[c], (bones[comp == of], axis), 1.0)
+        np.add.at(picks[c], (flat // 3, flat % 3), 1.0)
     return picks
 
 
@@ -317,8 +332,7 @@ def scale_derivatives(skel: Skeleton, pose: Pose, state: PoseState, picks) -> tu
     ``D_b`` that s multiplies, and a bone's head moves with its parent's map, ``h_b = h_p + F_p (h^_b - h^_p)``,
     so the heads' derivatives follow the parents' maps' down the tree (the root's head does not move)."""
     B = skel.n_bones
-    s = np.ones((B, 2)) if pose.scales is None else np.asarray(pose.scales, float)
-    diag = s[:, [0, 1, 0]]                                      # D_b's diagonal: (s_perp, s_par, s_perp)
+    diag = axis_scales(skel, pose.scales)                       # D_b's diagonal: (s_x, s_par, s_z)
     dD = picks * diag
     dlinear = pose.global_scale * np.einsum("bij,kbj,bjl->kbil", state.frames, dD, skel.frames)
     dheads = np.zeros((len(picks), B, 3))

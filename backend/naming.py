@@ -46,8 +46,9 @@ def mirror_name(name: str) -> str:
 RADIUS, ULNA, HUMERUS = "radius", "ulna", "humerus"
 WRIST = "wrist"            # the skeleton's root: the wrist's centre, between the forearm and the hand
 ARM_BONES = (HUMERUS, ULNA, RADIUS)
-# Scaling groups (paper 1 sec. 2.1): a part of the skeleton scaled along its bones (``:par``) or across
-# them (``:perp``); parts are bones, digits (``digit2``) or the regions below.
+# Scaling groups (paper 1 sec. 2.1): a part of the skeleton scaled along its bones (``:par``), across
+# them (``:perp``) or in its thickness alone (``:thick``); parts are bones, digits (``digit2``) or the regions
+# below.
 FOREARM, UPPER_ARM, PALM = "forearm", "upper_arm", "palm"
 
 
@@ -59,6 +60,11 @@ def along(part: str) -> str:
 def across(part: str) -> str:
     """Scaling group of ``part`` across its bones: ``across("palm") == "palm:perp"``."""
     return f"{part}:perp"
+
+
+def thick(part: str) -> str:
+    """Scaling group of ``part``'s thickness, palm to back (the bones' x axis) alone: ``"palm:thick"``."""
+    return f"{part}:thick"
 
 
 def digit(d: int) -> str:

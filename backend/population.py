@@ -28,7 +28,7 @@ from scipy.optimize import least_squares
 from . import kinematics, measure, naming, skinning, synth
 from .anatomy.reference import Reference
 from .errors import AnatomicHandError, InputError
-from .naming import across, along
+from .naming import across, along, thick
 
 SURVEY_CSV = Path(__file__).resolve().parents[2] / "shared" / "data" / "ansur2_hand" / "ansur2_hand.csv"
 SEXES = ("male", "female")
@@ -71,11 +71,13 @@ SURVEY = {
 SURVEY_LIMIT_SD = 5.0
 
 # The factors solved for each person: name -> the scaling groups the factor multiplies ("global" is the global
-# scale). A thick hand against a broad one is told apart by the metacarpals' own width (digit:perp also
-# widens metacarpals II, IV, V about their axes) against the palm's (which spreads them apart).
+# scale). A thick hand against a broad one is told apart by the palm's thickness (palm:thick; without it only
+# the digits' width told them apart, with half its lever on the ratio, and the survey's people were solved with fingers
+# 0.6-1.7 times the reference's width).
 SOLVED = {
     "global": (),
     "palm:perp": (across(naming.PALM),),
+    "palm:thick": (thick(naming.PALM),),
     "digits:perp": tuple(across(naming.digit(d)) for d in naming.DIGITS),
     "metacarpals:par": tuple(along(naming.metacarpal(d)) for d in naming.DIGITS),
     "digits:par": tuple(along(naming.digit(d)) for d in naming.DIGITS),
@@ -85,7 +87,7 @@ SOLVED = {
 # The solved factors stay within these bounds (a person needing more is fitted as far as they allow).
 FACTOR_BOUNDS = (0.6, 1.6)
 # The global scale carries what it can: a solved factor's departure from 1 (in log) costs this many mm of
-# residual, which settles the one direction six columns leave free (seven factors) and adds under 0.1 mm.
+# residual, which settles the two directions six columns leave free (eight factors) and adds under 0.1 mm.
 PRIOR_MM = 1.0
 DRAWN_CLIP = (0.75, 1.3)     # the drawn groups are clipped to this
 JACOBIAN_STEP = 0.02         # central differences of the Jacobian, in log of a factor

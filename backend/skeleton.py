@@ -13,8 +13,11 @@ from functools import cached_property
 import numpy as np
 
 from . import naming
-from .naming import across, along
+from .naming import across, along, thick
 from .anatomy import tables     # data only: the sources of the ranges of motion
+
+# the bone axes (x palm to back, y along the bone, z across) each kind of scaling group scales
+GROUP_AXES = {"perp": (0, 2), "par": (1,), "thick": (0,)}
 
 # Mirroring a right-hand skeleton across the world z = 0 plane: world points get MIRROR, bone axes x and y
 # are mirrored and z = x cross y is recomputed, so in bone coordinates a DOF axis becomes DOF_AXIS_MIRROR *
@@ -89,34 +92,46 @@ class Skeleton:
         return tuple(np.flatnonzero(rank == r) for r in range(rank.max() + 1)) if self.n_dofs else ()
 
     @cached_property
-    def scale_groups(self) -> dict[str, tuple[np.ndarray, int]]:
-        """Scaling parameters (paper 1 sec. 2.1): name -> (bone indices, component 0 = s_perp, 1 = s_par).
+    def scale_groups(self) -> dict[str, tuple[np.ndarray, tuple[int, ...]]]:
+        """Scaling parameters (paper 1 sec. 2.1): name -> (bone indices, the bone axes it scales: x and z for
+        ``:perp``, y, along the bone, for ``:par``, x, palm to back, for ``:thick``; :data:`GROUP_AXES`).
 
         Groups of paper 1: lower arm, palm, each digit (phalanges together), metacarpals apart from the
         phalanges. Because the golden-ratio rule is not supported by data (ANATOMY.md), every phalanx also has
-        a longitudinal factor of its own. Factors multiply: a bone's s_par is the product of its groups'."""
+        a longitudinal factor of its own. The palm also has a thickness of its own, along x: the carpals,
+        metacarpals II-V and the fingers' proximal phalanges, whose skin the knuckles' circumference shares.
+        Hands of one breadth differ in their circumference (ANSUR II, all 6,068 people: hand circumference
+        2.40 times the breadth, the ratio's SD 2.1%). A uniform width cannot express that; without the
+        thickness, the survey's people were solved with fingers 0.6-1.7 times the reference's width (docs/
+        population.md). Factors multiply: a bone's scaling along an axis is the product of its groups'."""
         ix = self.bone
-        groups: dict[str, tuple[np.ndarray, int]] = {}
+        groups: dict[str, tuple[np.ndarray, tuple[int, ...]]] = {}
+        perp, par = GROUP_AXES["perp"], GROUP_AXES["par"]
         arm = np.array([ix(naming.RADIUS), ix(naming.ULNA)])
-        groups[across(naming.FOREARM)] = (arm, 0)
-        groups[along(naming.FOREARM)] = (arm, 1)
-        groups[across(naming.UPPER_ARM)] = (np.array([ix(naming.HUMERUS)]), 0)
+        groups[across(naming.FOREARM)] = (arm, perp)
+        groups[along(naming.FOREARM)] = (arm, par)
+        groups[across(naming.UPPER_ARM)] = (np.array([ix(naming.HUMERUS)]), perp)
         palm = np.array([ix(naming.HAND_ROOT)] + [ix(c) for c in naming.CARPALS])
-        groups[across(naming.PALM)] = (palm, 0)
+        groups[across(naming.PALM)] = (palm, perp)
+        knuckles = [ix(b) for d in naming.FINGERS for b in (naming.metacarpal(d), naming.proximal(d))
+                    if b != naming.HAND_ROOT]
+        groups[thick(naming.PALM)] = (np.concatenate([palm, knuckles]), GROUP_AXES["thick"])
         for d in naming.DIGITS:
-            groups[along(naming.metacarpal(d))] = (np.array([ix(naming.metacarpal(d))]), 1)
+            groups[along(naming.metacarpal(d))] = (np.array([ix(naming.metacarpal(d))]), par)
             phal = np.array([ix(p) for p in naming.phalanges(d)])
-            groups[along(naming.digit(d))] = (phal, 1)
+            groups[along(naming.digit(d))] = (phal, par)
             width = np.concatenate([[ix(naming.metacarpal(d))], phal]) if d != 3 else phal
-            groups[across(naming.digit(d))] = (width, 0)
+            groups[across(naming.digit(d))] = (width, perp)
             for p in naming.phalanges(d):
-                groups[along(p)] = (np.array([ix(p)]), 1)
+                groups[along(p)] = (np.array([ix(p)]), par)
         return groups
 
     @cached_property
     def scale_slots(self) -> dict[str, np.ndarray]:
-        """Per scaling group, the flat indices into a ``(B, 2)`` scale array that its factor multiplies."""
-        return {name: 2 * bones + comp for name, (bones, comp) in self.scale_groups.items()}
+        """Per scaling group, the flat indices into a ``(B, 3)`` per-axis scale array that its factor
+        multiplies (bone ``b``'s axis ``a`` at ``3 b + a``)."""
+        return {name: (3 * bones[:, None] + np.array(axes)[None, :]).ravel()
+                for name, (bones, axes) in self.scale_groups.items()}
 
     @property
     def n_bones(self) -> int:

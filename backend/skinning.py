@@ -406,8 +406,9 @@ class RestShape:
 
 def rest_shape(skel: Skeleton, binding: SkinBinding, unposed_vertices, scales, global_scale) -> RestShape:
     """Pose normalisation's last step: skin vertices unposed to the reference rest (``unposed_vertices``,
-    e.g. from :func:`unpose_vertices`) are given the subject's proportions (bone ``scales (B, 2)`` and the
-    global scale) in the rest pose, and everything is centred at the skin's centre of gravity."""
+    e.g. from :func:`unpose_vertices`) are given the subject's proportions (bone ``scales``, as
+    :class:`.kinematics.Pose` has them, and the global scale) in the rest pose, and everything is centred at
+    the skin's centre of gravity."""
     from .kinematics import Pose, forward, tails
 
     state = forward(skel, Pose(angles=np.zeros(skel.n_dofs), scales=scales, global_scale=global_scale))
