@@ -102,7 +102,7 @@ class Skeleton:
         metacarpals II-V and the fingers' proximal phalanges, whose skin the knuckles' circumference shares.
         Hands of one breadth differ in their circumference (ANSUR II, all 6,068 people: hand circumference
         2.40 times the breadth, the ratio's SD 2.1%). A uniform width cannot express that; without the
-        thickness, the survey's people were solved with fingers 0.6-1.7 times the reference's width (docs/
+        thickness, the survey's people were solved with fingers 0.6-1.3 times the reference's width (docs/
         population.md). Factors multiply: a bone's scaling along an axis is the product of its groups'."""
         ix = self.bone
         groups: dict[str, tuple[np.ndarray, tuple[int, ...]]] = {}

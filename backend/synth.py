@@ -130,8 +130,9 @@ def fingers_interpenetrate(ref: Reference, pose: kinematics.Pose, radii=None) ->
     radii = radii or phalanx_radii(ref)
     st = kinematics.forward(skel, pose)
     tails = kinematics.tails(skel, st)
-    perp = np.ones(skel.n_bones) if pose.scales is None else np.asarray(pose.scales, float)[:, 0]
-    scale = pose.global_scale * perp          # a phalanx's radius grows with its perpendicular scale
+    # a phalanx's radius grows with its scaling across (z, the direction in which neighbouring digits meet)
+    across = kinematics.axis_scales(skel, pose.scales)[:, 2]
+    scale = pose.global_scale * across
     bones = {d: [skel.bone(n) for n in naming.phalanges(d)] for d in naming.DIGITS}
     for a in naming.DIGITS:
         for c in naming.DIGITS:

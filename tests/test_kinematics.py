@@ -95,6 +95,38 @@ def test_scaling_groups_multiply(skel):
         K.bone_scales(skel, {"digit2:par": -1.0})
 
 
+def test_the_palm_thickness_scales_palm_to_back_alone(skel, rng):
+    """Scales per bone axis (s_x, s_par, s_z): paper 1's (s_perp, s_par) pairs are the same as (s_perp, s_par,
+    s_perp); ``palm:thick`` scales a metacarpal's x (palm to back, on either side) and leaves its z (across)
+    and length; the heads' and maps' derivatives in the log of a factor are central differences'."""
+    pairs = rng.uniform(0.85, 1.15, (skel.n_bones, 2))
+    pose = random_pose(skel, rng).with_(scales=pairs)
+    st2, st3 = K.forward(skel, pose), K.forward(skel, pose.with_(scales=pairs[:, [0, 1, 0]]))
+    assert np.abs(st2.linear - st3.linear).max() < 1e-12 and np.abs(st2.heads - st3.heads).max() < 1e-12
+    s = K.bone_scales(skel, {"palm:thick": 0.8, "palm:perp": 1.1})
+    for name in ("metacarpal2", "metacarpal5", "proximal4"):
+        assert np.allclose(s[skel.bone(name)], [0.8, 1.0, 1.0])
+    assert np.allclose(s[skel.bone(naming.HAND_ROOT)], [0.88, 1.0, 1.1])
+    mc = skel.bone("metacarpal2")
+    state = K.forward(skel, K.Pose.rest(skel).with_(scales=s))
+    F_local = skel.frames[mc].T @ state.linear[mc] @ skel.frames[mc]   # the map in the bone's own axes
+    assert np.allclose(F_local, np.diag([0.8, 1.0, 1.0]), atol=1e-12)
+    x_world = skel.frames[mc][:, 0]
+    # palm to back: the x axis is the palm's normal on either side (the skeleton's bones' x along world x)
+    assert abs(x_world[0]) > 0.95
+    groups = ["palm:thick", "palm:perp", "digit2:perp", "metacarpal3:par"]
+    values = dict(zip(groups, rng.uniform(0.9, 1.1, len(groups))))
+    pose = random_pose(skel, rng).with_(scales=K.bone_scales(skel, values))
+    state = K.forward(skel, pose)
+    dlinear, dheads, _ = K.scale_derivatives(skel, pose, state, K.scale_picks(skel, groups))
+    h = 1e-6
+    for k, g in enumerate(groups):
+        up, down = ({**values, g: values[g] * np.exp(e)} for e in (h, -h))
+        a, b = (K.forward(skel, pose.with_(scales=K.bone_scales(skel, v))) for v in (up, down))
+        assert np.abs((a.heads - b.heads) / (2 * h) - dheads[k]).max() < 1e-5, g
+        assert np.abs((a.linear - b.linear) / (2 * h) - dlinear[k]).max() < 1e-7, g
+
+
 def test_bad_angle_vector_is_rejected(skel):
     with pytest.raises(ValueError):
         K.forward(skel, K.Pose(angles=np.zeros(3)))

@@ -483,9 +483,7 @@ def test_a_muscle_bake_of_the_presets_leaves_no_digit_inside_another(ref, system
     parts = contact.parts(skel, ref.skin_vertices, ref.skin_faces, ref.weights)
     for name, last in (("fist", 52), ("point", 52), ("pinch", 100)):
         sol = solve.solve(system, controls.pose_angles(skel, name))
-        pairs = {m: [(1, 0.0), (13, float(c)), (last, float(c))]
-                 for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
-        k = keys.parse_keys(keys.keys_document(24, pairs), system.ids)
+        k = keys.parse_keys(keys.held_from_rest(system.ids, sol.contraction, 13, last), system.ids)
         anim = animate.simulate(ref, k)
         most = len(anim.frames) if name == "fist" else len(anim.frames) // 3
         inside = animate.interpenetration(ref, anim.frames, anim.skin, most=most)

@@ -2,11 +2,13 @@
 (synth subject 10, its clicks from ``warp.synthetic_photo``) and the shared MakeHuman hand photographed
 (``photo.makehuman_laid_flat``, another family; skipped when ``../shared`` is absent).
 
-Per hand, the Fist, Point and Pinch (their solved contractions keyed from rest, as the bake test keys them)
-and a grip (the full deep flexor of the index and adductor pollicis, keyed from rest over 7 frames, 24
-frames): the deepest any digit's skin lies inside another digit or the palm over every frame, the most
-mechanical-skin triangles turned over in one frame, the largest spring strain against linear blend
-skinning's alone, and at the last frame the Fist's worst fingertip and the Pinch's pads.
+Per hand, the Fist, Point and Pinch (their solved contractions keyed from rest, as the bake test keys them;
+the presets as a hand built in Blender poses them: as designed on the built-in hand, fitted to its skin,
+``preset_fit.for_reference``, on a personal hand, as ``warp`` writes them to presets.json) and a grip (the
+full deep flexor of the index and adductor pollicis, keyed from rest over 7 frames, 24 frames): the deepest
+any digit's skin lies inside another digit or the palm over every frame, the most mechanical-skin triangles
+turned over in one frame, the largest spring strain against linear blend skinning's alone, and at the last
+frame the Fist's worst fingertip and the Pinch's pads.
 
 usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python tools/eval_bakes.py [--compression 0.5]
        (--compression: the skin's edge springs' share of their stiffness in compression, skin.COMPRESSION)
@@ -23,50 +25,51 @@ GRIP = {"flexor_digitorum_profundus_index": 1.0, "adductor_pollicis": 1.0}
 
 
 def hands():
-    """``(label, Reference)`` of the three hands."""
+    """``(label, Reference, personal)`` of the three hands."""
     from anatomic_hand.backend import photo, synth, warp
     from anatomic_hand.backend.anatomy.reference import reference
 
     ref = reference("right")
-    yield "built-in", ref
+    yield "built-in", ref, False
     shape = synth.population(ref, 1, 10)[0]
     points = ref.feature_points_on(shape.vertices)
     normal, up = warp.photo_axes(ref, points)
-    yield "own photo", warp.from_photo(warp.parse_points(warp.synthetic_photo(points, normal, up))).reference
+    yield "own photo", warp.from_photo(warp.parse_points(warp.synthetic_photo(points, normal, up))).reference, True
     if MAKEHUMAN.exists():
         v, f, joints, _ = photo.makehuman_laid_flat(MAKEHUMAN)
         doc, _ = photo.synthetic_photo(v, f, joints, noise_px=2.0, rng=7)
-        yield "MakeHuman photo", warp.from_photo(warp.parse_points(doc)).reference
+        yield "MakeHuman photo", warp.from_photo(warp.parse_points(doc)).reference, True
     else:
         print(f"(the MakeHuman hand is not at {MAKEHUMAN}: skipped)")
 
 
-def bakes(ref, system):
-    """``(name, keys, frames)``: the three presets' solved contractions and the grip."""
-    from anatomic_hand.backend import controls
+def bakes(ref, system, tuning):
+    """``(name, keys, frames)``: the three presets' solved contractions (the presets posed with ``tuning``)
+    and the grip."""
+    from anatomic_hand.backend.control_drivers import PRESET_CONTROLS, control_angles
     from anatomic_hand.backend.muscles import keys, solve
 
     for name, last in (("fist", 52), ("point", 52), ("pinch", 100)):
-        sol = solve.solve(system, controls.pose_angles(ref.skeleton, name))
-        pairs = {m: [(1, 0.0), (13, float(c)), (last, float(c))]
-                 for m, c in zip(system.ids, sol.contraction) if c > 1e-3}
-        yield name, keys.parse_keys(keys.keys_document(24, pairs), system.ids), None
+        sol = solve.solve(system, control_angles(ref.skeleton, PRESET_CONTROLS[name], tuning))
+        yield name, keys.parse_keys(keys.held_from_rest(system.ids, sol.contraction, 13, last), system.ids), None
     pairs = {m: [(1, 0.0), (8, c)] for m, c in GRIP.items()}
     yield "grip", keys.parse_keys(keys.keys_document(24, pairs), system.ids), 24
 
 
 def main(argv=None):
-    from anatomic_hand.backend import contact
+    from anatomic_hand.backend import contact, preset_fit
+    from anatomic_hand.backend.control_drivers import Tuning
     from anatomic_hand.backend.muscles import animate, pseudo, skin
 
     args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     args.add_argument("--compression", type=float, default=skin.COMPRESSION)
     a = args.parse_args(argv)
     print(f"skin compression {a.compression}")
-    for label, ref in hands():
+    for label, ref, personal in hands():
         system = pseudo.build_system(ref.skeleton, ref.masses_kg)
         parts = contact.parts(ref.skeleton, ref.skin_vertices, ref.skin_faces, ref.weights)
-        for name, k, frames in bakes(ref, system):
+        tuning = preset_fit.for_reference(ref)[0] if personal else Tuning()
+        for name, k, frames in bakes(ref, system, tuning):
             sim = animate.Simulator(ref, k, frames=frames, compression=a.compression)
             skins = np.array([fr.high for fr in sim])
             deep = animate.interpenetration(ref, sim.frame_numbers, skins, most=len(skins))["deepest_mm"]

@@ -87,6 +87,14 @@ def parse_keys(data, known_ids, file="keyframe file") -> ContractionKeys:
     return ContractionKeys(fps=float(fps), muscles=muscles)
 
 
+def held_from_rest(ids, contraction, reached: int, held: int, fps=24, least=1e-3) -> dict:
+    """The keyframe document of contractions ``(M,)`` (of the muscles ``ids``) keyed from rest at frame 1, reached
+    at frame ``reached`` and held to frame ``held``: how a pose's solved contractions are baked and measured.
+    Muscles under ``least`` are left out."""
+    pairs = {m: [(1, 0.0), (reached, float(c)), (held, float(c))] for m, c in zip(ids, contraction) if c > least}
+    return keys_document(fps, pairs)
+
+
 def keys_document(fps, frames_values: dict) -> dict:
     """The keyframe document for ``{muscle id: [(frame, value), ...]}``."""
     by_frame: dict[float, dict] = {}
