@@ -21,36 +21,32 @@ from anatomic_hand.backend.registration.articulated import hand_vertices
 GAP_M = (0.15, 0.22)        # the copies' spacing across (columns) and down (rows), metres
 
 
-def main(argv):
-    if len(argv) < 3:
-        print(__doc__)
-        return 2
-    out, frames, paths = argv[0], [int(k) - 1 for k in argv[1].split(",")], argv[2:]
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    ref = reference("right")
+def hand_only(ref):
+    """``(used, faces)``: the reference skin's vertices of the hand (the forearm left out) and its faces
+    renumbered onto them (a list, as ``from_pydata`` takes it)."""
     keep = hand_vertices(ref)
     faces = ref.skin_faces[keep[ref.skin_faces].all(axis=1)]
     used = np.unique(faces)
     renumber = np.full(len(ref.skin_vertices), -1)
     renumber[used] = np.arange(len(used))
-    faces = renumber[faces].tolist()
-    scene = bpy.context.scene
-    points = []
-    for row, path in enumerate(paths):
-        cache, _, _ = io.read_pc2(path)
-        for col, k in enumerate(frames):
-            v = cache[k].astype(float)[used] + np.array([col * GAP_M[0], 0.0, -row * GAP_M[1]])
-            me = bpy.data.meshes.new(f"bake{row}_{k + 1}")
-            me.from_pydata(v.tolist(), [], faces)
-            me.shade_smooth()
-            scene.collection.objects.link(bpy.data.objects.new(me.name, me))
-            points.append(v)
+    return used, renumber[faces].tolist()
+
+
+def add_hand(scene, name, vertices, faces):
+    """A smooth-shaded mesh object of ``vertices`` (Blender metres) and ``faces`` in ``scene``."""
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(np.asarray(vertices).tolist(), [], faces)
+    me.shade_smooth()
+    scene.collection.objects.link(bpy.data.objects.new(me.name, me))
+
+
+def render_from_palm(scene, points, out, width, height):
+    """Render ``scene`` with Workbench's studio light from an orthographic camera on the palm's side
+    (Blender's -Y) framing ``points`` ``(n, 3)``, to the PNG ``out``."""
     from correctives_sheet import camera_along       # this folder's other Workbench sheet
     from mathutils import Matrix
 
-    width, height = 1600, 1000
-    frame, scale = camera_along(np.concatenate(points), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
-                                aspect=width / height)         # from the palm's side (Blender's -Y)
+    frame, scale = camera_along(points, np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]), aspect=width / height)
     cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
     scene.collection.objects.link(cam)
     scene.camera = cam
@@ -60,8 +56,27 @@ def main(argv):
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.display.shading.light = "STUDIO"
     scene.render.resolution_x, scene.render.resolution_y = width, height
-    scene.render.filepath = out
+    scene.render.filepath = str(out)
     bpy.ops.render.render(write_still=True)
+
+
+def main(argv):
+    if len(argv) < 3:
+        print(__doc__)
+        return 2
+    out, frames, paths = argv[0], [int(k) - 1 for k in argv[1].split(",")], argv[2:]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    ref = reference("right")
+    used, faces = hand_only(ref)
+    scene = bpy.context.scene
+    points = []
+    for row, path in enumerate(paths):
+        cache, _, _ = io.read_pc2(path)
+        for col, k in enumerate(frames):
+            v = cache[k].astype(float)[used] + np.array([col * GAP_M[0], 0.0, -row * GAP_M[1]])
+            add_hand(scene, f"bake{row}_{k + 1}", v, faces)
+            points.append(v)
+    render_from_palm(scene, np.concatenate(points), out, 1600, 1000)
     print(f"wrote {out}: {len(paths)} bakes x frames {argv[1]}")
     return 0
 

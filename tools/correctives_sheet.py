@@ -62,7 +62,8 @@ PALM_MM = 22.0
 
 def camera_along(points, axis, up, aspect=1.0, margin=1.12):
     """A 4x4 orthographic camera looking along ``-axis`` (from the ``axis`` side) with ``up`` up, framing the
-    points, and its ortho scale (Blender metres)."""
+    points in a picture ``aspect`` (width over height) wide, and its ortho scale (Blender metres: the extent of
+    the picture's longer side)."""
     z = axis / np.linalg.norm(axis)
     y = up - (up @ z) * z
     y /= np.linalg.norm(y)
@@ -73,7 +74,8 @@ def camera_along(points, axis, up, aspect=1.0, margin=1.12):
     M = np.eye(4)
     M[:3, :3] = R
     M[:3, 3] = R @ (0.5 * (lo + hi)) + z * (hi[2] - lo[2] + 0.5)
-    return M, margin * max(hi[0] - lo[0], (hi[1] - lo[1]) / aspect)
+    width, height = hi[0] - lo[0], hi[1] - lo[1]
+    return M, margin * (max(width, height * aspect) if aspect >= 1 else max(height, width / aspect))
 
 
 def render_row(correctives: bool, size: int, out_dir: Path):

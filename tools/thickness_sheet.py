@@ -12,7 +12,6 @@ import numpy as np
 from anatomic_hand.backend import population as P
 from anatomic_hand.backend import rig, synth
 from anatomic_hand.backend.anatomy.reference import reference
-from anatomic_hand.backend.registration.articulated import hand_vertices
 
 WIDTH, HEIGHT = 1200, 740
 GAP_M = (0.13, 0.25)        # the hands' spacing across (columns) and down (rows), metres
@@ -39,16 +38,10 @@ def main(argv):
     if len(argv) != 1:
         print(__doc__)
         return 2
-    from correctives_sheet import camera_along       # this folder's other Workbench sheet
-    from mathutils import Matrix
+    from bake_sheet import add_hand, hand_only, render_from_palm     # this folder's sheet of bakes
 
     ref = reference("right")
-    keep = hand_vertices(ref)
-    faces = ref.skin_faces[keep[ref.skin_faces].all(axis=1)]
-    used = np.unique(faces)
-    renumber = np.full(len(ref.skin_vertices), -1)
-    renumber[used] = np.arange(len(used))
-    faces = renumber[faces].tolist()
+    used, faces = hand_only(ref)
     before = [(person, *solve(ref, person, False)) for person in P.draw_survey(40, np.random.default_rng(5))]
     before.sort(key=lambda r: r[2].factors["digits:perp"])
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -63,24 +56,9 @@ def main(argv):
               f"palm:perp {f1['palm:perp']:.2f}, palm:thick {f1['palm:thick']:.2f}")
         for row, v in enumerate((v0, v1)):
             at = rig.to_blender(v[used]) + np.array([col * GAP_M[0], 0.0, -row * GAP_M[1]])
-            me = bpy.data.meshes.new(f"person{col}_{row}")
-            me.from_pydata(at.tolist(), [], faces)
-            me.shade_smooth()
-            scene.collection.objects.link(bpy.data.objects.new(me.name, me))
+            add_hand(scene, f"person{col}_{row}", at, faces)
             points.append(at)
-    frame, scale = camera_along(np.concatenate(points), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
-                                aspect=WIDTH / HEIGHT)
-    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    cam.data.type = "ORTHO"
-    cam.matrix_world = Matrix(frame.tolist())
-    cam.data.ortho_scale = scale
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.display.shading.light = "STUDIO"
-    scene.render.resolution_x, scene.render.resolution_y = WIDTH, HEIGHT
-    scene.render.filepath = argv[0]
-    bpy.ops.render.render(write_still=True)
+    render_from_palm(scene, np.concatenate(points), argv[0], WIDTH, HEIGHT)
     print(f"wrote {argv[0]}")
     return 0
 
