@@ -8,7 +8,7 @@ skinned mesh, measured by :mod:`.contact` (the same measures and limits as the i
 
 1. the fingers' reach: each finger whose skin goes deeper than ``AIM_DEPTH_MM`` into the palm or a
    neighbour in the Fist curls a little less (``REACH_STEP`` at a time, down to ``REACH_MIN``), all together,
-   since neighbours touch;
+   since neighbours touch, and the step that misses the Fist's limits least is kept;
 2. the thumb: on the fingers so curled, its lift (palmar abduction at full curl, toward or away from the
    palm), its reach across the palm (CMC flexion) and its curl, by coordinate descent over a few values each,
    keeping what misses the limits least, then the aims, then changes least; steps 1 and 2 twice, since the
@@ -123,21 +123,40 @@ def _finger_depth(c: contact.Contact, d: int) -> float:
 
 
 def _fingers(hand: Hand, tuning: Tuning) -> Tuning:
-    """Step 1: each finger's reach in the Fist, the thumb as ``tuning`` has it."""
+    """Step 1: each finger's reach in the Fist, the thumb as ``tuning`` has it. The reaches are stepped down
+    while a finger lies deeper than the aim in the palm or a neighbour, and the step that misses the Fist's
+    limits least (then its aims) is kept, not the last: curled fingers also converge and press into each
+    other's sides, which curling less cures only slowly (on the photographed MakeHuman hand the fingertips
+    reached the palm at 0.9 with their sides 1.5 mm in each other, and the steps ran on to 0.82, the tips
+    10-15 mm off the palm)."""
     reach = list(tuning.reach)
+    best, best_score = None, None
     for _ in range(int((1.0 - REACH_MIN) / REACH_STEP) + 1):
-        c = hand.measure(MEASURED["fist"], Tuning(tuple(reach), tuning.thumb_lift_deg,
-                                                  thumb_across_deg=tuning.thumb_across_deg))
+        t = Tuning(tuple(reach), tuning.thumb_lift_deg, tuning.pinch_index, tuning.pinch_thumb,
+                   tuning.thumb_across_deg)
+        c = hand.measure(MEASURED["fist"], t)
+        score = (_fingers_shortfall(c, LIMITS), _fingers_shortfall(c, AIMS))
+        if best_score is None or score < best_score:
+            best, best_score = t, score
         deep = [d for d in naming.FINGERS if _finger_depth(c, d) > AIM_DEPTH_MM and reach[d - 1] > REACH_MIN + 1e-9]
         if not deep:
             break
         for d in deep:
             reach[d - 1] = max(REACH_MIN, reach[d - 1] - REACH_STEP)
-    return Tuning(tuple(reach), tuning.thumb_lift_deg, tuning.pinch_index, tuning.pinch_thumb, tuning.thumb_across_deg)
+    return best
 
 
 LIMITS = (MAX_DEPTH_MM, TIP_TO_PALM_MM, THUMB_OVER_MM, PAD_GAP_MM)
 AIMS = (AIM_DEPTH_MM, AIM_TIP_MM, AIM_THUMB_MM, AIM_PAD_MM)
+
+
+def _fingers_shortfall(c: contact.Contact, bounds) -> float:
+    """How far the Fist's fingers miss ``bounds`` (LIMITS or AIMS; mm): their depth in the palm and each other
+    (four times, as :func:`_shortfall` counts it) and their tips' distance to the palm; the thumb, tuned after
+    them, is left out."""
+    depth, tip = bounds[0], bounds[1]
+    deepest = max(_finger_depth(c, d) for d in naming.FINGERS)
+    return round(max(0.0, deepest - depth) * 4.0 + max(0.0, max(c.tip_palm.values()) - tip), 2)
 
 
 def _shortfall(c: contact.Contact, name: str, bounds) -> float:
