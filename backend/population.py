@@ -72,8 +72,8 @@ SURVEY_LIMIT_SD = 5.0
 
 # The factors solved for each person: name -> the scaling groups the factor multiplies ("global" is the global
 # scale). A thick hand against a broad one is told apart by the palm's thickness (palm:thick; without it only
-# the digits' width told them apart, with half its lever on the ratio, and the survey's people were solved with fingers
-# 0.6-1.3 times the reference's width).
+# the digits' width told them apart, with half its lever on the ratio, and the survey's people were solved
+# with fingers 0.6-1.3 times the reference's width).
 SOLVED = {
     "global": (),
     "palm:perp": (across(naming.PALM),),

@@ -128,7 +128,7 @@ def _fingers(hand: Hand, tuning: Tuning) -> Tuning:
     limits least (then its aims) is kept, not the last: curled fingers also converge and press into each
     other's sides, which curling less cures only slowly (on the photographed MakeHuman hand the fingertips
     reached the palm at 0.9 with their sides 1.5 mm in each other, and the steps ran on to 0.82, the tips
-    10-15 mm off the palm)."""
+    6-15 mm off the palm)."""
     reach = list(tuning.reach)
     best, best_score = None, None
     for _ in range(int((1.0 - REACH_MIN) / REACH_STEP) + 1):
