@@ -26,15 +26,13 @@ GRIP = {"flexor_digitorum_profundus_index": 1.0, "adductor_pollicis": 1.0}
 
 def hands():
     """``(label, Reference, personal)`` of the three hands."""
-    from anatomic_hand.backend import photo, synth, warp
+    from anatomic_hand.backend import photo, warp
     from anatomic_hand.backend.anatomy.reference import reference
+    from anatomic_hand.backend.cli import demo_photo_points
 
     ref = reference("right")
     yield "built-in", ref, False
-    shape = synth.population(ref, 1, 10)[0]
-    points = ref.feature_points_on(shape.vertices)
-    normal, up = warp.photo_axes(ref, points)
-    yield "own photo", warp.from_photo(warp.parse_points(warp.synthetic_photo(points, normal, up))).reference, True
+    yield "own photo", warp.from_photo(warp.parse_points(demo_photo_points(ref, seed=10))).reference, True
     if MAKEHUMAN.exists():
         v, f, joints, _ = photo.makehuman_laid_flat(MAKEHUMAN)
         doc, _ = photo.synthetic_photo(v, f, joints, noise_px=2.0, rng=7)
