@@ -5,12 +5,16 @@ How the rig follows the shape: the model gives each shape its own joint centres 
 :func:`sync_rig` rewrites the armature's rest bones for the current slider values (Edit mode, then back) and
 re-seats the bone meshes and landmarks. In the interface a depsgraph handler notices a slider change and
 runs it from a timer; headless scripts (no event loop, so no timers) call :func:`sync_rig` themselves, as
-``anatomic-hand`` commands do. Pose channels are relative to the rest, so a posed hand keeps its pose.
+``anatomic-hand`` commands do. Pose channels are relative to the rest, so a posed hand keeps its pose. The
+presets follow the shape too: where the model's presets' tuning at the slider values (backend
+``preset_fit.ModelPresets``) differs from the controls', :func:`follow_presets` refits their drivers.
 
 Everything stored in the .blend (custom property ``anatomic_hand_shape`` on the armature), so the sliders and
 the rig keep working after the file is reopened, without the model file.
 """
 from __future__ import annotations
+
+import json
 
 import bpy
 from bpy.app.handlers import persistent
@@ -18,7 +22,8 @@ from mathutils import Matrix
 
 from ..backend import naming
 from ..backend.errors import AnatomicHandError
-from .record import PROP_OWNER, SHAPE_PROP, hand_skeleton, refuse_personal_shape, refuse_rigged_mesh
+from .record import (PROP_OWNER, SHAPE_PROP, TUNING_PROP, hand_skeleton, refuse_personal_shape,
+                     refuse_rigged_mesh)
 
 
 
@@ -141,6 +146,7 @@ def add_shape_model(context, arm, model_path=None, model=None):
         "landmark_names": lm_names,
         "landmark_basis": [float(x) for n in lm_names for x in plan.landmark_basis[n]],
         "landmark_deltas": [float(x) for n in lm_names for x in plan.landmark_deltas[n].ravel()],
+        "presets": json.dumps(model.presets),          # how the presets follow the shape (preset_fit.ModelPresets)
         "applied": [],
     }
     sync_rig(context, arm, force=True)
@@ -174,7 +180,8 @@ def _arrays(data, name, shape):
 
 
 def sync_rig(context, arm, force=False) -> bool:
-    """Give the armature the rest skeleton of the current slider values; True when it changed anything.
+    """Give the armature the rest skeleton (and the finger controls the presets) of the current slider values;
+    True when it changed anything.
 
     Switches the armature into Edit mode and back (restoring the active object and its mode); may not be
     called while the armature is being edited. Leaving Edit mode makes Blender rebuild the scene's relations
@@ -220,9 +227,31 @@ def sync_rig(context, arm, force=False) -> bool:
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
     data["applied"] = z
+    follow_presets(arm, z)
     view_layer.objects.active = previous if previous is not None else arm
     if previous is arm and previous_mode != "OBJECT":
         bpy.ops.object.mode_set(mode=previous_mode)
+    return True
+
+
+def follow_presets(arm, z) -> bool:
+    """Give the finger controls the presets' tuning of the shape ``z`` (the model's, as the backend's
+    ``preset_fit.ModelPresets.at`` gives it) when it differs from theirs; True when the drivers were refitted."""
+    from ..backend import preset_fit
+    from ..backend.control_drivers import Tuning
+    from .properties import has_controls, install_controls
+
+    if not has_controls(arm):
+        return False
+    tuning = preset_fit.ModelPresets.from_record(json.loads(arm[SHAPE_PROP].get("presets", "{}"))).at(z)
+    current = Tuning.from_record(json.loads(arm[TUNING_PROP]) if TUNING_PROP in arm else None)
+    if tuning == current:
+        return False
+    if tuning == Tuning():
+        del arm[TUNING_PROP]
+    else:
+        arm[TUNING_PROP] = json.dumps(tuning.record())
+    install_controls(arm)
     return True
 
 

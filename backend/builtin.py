@@ -22,10 +22,19 @@ def model(side="right") -> shape_model.ShapeModel:
 
         ref = reference(side)
         shapes = synth.population(ref, POPULATION, SEED)
-        return with_labels(shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
-                                             sources=[f"synthetic subject {k}" for k in range(len(shapes))]))
+        return with_presets(with_labels(shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side,
+                                        sources=[f"synthetic subject {k}" for k in range(len(shapes))])), ref)
 
     return cache.cached(CACHE_NAME, build, io.read_model, io.write_model)
+
+
+def with_presets(model: shape_model.ShapeModel, ref) -> shape_model.ShapeModel:
+    """``model`` with its hands' presets fitted (:func:`.preset_fit.for_model`, on ``ref``, its reference)."""
+    from dataclasses import replace
+
+    from .preset_fit import for_model             # above this module: it rigs and measures hands
+
+    return replace(model, presets=for_model(model, ref)[0].record())
 
 
 def load(source, side="right") -> shape_model.ShapeModel:

@@ -379,8 +379,8 @@ def fit_folders(paths) -> list[Path]:
 def build_model(out, fit_dirs=(), side="right", modes=None, variance=None, synthetic=50, seed=2026,
                 overwrite=False):
     """A PCA shape model of fits (``fit_dirs``) or, without them, of ``synthetic`` hands of the synthetic
-    population (``anatomic-hand model``)."""
-    from . import io, shape_model
+    population (``anatomic-hand model``), with its hands' presets fitted (:func:`.builtin.with_presets`)."""
+    from . import builtin, io, shape_model
     from .anatomy.reference import reference
 
     dirs = fit_folders(fit_dirs) if fit_dirs else []
@@ -406,6 +406,7 @@ def build_model(out, fit_dirs=(), side="right", modes=None, variance=None, synth
         model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, side=side, n_modes=modes,
                                   variance=variance, seed=seed,
                                   sources=[f"synthetic subject {k} (seed {seed})" for k in range(len(shapes))])
+    model = builtin.with_presets(model, ref)        # the presets follow its hands' shape
     with outputs.output_file(out, ".npz", "model", overwrite, inputs=inputs) as tmp:
         io.write_model(tmp, model)
     comp = model.compactness()

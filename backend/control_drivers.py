@@ -83,19 +83,23 @@ class Tuning:
     curl that curl 1 reaches; ``thumb_lift_deg`` the thumb's extra palmar abduction at full curl (negative: away
     from the palm, over the fingers); ``pinch_index`` and ``pinch_thumb`` scale the Pinch's flexion of the index
     and of the thumb; ``thumb_across_deg`` the thumb's extra CMC flexion (opposition, across the palm) at full
-    curl."""
+    curl; ``pinch_lift_deg`` the thumb's extra palmar abduction in the Pinch (signed as ``thumb_lift_deg``),
+    with its conjunct roll. A reach above 1 curls a finger past the designed full curl, up to its
+    joints' ranges (:data:`.controls.CURL_MAX`): short fingers on a long palm reach the palm so."""
 
     reach: tuple = (1.0, 1.0, 1.0, 1.0, 1.0)
     thumb_lift_deg: float = 0.0
     pinch_index: float = 1.0
     pinch_thumb: float = 1.0
     thumb_across_deg: float = 0.0
+    pinch_lift_deg: float = 0.0
 
     def record(self) -> dict:
         return {"reach": [round(float(x), 4) for x in self.reach],
                 "thumb_lift_deg": round(float(self.thumb_lift_deg), 3),
                 "pinch_index": round(float(self.pinch_index), 4), "pinch_thumb": round(float(self.pinch_thumb), 4),
-                "thumb_across_deg": round(float(self.thumb_across_deg), 3)}
+                "thumb_across_deg": round(float(self.thumb_across_deg), 3),
+                "pinch_lift_deg": round(float(self.pinch_lift_deg), 3)}
 
     @classmethod
     def from_record(cls, doc) -> "Tuning":
@@ -105,11 +109,12 @@ class Tuning:
             return cls()
         try:
             t = cls(tuple(float(x) for x in doc["reach"]), float(doc["thumb_lift_deg"]), float(doc["pinch_index"]),
-                    float(doc["pinch_thumb"]), float(doc.get("thumb_across_deg", 0.0)))
+                    float(doc["pinch_thumb"]), float(doc.get("thumb_across_deg", 0.0)),
+                    float(doc.get("pinch_lift_deg", 0.0)))
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ValueError(f"not a presets' tuning ({e!r})") from None
         if len(t.reach) != 5 or not np.isfinite([*t.reach, t.thumb_lift_deg, t.pinch_index, t.pinch_thumb,
-                                                 t.thumb_across_deg]).all():
+                                                 t.thumb_across_deg, t.pinch_lift_deg]).all():
             raise ValueError("not a presets' tuning (a reach for each of the five digits, finite numbers)")
         return t
 
@@ -153,6 +158,8 @@ def _end_poses(skel: Skeleton, tuning: Tuning = Tuning()) -> tuple[np.ndarray, n
     for dofs, scale in ((PINCH_INDEX_DOFS, tuning.pinch_index), (PINCH_THUMB_DOFS, tuning.pinch_thumb)):
         for bone, label in dofs:
             pinch[skel.dof(bone, label)] *= scale
+    if tuning.pinch_lift_deg:
+        _lift_thumb(skel, pinch, np.radians(tuning.pinch_lift_deg))
     pinch = np.clip(pinch, skel.dof_min, skel.dof_max)
     return controls.finger_angles(skel, {d: 0.0 for d in naming.DIGITS}, 0.0), pinch
 

@@ -56,6 +56,9 @@ CLOSE_DEG = {1: 10.0, 2: 11.0, 3: 2.0, 4: -6.0, 5: -15.0}
 PINCH_INDEX_DEG = {"mcp": 64.0, "pip": 51.0}
 PINCH_THUMB_DEG = {"cmc": 1.0, "abduction": -24.0, "mcp": 34.0, "ip": 25.5}
 PINCH_REST_DEG = {3: (25.0, 30.0), 4: (30.0, 35.0), 5: (35.0, 40.0)}      # digit: (MCP, PIP)
+# A curl value above 1 bends a digit past the designed full curl (its joints clamped to their ranges): only a
+# preset fitted to a hand's skin asks for it (``control_drivers.Tuning.reach``: short fingers on a long palm)
+CURL_MAX = 1.15
 
 
 def with_conjunct_roll(skel: Skeleton, angles) -> np.ndarray:
@@ -171,7 +174,7 @@ def _curled(skel: Skeleton, angles, curls: dict, spread: float):
     """Anatomical ``angles`` (in place) with the curls and the spread of :func:`finger_angles`."""
     dof = skel.dof
     for d, c in curls.items():
-        c = float(np.clip(c, 0.0, 1.0))
+        c = float(np.clip(c, 0.0, 1.0 if d == 1 else CURL_MAX))     # the thumb's curl ends at its fist
         if d == 1:
             _set_thumb(skel, angles, {"cmc": THUMB_CURL_DEG["cmc"] * c, "mcp": THUMB_CURL_DEG["mcp"] * c * c,
                                       "abduction": THUMB_CURL_DEG["abduction"] * c + THUMB_LIFT_DEG * np.sin(np.pi * c),
@@ -193,9 +196,10 @@ def _curled(skel: Skeleton, angles, curls: dict, spread: float):
 
 
 def finger_angles(skel: Skeleton, curls: dict[int, float], spread: float = 0.0, base=None) -> np.ndarray:
-    """Joint angles (D,) for curl values per digit (0 = straight, 1 = full curl) and a spread in [-1, 1]
-    (1 = fingers apart, -1 = side by side), on ``base`` angles (D,) (default the rest pose). Curl and spread are
-    anatomical: on a rig fitted to a bent artist's mesh curl 0 straightens the digit (:func:`fitted_angles`)."""
+    """Joint angles (D,) for curl values per digit (0 = straight, 1 = full curl; a finger's up to
+    :data:`CURL_MAX`) and a spread in [-1, 1] (1 = fingers apart, -1 = side by side), on ``base`` angles (D,)
+    (default the rest pose). Curl and spread are anatomical: on a rig fitted to a bent artist's mesh curl 0
+    straightens the digit (:func:`fitted_angles`)."""
     anat, angles, fitted = _anatomical(skel, base)
     _curled(anat, angles, curls, spread)
     return _finish(anat, angles, fitted)

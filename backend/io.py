@@ -329,7 +329,7 @@ def write_model(path, model):
     """``model.npz``: the arrays of a :class:`~.shape_model.ShapeModel` plus its metadata as JSON."""
     meta = {"format": "anatomic-hand shape model", "version": 1, "units": "mm", "side": model.side,
             "bone_names": list(model.bone_names), "total_variance": model.total_variance,
-            "sources": list(model.sources), "quality": model.quality}
+            "sources": list(model.sources), "quality": model.quality, "presets": model.presets}
     write_npz(path, mark="model", meta=np.array(json.dumps(meta)),
               **{k: getattr(model, k) for k in MODEL_ARRAYS})
 
@@ -349,7 +349,7 @@ def read_model(path):
     _check_model_arrays(path, meta, arrays)
     return ShapeModel(side=meta["side"], bone_names=tuple(meta["bone_names"]),
                       total_variance=float(meta["total_variance"]), sources=tuple(meta["sources"]),
-                      quality=meta.get("quality") or {}, **arrays)
+                      quality=meta.get("quality") or {}, presets=meta.get("presets") or {}, **arrays)
 
 
 def _check_model_arrays(path, meta, a):

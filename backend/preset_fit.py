@@ -7,20 +7,26 @@ leaves its pads 4.1 mm apart. Here the presets' :class:`.control_drivers.Tuning`
 skinned mesh, measured by :mod:`.contact` (the same measures and limits as the issue's acceptance):
 
 1. the fingers' reach: each finger whose skin goes deeper than ``AIM_DEPTH_MM`` into the palm or a
-   neighbour in the Fist curls a little less (``REACH_STEP`` at a time, down to ``REACH_MIN``), all together,
-   since neighbours touch, and the step that misses the Fist's limits least is kept;
+   neighbour in the Fist curls a little less (``REACH_STEP`` at a time, down to ``REACH_MIN``), and each whose
+   tip stays farther than ``AIM_TIP_MM`` from the palm, deep in nothing, a little more (up to ``REACH_MAX``:
+   short fingers on a long palm), all together, since neighbours touch, and the step that misses the Fist's
+   limits least is kept;
 2. the thumb: on the fingers so curled, its lift (palmar abduction at full curl, toward or away from the
    palm), its reach across the palm (CMC flexion) and its curl, by coordinate descent over a few values each,
    keeping what misses the limits least, then the aims, then changes least; steps 1 and 2 twice, since the
    thumb's CMC moves the thenar skin the index rests on;
-3. the Pinch: the index's and the thumb's flexion scaled the same way, the pads as close as the skin allows.
+3. the Pinch: the index's and the thumb's flexion scaled, and the thumb's palmar abduction changed, the same
+   way, the pads as close as the skin allows.
 
 A hand whose presets already meet the limits (the built-in ones, tested in ``tests/test_presets.py``) keeps
 the default tuning.
+
+A shape model's hands differ among themselves, so a model carries its presets fitted at its mean and at
++-3 SD of its first modes, which the Blender sliders follow (:class:`ModelPresets`, :func:`for_model`).
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -30,14 +36,15 @@ from .control_drivers import PRESET_CONTROLS, SPREAD_PROP, Tuning, control_angle
 # the issue's limits (tests/test_presets.py) and what the search aims at, a little inside them (mm)
 MAX_DEPTH_MM, TIP_TO_PALM_MM, THUMB_OVER_MM, PAD_GAP_MM = 1.0, 5.0, 5.0, 3.0
 AIM_DEPTH_MM, AIM_TIP_MM, AIM_THUMB_MM, AIM_PAD_MM = 0.5, 4.5, 4.5, 2.5
-REACH_STEP, REACH_MIN = 0.02, 0.8
+REACH_STEP, REACH_MIN, REACH_MAX = 0.02, 0.8, 1.12
 THUMB_REACH = (1.0, 0.95, 0.9, 0.85)
-THUMB_LIFT_DEG = (0.0, 3.0, -3.0, -6.0, 6.0, -9.0, -12.0)
+THUMB_LIFT_DEG = (0.0, 3.0, -3.0, -6.0, 6.0, -9.0, 9.0, -12.0, 12.0)
 THUMB_ACROSS_DEG = (0.0, 4.0, 8.0)
 ROUNDS = 2                 # fingers, then thumb, twice: the thumb's CMC moves the thenar the fingers rest on
 SWEEPS = 3                 # coordinate-descent sweeps over the searched values
 PINCH_INDEX = (0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15, 1.2)
 PINCH_THUMB = (0.9, 1.0, 1.1, 1.2, 1.3, 1.4)
+PINCH_LIFT_DEG = (0.0, 4.0, -4.0, 8.0, -8.0, 12.0, -12.0)
 # the presets the report measures (control values), as the acceptance names them
 MEASURED = {**{name: PRESET_CONTROLS[name] for name in ("fist", "point", "pinch", "spread")},
             "spread -1": {SPREAD_PROP: -1.0}}
@@ -123,26 +130,27 @@ def _finger_depth(c: contact.Contact, d: int) -> float:
 
 
 def _fingers(hand: Hand, tuning: Tuning) -> Tuning:
-    """Step 1: each finger's reach in the Fist, the thumb as ``tuning`` has it. The reaches are stepped down
-    while a finger lies deeper than the aim in the palm or a neighbour, and the step that misses the Fist's
-    limits least (then its aims) is kept, not the last: curled fingers also converge and press into each
-    other's sides, which curling less cures only slowly (on the photographed MakeHuman hand the fingertips
-    reached the palm at 0.9 with their sides 1.5 mm in each other, and the steps ran on to 0.82, the tips
+    """Step 1: each finger's reach in the Fist, the thumb as ``tuning`` has it. A finger's reach is stepped
+    down while it lies deeper than the aim in the palm or a neighbour, and up while its tip stays farther than
+    the aim from the palm, until no finger moves or the reaches come back to a step already measured; the step
+    that misses the Fist's limits least (then its aims) is kept, not the last: curled fingers also converge and
+    press into each other's sides, which curling less cures only slowly (on the photographed MakeHuman hand the
+    fingertips reached the palm at 0.9 with their sides 1.5 mm in each other, and the steps ran on to 0.82, the tips
     6-15 mm off the palm)."""
     reach = list(tuning.reach)
-    best, best_score = None, None
-    for _ in range(int((1.0 - REACH_MIN) / REACH_STEP) + 1):
-        t = Tuning(tuple(reach), tuning.thumb_lift_deg, tuning.pinch_index, tuning.pinch_thumb,
-                   tuning.thumb_across_deg)
+    best, best_score, seen = None, None, set()
+    while tuple(reach) not in seen:
+        seen.add(tuple(reach))
+        t = replace(tuning, reach=tuple(reach))
         c = hand.measure(MEASURED["fist"], t)
         score = (_fingers_shortfall(c, LIMITS), _fingers_shortfall(c, AIMS))
         if best_score is None or score < best_score:
             best, best_score = t, score
-        deep = [d for d in naming.FINGERS if _finger_depth(c, d) > AIM_DEPTH_MM and reach[d - 1] > REACH_MIN + 1e-9]
-        if not deep:
-            break
-        for d in deep:
-            reach[d - 1] = max(REACH_MIN, reach[d - 1] - REACH_STEP)
+        for d in naming.FINGERS:
+            if _finger_depth(c, d) > AIM_DEPTH_MM:
+                reach[d - 1] = round(max(REACH_MIN, reach[d - 1] - REACH_STEP), 4)
+            elif c.tip_palm[d] > AIM_TIP_MM:
+                reach[d - 1] = round(min(REACH_MAX, reach[d - 1] + REACH_STEP), 4)
     return best
 
 
@@ -180,8 +188,8 @@ def _with(t: Tuning, field: str, value: float) -> Tuning:
 
 def _change(t: Tuning) -> float:
     """How far a tuning is from the presets as designed (for ties: the least change wins)."""
-    return (1 - t.reach[0]) + (abs(t.thumb_lift_deg) + abs(t.thumb_across_deg)) / 40 + abs(t.pinch_index - 1) + \
-        abs(t.pinch_thumb - 1)
+    return (1 - t.reach[0]) + (abs(t.thumb_lift_deg) + abs(t.thumb_across_deg) + abs(t.pinch_lift_deg)) / 40 + \
+        abs(t.pinch_index - 1) + abs(t.pinch_thumb - 1)
 
 
 def _descend(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
@@ -224,9 +232,90 @@ def fit_tuning(skel, rest, faces, weights) -> tuple[Tuning, dict]:
             tuning = _descend(hand, "fist", _fingers(hand, tuning), thumb)
             if meets("fist", hand.measure(MEASURED["fist"], tuning)):
                 break
-        tuning = _descend(hand, "pinch", tuning, {"pinch_index": PINCH_INDEX, "pinch_thumb": PINCH_THUMB})
+        tuning = _descend(hand, "pinch", tuning, {"pinch_index": PINCH_INDEX, "pinch_thumb": PINCH_THUMB,
+                                                  "pinch_lift_deg": PINCH_LIFT_DEG})
     after = {name: hand.measure(values, tuning) for name, values in MEASURED.items()}
     report = {"tuning": tuning.record(),
               "presets": {name: {**figures(after[name]), "meets_limits": meets(name, after[name]),
                                  "before": figures(before[name])} for name in MEASURED}}
     return tuning, report
+
+
+# ----------------------------------------------------------------------------------------------- shape models
+# A shape model's hands differ in proportion (the palm against the fingers, the thumb's reach), so presets
+# designed on one hand miss on its others. The tuning is fitted at the mean and at +-PRESET_SD standard
+# deviations of each of the first PRESET_MODES modes, and between them it follows each mode's coefficient
+# linearly, its two sides apart (:class:`ModelPresets`).
+PRESET_MODES = 3
+PRESET_SD = 3.0
+
+
+def _vector(t: Tuning) -> np.ndarray:
+    return np.array([*t.reach, t.thumb_lift_deg, t.pinch_index, t.pinch_thumb, t.thumb_across_deg, t.pinch_lift_deg])
+
+
+def _tuning(x) -> Tuning:
+    x = [float(v) for v in x]
+    return Tuning(tuple(round(v, 3) for v in x[:5]), round(x[5], 2), round(x[6], 3), round(x[7], 3), round(x[8], 2),
+                  round(x[9], 2))
+
+
+@dataclass(frozen=True)
+class ModelPresets:
+    """The presets' tuning of a shape model's hands: ``mean`` at its mean hand, ``sides[k] = (plus, minus)`` at
+    +``at_sd`` and -``at_sd`` standard deviations of mode ``k + 1``. :meth:`at` gives a hand's tuning."""
+
+    mean: Tuning = Tuning()
+    sides: tuple = ()
+    at_sd: float = PRESET_SD
+
+    def at(self, z) -> Tuning:
+        """The tuning of the hand with coefficients ``z`` (standard deviations; missing ones 0): the mean's plus
+        each fitted mode's change toward the side its coefficient lies on, in proportion (held beyond
+        ``at_sd``)."""
+        z = np.zeros(0) if z is None else np.asarray(z, float).ravel()
+        x = _vector(self.mean)
+        for k, (plus, minus) in enumerate(self.sides[:len(z)]):
+            w = float(np.clip(z[k] / self.at_sd, -1.0, 1.0))
+            x = x + abs(w) * (_vector(plus if w > 0 else minus) - _vector(self.mean))
+        return _tuning(x)
+
+    def record(self) -> dict:
+        return {"at_sd": self.at_sd, "mean": self.mean.record(),
+                "sides": [[p.record(), m.record()] for p, m in self.sides]}
+
+    @classmethod
+    def from_record(cls, doc) -> "ModelPresets":
+        """Inverse of :meth:`record`; an empty record (a model built before presets followed the shape): the
+        presets as designed on every hand of it."""
+        if not doc:
+            return cls()
+        try:
+            return cls(Tuning.from_record(doc["mean"]),
+                       tuple((Tuning.from_record(p), Tuning.from_record(m)) for p, m in doc["sides"]),
+                       float(doc["at_sd"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"not a shape model's presets ({e!r})") from None
+
+
+def for_model(model, ref, modes: int = PRESET_MODES, at_sd: float = PRESET_SD) -> tuple[ModelPresets, dict]:
+    """The presets of a shape model's hands (``model`` of ``ref``'s topology and side; its shapes rigged as the
+    Blender sliders rig them: ``ref``'s bone frames at the shape's joints, ``ref``'s weights) and a report of
+    each fitted hand (:func:`fit_tuning`'s)."""
+    skel = ref.skeleton
+
+    def fit(z):
+        heads, tails, _ = model.skeleton(z)
+        return fit_tuning(replace(skel, heads=heads, tails=tails), model.instance(z), ref.skin_faces, ref.weights)
+
+    mean, report = fit(None)
+    reports, sides = {"mean": report}, []
+    for k in range(min(int(modes), model.n_modes)):
+        pair = []
+        for sign in (1.0, -1.0):
+            z = np.zeros(k + 1)
+            z[k] = sign * at_sd
+            tuning, reports[f"mode {k + 1} {sign * at_sd:+g} SD"] = fit(z)
+            pair.append(tuning)
+        sides.append(tuple(pair))
+    return ModelPresets(mean, tuple(sides), float(at_sd)), reports

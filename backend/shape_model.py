@@ -39,7 +39,8 @@ class ShapeModel:
     """``mean (n, 3)``, ``modes (K, n, 3)`` orthonormal, ``variances (K,)`` in mm^2, descending; ``faces``
     the reference topology; ``skeleton_mean (B, 18)`` and ``skeleton_modes (K, B, 18)`` per unit of ``a_k``;
     ``scores (N, K)`` the training shapes' coefficients ``a`` (mm); ``total_variance`` the sum of all the
-    training variances (also those of modes left out); ``quality`` the figures named in the module doc."""
+    training variances (also those of modes left out); ``quality`` the figures named in the module doc;
+    ``presets`` how the presets follow its hands' shape (:class:`.preset_fit.ModelPresets`, recorded)."""
 
     side: str
     mean: np.ndarray
@@ -53,6 +54,7 @@ class ShapeModel:
     total_variance: float
     sources: tuple = ()
     quality: dict = field(default_factory=dict)
+    presets: dict = field(default_factory=dict)     # {}: the presets as designed on every hand
 
     @property
     def n_modes(self) -> int:

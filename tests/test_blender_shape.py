@@ -1,5 +1,7 @@
 """Shape-model sliders in the real bpy module: keys equal the backend's modes, slider ranges, the rig follows
 the shape at both extremes and still poses correctly, and the .blend round-trips."""
+import json
+
 import numpy as np
 import pytest
 
@@ -237,3 +239,39 @@ def test_every_operator_that_writes_refuses_a_library_override_hand(tmp_path):
             op(**args)
     assert list(arm["anatomic_hand_shape"]["applied"]) == sliders and "anatomic_hand_bake" not in arm
     assert CACHE_MODIFIER not in skin.modifiers
+
+
+def test_the_presets_follow_the_shape(ref, model_file, tmp_path):
+    """A model whose hands need their presets tuned (``preset_fit.ModelPresets``): moving a slider refits the
+    finger controls' drivers to that shape's tuning, and the rig's Fist is the backend's Fist of that tuning;
+    back at the mean the controls are the designed ones again."""
+    from dataclasses import replace
+
+    from anatomic_hand.addon.record import TUNING_PROP
+    from anatomic_hand.backend import control_drivers as CD
+    from anatomic_hand.backend import preset_fit
+
+    plus = CD.Tuning(reach=(1.0, 0.9, 0.95, 1.0, 1.04), thumb_lift_deg=6.0, pinch_lift_deg=4.0)
+    presets = preset_fit.ModelPresets(CD.Tuning(), ((plus, CD.Tuning(thumb_across_deg=4.0)),), 3.0)
+    path = tmp_path / "tuned.npz"
+    io.write_model(path, replace(model_file[1], presets=presets.record()))
+    arm, skin = fresh_hand(with_bones=False)
+    bpy.context.view_layer.objects.active = arm
+    assert bpy.ops.anatomic_hand.add_shape_model(filepath=str(path)) == {"FINISHED"}
+    assert TUNING_PROP not in arm                 # the mean hand: the presets as designed
+    skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 1.5
+    assert sync_rig(bpy.context, arm)
+    want = presets.at([1.5])
+    assert want == replace(plus, reach=(1.0, 0.95, 0.975, 1.0, 1.02), thumb_lift_deg=3.0, pinch_lift_deg=2.0)
+    assert CD.Tuning.from_record(json.loads(arm[TUNING_PROP])) == want
+    bpy.ops.anatomic_hand.apply_pose(pose="FIST")
+    bpy.context.view_layer.update()
+    got = {pb.name: np.array(pb.rotation_euler) for pb in arm.pose.bones}
+    expect = rig.euler_from_angles(ref.skeleton, CD.control_angles(ref.skeleton, CD.PRESET_CONTROLS["fist"], want))
+    designed = rig.euler_from_angles(ref.skeleton, CD.control_angles(ref.skeleton, CD.PRESET_CONTROLS["fist"]))
+    index_mcp = naming.full_name(naming.proximal(2), "right")
+    assert np.degrees(np.abs(np.subtract(expect[index_mcp], designed[index_mcp]))).max() > 3.0     # it shows
+    for name, e in expect.items():
+        assert np.degrees(np.abs(got[name] - np.array(e))).max() < 0.5, name
+    skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 0.0
+    assert sync_rig(bpy.context, arm) and TUNING_PROP not in arm

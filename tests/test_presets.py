@@ -23,7 +23,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from anatomic_hand.backend import builtin, contact, controls, geometry, kinematics, naming, skinning
+from anatomic_hand.backend import builtin, contact, controls, geometry, kinematics, naming, preset_fit, skinning
+from anatomic_hand.backend import control_drivers as CD
 from anatomic_hand.backend.rigging import rest_skeleton
 
 MAX_DEPTH_MM = 1.0
@@ -39,6 +40,9 @@ PRESETS = {
     "curl 1": lambda skel: controls.finger_angles(skel, {d: 1.0 for d in naming.DIGITS}),
     "spread -1": lambda skel: controls.finger_angles(skel, {}, -1.0),
 }
+# the same poses as the rig's control values (``control_drivers.control_angles``, where a tuning enters)
+CONTROLS = {**{name: CD.PRESET_CONTROLS[name] for name in ("fist", "point", "pinch", "spread")},
+            "curl 1": CD.PRESET_CONTROLS["fist"], "spread -1": {CD.SPREAD_PROP: -1.0}}
 
 
 def posed(skel, rest, weights, angles):
@@ -49,18 +53,20 @@ def posed(skel, rest, weights, angles):
 
 @pytest.fixture(scope="module")
 def hands(ref, ref_left):
-    """(side, shape) -> (skeleton, rest skin, weights, contact parts): the reference hands and the built-in
-    model's shapes (in the model's frame, the reference's bone frames with the shape's joints)."""
+    """(side, shape) -> (skeleton, rest skin, weights, contact parts, presets' tuning): the reference hands
+    and the built-in model's shapes (in the model's frame, the reference's bone frames with the shape's joints),
+    each with the tuning its presets get in Blender (the model's presets at its coefficients)."""
     out = {}
     for side, r in (("right", ref), ("left", ref_left)):
         model = builtin.model(side)
+        presets = preset_fit.ModelPresets.from_record(model.presets)
         for z in SHAPES:
             if z is None:
-                skel, rest = r.skeleton, r.skin_vertices
+                skel, rest, tuning = r.skeleton, r.skin_vertices, CD.Tuning()
             else:
                 heads, tails, _ = model.skeleton(z)
-                skel, rest = replace(r.skeleton, heads=heads, tails=tails), model.instance(z)
-            out[side, z] = skel, rest, r.weights, contact.parts(skel, rest, r.skin_faces, r.weights)
+                skel, rest, tuning = replace(r.skeleton, heads=heads, tails=tails), model.instance(z), presets.at(z)
+            out[side, z] = skel, rest, r.weights, contact.parts(skel, rest, r.skin_faces, r.weights), tuning
     return out
 
 
@@ -121,9 +127,10 @@ def test_the_measure_finds_fingers_pushed_into_each_other_and_nothing_at_rest(re
 @pytest.mark.parametrize("side", ["right", "left"])
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda z: "reference" if z is None else f"modes{z}")
 def test_presets_leave_no_digit_inside_another(hands, side, shape):
-    skel, rest, weights, pp = hands[side, shape]
+    skel, rest, weights, pp, tuning = hands[side, shape]
     for name, angles in PRESETS.items():
-        c = contact.measure(pp, posed(skel, rest, weights, angles(skel)))
+        a = angles(skel) if tuning == CD.Tuning() else CD.control_angles(skel, CONTROLS[name], tuning)
+        c = contact.measure(pp, posed(skel, rest, weights, a))
         assert c.deepest <= MAX_DEPTH_MM, (name, np.round(c.pair_depth, 2))
         if name == "fist":
             assert max(c.tip_palm.values()) <= TIP_TO_PALM_MM, c.tip_palm
@@ -190,3 +197,53 @@ def test_a_preset_s_misses_are_said_in_words():
     # short by less than the rounding of its figures (a depth of 1.004 mm reads 1.0): the figure at its limit
     said = preset_fit.misses("point", {**fist, "deepest_mm": 1.0})
     assert said == "a digit goes 1.0 mm into another or the palm (limit 1)"
+
+
+def test_the_controls_make_the_presets_as_designed(ref):
+    """With no tuning the rig's control values pose exactly the presets of :mod:`.controls`."""
+    for name, values in CONTROLS.items():
+        assert np.allclose(CD.control_angles(ref.skeleton, values), PRESETS[name](ref.skeleton), atol=1e-12), name
+
+
+def test_a_model_s_presets_follow_each_mode_s_coefficient():
+    mean = CD.Tuning(reach=(1.0, 0.96, 1.0, 1.0, 1.0))
+    plus = CD.Tuning(reach=(1.0, 0.9, 1.0, 1.0, 1.08), thumb_lift_deg=9.0, pinch_thumb=1.2)
+    minus = CD.Tuning(thumb_across_deg=8.0, pinch_lift_deg=-4.0)
+    presets = preset_fit.ModelPresets(mean, ((plus, minus), (CD.Tuning(pinch_index=1.1), mean)), 3.0)
+    assert presets.at(None) == presets.at([0.0, 0.0]) == mean
+    assert presets.at([3.0]) == plus and presets.at([-3.0]) == minus and presets.at([-7.0]) == minus
+    half = presets.at([-1.5, 1.5])               # halfway to minus on mode 1, halfway to its plus on mode 2
+    assert half.reach == (1.0, 1.0, 1.0, 1.0, 1.0)     # the index: 0.96 + 0.02 (mode 1) + 0.02 (mode 2)
+    assert half.thumb_across_deg == 4.0 and half.pinch_lift_deg == -2.0
+    assert half.pinch_index == 1.05
+    assert presets.at([0.0, 0.0, 2.0]) == mean   # modes without a fitted tuning leave it
+    assert preset_fit.ModelPresets.from_record(presets.record()) == presets
+    assert preset_fit.ModelPresets.from_record({}) == preset_fit.ModelPresets()
+    with pytest.raises(ValueError, match="shape model's presets"):
+        preset_fit.ModelPresets.from_record({"mean": mean.record(), "sides": [[1, 2]], "at_sd": 3})
+
+
+@pytest.mark.slow
+def test_a_model_of_survey_people_gets_presets_that_fit_its_shapes(ref):
+    """People of the survey's proportions (another family than synth's: a longer palm, a thinner one) miss the
+    designed presets at +-3 SD of their model's first mode; the model's fitted presets bring every shape nearer
+    to its limits, and those met as designed stay met."""
+    from anatomic_hand.backend import population, shape_model
+
+    shapes = population.population(ref, 10, 11)
+    model = shape_model.build(shapes, ref.skin_faces, ref.skeleton.names, quality=False)
+    presets, reports = preset_fit.for_model(model, ref, modes=1)
+    assert len(presets.sides) == 1 and set(reports) == {"mean", "mode 1 +3 SD", "mode 1 -3 SD"}
+    missed = 0
+    for label, z in (("mean", None), ("mode 1 +3 SD", [3.0]), ("mode 1 -3 SD", [-3.0])):
+        heads, tails, _ = model.skeleton(z)
+        hand = preset_fit.Hand(replace(ref.skeleton, heads=heads, tails=tails), model.instance(z), ref.skin_faces,
+                               ref.weights)
+        for name, values in preset_fit.MEASURED.items():
+            designed = hand.measure(values, CD.Tuning())
+            tuned = hand.measure(values, presets.at(z))
+            bounds = preset_fit.LIMITS
+            assert preset_fit._shortfall(tuned, name, bounds) <= preset_fit._shortfall(designed, name, bounds) + 1e-9
+            assert reports[label]["presets"][name]["meets_limits"] == preset_fit.meets(name, tuned)
+            missed += not preset_fit.meets(name, designed)
+    assert missed > 0                             # the designed presets do miss on these hands

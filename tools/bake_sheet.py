@@ -40,13 +40,14 @@ def add_hand(scene, name, vertices, faces):
     scene.collection.objects.link(bpy.data.objects.new(me.name, me))
 
 
-def render_from_palm(scene, points, out, width, height):
+def render_from_palm(scene, points, out, width, height, along=(0.0, -1.0, 0.0)):
     """Render ``scene`` with Workbench's studio light from an orthographic camera on the palm's side
-    (Blender's -Y) framing ``points`` ``(n, 3)``, to the PNG ``out``."""
+    (Blender's -Y; ``along`` another side, e.g. the radial side of a right hand, -X) framing ``points``
+    ``(n, 3)``, to the PNG ``out``."""
     from correctives_sheet import camera_along       # this folder's other Workbench sheet
     from mathutils import Matrix
 
-    frame, scale = camera_along(points, np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]), aspect=width / height)
+    frame, scale = camera_along(points, np.array(along, float), np.array([0.0, 0.0, 1.0]), aspect=width / height)
     cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
     scene.collection.objects.link(cam)
     scene.camera = cam
