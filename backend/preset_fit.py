@@ -15,8 +15,9 @@ skinned mesh, measured by :mod:`.contact` (the same measures and limits as the i
    palm), its reach across the palm (CMC flexion) and its curl, by coordinate descent over a few values each,
    keeping what misses the limits least, then the aims, then changes least; steps 1 and 2 twice, since the
    thumb's CMC moves the thenar skin the index rests on;
-3. the Pinch: the index's and the thumb's flexion scaled, and the thumb's palmar abduction changed, the same
-   way, the pads as close as the skin allows.
+3. the Pinch: the index's and the thumb's flexion scaled, and the thumb's palmar abduction changed, from the
+   best of a coarse grid over the three together, then by the same descent; the pads as close as the skin
+   allows.
 
 A hand whose presets already meet the limits (the built-in ones, tested in ``tests/test_presets.py``) keeps
 the default tuning.
@@ -26,6 +27,7 @@ A shape model's hands differ among themselves, so a model carries its presets fi
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -45,6 +47,12 @@ SWEEPS = 3                 # coordinate-descent sweeps over the searched values
 PINCH_INDEX = (0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15, 1.2)
 PINCH_THUMB = (0.9, 1.0, 1.1, 1.2, 1.3, 1.4)
 PINCH_LIFT_DEG = (0.0, 4.0, -4.0, 8.0, -8.0, 12.0, -12.0)
+# The Pinch's three values act together (a thumb lifted toward the index's pad goes into it unless the index
+# bends less), so one at a time the descent stalls (a survey-proportioned hand: pads 3.95 mm apart, every single
+# change worse, while index 0.9 with the thumb lifted 8 degrees leaves them 2.35 mm apart): it starts from the
+# best of this coarse grid over all three
+PINCH_GRID = {"pinch_index": (0.9, 1.0, 1.1, 1.2), "pinch_thumb": (0.9, 1.0, 1.1, 1.2, 1.3),
+              "pinch_lift_deg": (-8.0, -4.0, 0.0, 4.0, 8.0)}
 # the presets the report measures (control values), as the acceptance names them
 MEASURED = {**{name: PRESET_CONTROLS[name] for name in ("fist", "point", "pinch", "spread")},
             "spread -1": {SPREAD_PROP: -1.0}}
@@ -192,12 +200,31 @@ def _change(t: Tuning) -> float:
         abs(t.pinch_index - 1) + abs(t.pinch_thumb - 1)
 
 
+def _score(hand: Hand, name: str, t: Tuning) -> tuple:
+    """How a tuning ranks for preset ``name``: its miss of the limits, then of the aims, then its change."""
+    c = hand.measure(MEASURED[name], t)
+    return round(_shortfall(c, name, LIMITS), 2), round(_shortfall(c, name, AIMS), 2), round(_change(t), 4)
+
+
+def _grid(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
+    """The best-scoring (:func:`_score`) of ``start`` and every combination of ``options``' values."""
+    fields = list(options)
+    best, best_score = start, _score(hand, name, start)
+    for values in itertools.product(*(options[f] for f in fields)):
+        t = start
+        for field, value in zip(fields, values):
+            t = _with(t, field, value)
+        s = _score(hand, name, t)
+        if s < best_score:
+            best, best_score = t, s
+    return best
+
+
 def _descend(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
     """Coordinate descent from ``start``: each searched value in turn over its ``options``, keeping whatever
     makes the ``name`` preset miss the limits least, then the aims, then changes least; SWEEPS times at most."""
     def score(t):
-        c = hand.measure(MEASURED[name], t)
-        return round(_shortfall(c, name, LIMITS), 2), round(_shortfall(c, name, AIMS), 2), round(_change(t), 4)
+        return _score(hand, name, t)
 
     best, best_score = start, score(start)
     for _ in range(SWEEPS):
@@ -232,6 +259,8 @@ def fit_tuning(skel, rest, faces, weights) -> tuple[Tuning, dict]:
             tuning = _descend(hand, "fist", _fingers(hand, tuning), thumb)
             if meets("fist", hand.measure(MEASURED["fist"], tuning)):
                 break
+        if not meets("pinch", hand.measure(MEASURED["pinch"], tuning)):
+            tuning = _grid(hand, "pinch", tuning, PINCH_GRID)
         tuning = _descend(hand, "pinch", tuning, {"pinch_index": PINCH_INDEX, "pinch_thumb": PINCH_THUMB,
                                                   "pinch_lift_deg": PINCH_LIFT_DEG})
     after = {name: hand.measure(values, tuning) for name, values in MEASURED.items()}
