@@ -625,7 +625,7 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     from . import image, io, preset_fit, warp
     from .reference_files import write_reference
 
-    outputs.check_folder(out, overwrite, "warp")
+    outputs.check_folder(out, overwrite, "warp", inputs=(points, photo))
     clicked = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
     if photo is not None:
         clicked = warp.with_photo_outline(clicked, (read_photo or image.read_image)(photo, "photo"), Path(photo).name)
@@ -660,7 +660,7 @@ def cmd_rig(args, also=None):
     before it is moved into place (the root CLI's rigged.blend, with bpy)."""
     from . import io, rigging
 
-    outputs.check_folder(args.out, args.overwrite, "rig")
+    outputs.check_folder(args.out, args.overwrite, "rig", inputs=(args.mesh, args.landmarks))
     t0 = time.perf_counter()
     raw, f = io.read_mesh(args.mesh, "mm", check_size=False)
     factor = rigging.auto_scale(raw) if args.units == "auto" else io.unit_factor(args.units)
@@ -720,8 +720,8 @@ def hand_from_measurements(measurements, out, side="right", shape_model="builtin
     from . import io, preset_fit
     from .reference_files import write_reference
 
-    outputs.check_folder(out, overwrite, "from-measurements")
     inputs = (measurements,) if shape_model == "builtin" else (measurements, shape_model)
+    outputs.check_folder(out, overwrite, "from-measurements", inputs)
     asked = fm.parse_measurements(io.read_json(measurements, "measurements file"), Path(measurements).name)
     t0 = time.perf_counter()
     hand, ref = fm.measured_hand(asked, side, shape_model)

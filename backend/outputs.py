@@ -155,13 +155,21 @@ def file_is_ours(path, command: str) -> bool:
     return False
 
 
-def check_folder(path, overwrite=False, command: str | None = None) -> Path:
-    """Refuse, before any work, an output folder ``command`` may not write (see the module docstring)."""
+def check_folder(path, overwrite=False, command: str | None = None, inputs=()) -> Path:
+    """Refuse, before any work, an output folder ``command`` may not write (see the module docstring), and
+    one holding among ``inputs`` a file that the command's last run there wrote (this run would replace it:
+    the folder's own feature points given back to ``warp --overwrite``)."""
     path = Path(os.path.abspath(path))
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             raise OutputError(f"{path} exists and is not a folder; name a new folder for the output")
         _check_writable(path, "cannot write into it")
+        listed = _listed_files(path, command) or {}
+        for src in (Path(i) for i in inputs if i is not None):
+            for rel in listed:
+                dst = path / rel
+                if dst.exists() and src.exists() and os.path.samefile(dst, src):
+                    raise OutputError(f"{dst} is an input of {command}; write the output to another folder")
         if not overwrite and not folder_is_ours(path, command):
             held = sorted(p.name for p in path.iterdir() if not _is_partial(p))
             if held:
@@ -310,7 +318,7 @@ def output_folder(path, command: str, overwrite=False, inputs=()):
     """Yield a temporary folder to write a command's whole output into; it becomes ``path`` (or is merged
     into the existing ``path``, see the module docstring) only when the block succeeds. ``inputs``: the
     command's input files, which it never replaces."""
-    target = check_folder(path, overwrite, command)
+    target = check_folder(path, overwrite, command, inputs)
     existing = target.is_dir()
     made = [] if existing else _make_parents(target.parent)
     beside = target if existing else target.parent
