@@ -616,6 +616,9 @@ def cmd_solve_contractions(args):
              f"({far[0][1]:.1f} deg: {far[0][2]}); the file lists them all" if far else ""))
 
 
+WARP_REPORT = "warp_report.json"
+
+
 def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=0.0, overwrite=False, photo=None,
                 read_photo=None):
     """A personal hand from a feature-point file of a photo, in the reference layout (``anatomic-hand warp``);
@@ -623,9 +626,9 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     (:func:`.warp.with_photo_outline`). ``read_photo(path, what)`` reads it (default :func:`.image.read_image`,
     PNG; the Blender-aware command line passes one that reads JPEG and the rest through bpy)."""
     from . import image, io, preset_fit, warp
-    from .reference_files import write_reference
+    from .reference_files import PRESETS_FILE, REQUIRED, write_reference
 
-    outputs.check_folder(out, overwrite, "warp", inputs=(points, photo))
+    outputs.check_folder(out, overwrite, "warp", inputs=(points, photo), writes=REQUIRED + (PRESETS_FILE, WARP_REPORT))
     clicked = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
     if photo is not None:
         clicked = warp.with_photo_outline(clicked, (read_photo or image.read_image)(photo, "photo"), Path(photo).name)
@@ -635,7 +638,7 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     inputs = (points,) if photo is None else (points, photo)
     with outputs.output_folder(out, "warp", overwrite, inputs=inputs) as tmp:
         write_reference(res.reference, tmp, presets=presets)
-        io.write_json(tmp / "warp_report.json", {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
+        io.write_json(tmp / WARP_REPORT, {**res.report, "targets": io.landmark_file(res.targets)["landmarks"]})
     r = res.report
     print(f"personal {r['side']} hand written to {out} (the reference layout): {len(r['points_used'])} feature points, "
           + (f"{r['outline_points']} outline constraints, " if "outline_points" in r else "")
@@ -713,15 +716,18 @@ def cmd_measure(args):
           + ", ".join(f"{k} {x:.1f}" for k, x in m.values.items()) + " mm")
 
 
+MEASURED_REPORT = "measurements.json"
+
+
 def hand_from_measurements(measurements, out, side="right", shape_model="builtin", overwrite=False):
     """The shape model's most likely hand given some of the survey's measurements, in the reference layout
     (``anatomic-hand from-measurements``, :mod:`.from_measurements`), with ``measurements.json``."""
     from . import from_measurements as fm
     from . import io, preset_fit
-    from .reference_files import write_reference
+    from .reference_files import PRESETS_FILE, REQUIRED, write_reference
 
     inputs = (measurements,) if shape_model == "builtin" else (measurements, shape_model)
-    outputs.check_folder(out, overwrite, "from-measurements", inputs)
+    outputs.check_folder(out, overwrite, "from-measurements", inputs, writes=REQUIRED + (PRESETS_FILE, MEASURED_REPORT))
     asked = fm.parse_measurements(io.read_json(measurements, "measurements file"), Path(measurements).name)
     t0 = time.perf_counter()
     hand, ref = fm.measured_hand(asked, side, shape_model)
@@ -729,7 +735,7 @@ def hand_from_measurements(measurements, out, side="right", shape_model="builtin
     out = Path(out)
     with outputs.output_folder(out, "from-measurements", overwrite, inputs=inputs) as tmp:
         write_reference(ref, tmp, presets=presets)
-        io.write_json(tmp / "measurements.json", {"written_by": io.written_by("from-measurements"),
+        io.write_json(tmp / MEASURED_REPORT, {"written_by": io.written_by("from-measurements"),
                                                   **fm.report(hand, side, str(shape_model))})
     print(f"{side} hand from {len(asked)} measurements written to {out} (the reference layout) in "
           f"{time.perf_counter() - t0:.1f} s, {hand.norm_sd:.1f} SD from the model's mean: "

@@ -155,16 +155,17 @@ def file_is_ours(path, command: str) -> bool:
     return False
 
 
-def check_folder(path, overwrite=False, command: str | None = None, inputs=()) -> Path:
+def check_folder(path, overwrite=False, command: str | None = None, inputs=(), writes=()) -> Path:
     """Refuse, before any work, an output folder ``command`` may not write (see the module docstring), and
-    one holding among ``inputs`` a file that the command's last run there wrote (this run would replace it:
-    the folder's own feature points given back to ``warp --overwrite``)."""
+    one holding among ``inputs`` a file that this run would replace: one named in ``writes`` (the names the
+    command writes, where it knows them) or that its last run there wrote (the folder's own feature points
+    given back to ``warp --overwrite``)."""
     path = Path(os.path.abspath(path))
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             raise OutputError(f"{path} exists and is not a folder; name a new folder for the output")
         _check_writable(path, "cannot write into it")
-        listed = _listed_files(path, command) or {}
+        listed = set(_listed_files(path, command) or {}) | set(writes)
         for src in (Path(i) for i in inputs if i is not None):
             for rel in listed:
                 dst = path / rel

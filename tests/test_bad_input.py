@@ -351,6 +351,10 @@ def _cases():
     case("warp-over-its-own-input", ["warp", "{w}/bad/wp/feature_points.json", "--out", "{w}/bad/wp", "--overwrite"],
          lambda w: write_json(w / "bad" / "wp" / "feature_points.json", json.loads((w / "points.json").read_text())),
          "is an input of warp")
+    case("from-measurements-over-its-own-input", ["from-measurements", "{w}/bad/fm/measurements.json", "--out",
+                                                  "{w}/bad/fm", "--overwrite"],
+         lambda w: write_json(w / "bad" / "fm" / "measurements.json", {"handlength": 189, "handbreadth": 85}),
+         "is an input of from-measurements")
     case("reference-through-a-link", ["reference", "--out", "{w}/bad/linked"], lambda w: _linked_reference(w),
          "symbolic link")
     case("fit-landmarks-missing", ["fit", SCAN, "--landmarks", "{w}/nothing.json", "--out", "{w}/o"], None,

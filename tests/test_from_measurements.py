@@ -136,7 +136,8 @@ def test_a_personal_hand_s_presets_are_fitted_to_its_skin(tmp_path):
     r = _cli("from-measurements", tmp_path / "w.json", "--out", tmp_path / "long")
     # (the fingers curl past the designed full curl, up to their ranges, and some still fall short)
     assert r.returncode == 0 and "warning: in the Fist preset the " in r.stderr, r.stderr
-    assert "'s tip " in r.stderr and "from the palm (limit 5)" in r.stderr and (tmp_path / "long" / "presets.json").is_file()
+    assert "'s tip " in r.stderr and "from the palm (limit 5)" in r.stderr
+    assert (tmp_path / "long" / "presets.json").is_file()
 
 
 @pytest.mark.parametrize("doc, text", [
