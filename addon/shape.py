@@ -239,10 +239,8 @@ def follow_presets(arm, z) -> bool:
     ``preset_fit.ModelPresets.at`` gives it) when it differs from theirs; True when the drivers were refitted."""
     from ..backend import preset_fit
     from ..backend.control_drivers import Tuning
-    from .properties import has_controls, install_controls
+    from .properties import controls_on, has_controls, install_controls, switch_controls
 
-    if not has_controls(arm):
-        return False
     tuning = preset_fit.ModelPresets.from_record(json.loads(arm[SHAPE_PROP].get("presets", "{}"))).at(z)
     current = Tuning.from_record(json.loads(arm[TUNING_PROP]) if TUNING_PROP in arm else None)
     if tuning == current:
@@ -250,8 +248,12 @@ def follow_presets(arm, z) -> bool:
     if tuning == Tuning():
         del arm[TUNING_PROP]
     else:
-        arm[TUNING_PROP] = json.dumps(tuning.record())
+        arm[TUNING_PROP] = json.dumps(tuning.record())      # a hand given its controls later reads it there
+    if not has_controls(arm):
+        return False
+    on = controls_on(arm)            # off while a muscle bake's Action moves the digits: kept off
     install_controls(arm)
+    switch_controls(arm, on)
     return True
 
 

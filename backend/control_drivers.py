@@ -80,12 +80,13 @@ def _digit_dofs(skel: Skeleton) -> dict[int, np.ndarray]:
 class Tuning:
     """How a rig's presets are fitted to its own skin (:mod:`.preset_fit`; the defaults leave them as
     :mod:`.controls` makes them, which the built-in hands need): ``reach`` per digit 1-5, the share of the full
-    curl that curl 1 reaches; ``thumb_lift_deg`` the thumb's extra palmar abduction at full curl (negative: away
-    from the palm, over the fingers); ``pinch_index`` and ``pinch_thumb`` scale the Pinch's flexion of the index
-    and of the thumb; ``thumb_across_deg`` the thumb's extra CMC flexion (opposition, across the palm) at full
-    curl; ``pinch_lift_deg`` the thumb's extra palmar abduction in the Pinch (signed as ``thumb_lift_deg``),
-    with its conjunct roll. A reach above 1 curls a finger past the designed full curl, up to its
-    joints' ranges (:data:`.controls.CURL_MAX`): short fingers on a long palm reach the palm so."""
+    curl that curl 1 reaches; ``thumb_lift_deg`` turns the thumb's CMC toward the palm at full curl (less
+    palmar abduction; negative: more, away from the palm, over the fingers); ``pinch_index`` and
+    ``pinch_thumb`` scale the Pinch's flexion of the index and of the thumb; ``thumb_across_deg`` the thumb's
+    extra CMC flexion (opposition, across the palm) at full curl; ``pinch_lift_deg`` turns the thumb's CMC
+    toward the palm in the Pinch (signed as ``thumb_lift_deg``), with its conjunct roll. A reach above 1 curls a
+    finger past the designed full curl, to the ends of its MCP's and PIP's ranges (:data:`.controls.CURL_MAX`):
+    short fingers on a long palm reach the palm so."""
 
     reach: tuple = (1.0, 1.0, 1.0, 1.0, 1.0)
     thumb_lift_deg: float = 0.0
@@ -141,8 +142,8 @@ def control_angles(skel: Skeleton, values: dict, tuning: Tuning = Tuning(), _end
 
 
 def _lift_thumb(skel: Skeleton, angles, radians: float):
-    """More palmar abduction of the thumb's CMC by ``radians`` (negative: away from the palm), with its
-    conjunct roll (``controls.with_conjunct_roll``), in place."""
+    """Turn the thumb's CMC toward the palm by ``radians`` (less palmar abduction; negative: more, away from the
+    palm), with its conjunct roll (``controls.with_conjunct_roll``), in place."""
     cmc = naming.metacarpal(1)
     angles[skel.dof(cmc, "ulnar_deviation")] += radians
     angles[skel.dof(cmc, "axial_rotation")] -= tables.THUMB_CONJUNCT_ROLL * radians

@@ -56,9 +56,10 @@ CLOSE_DEG = {1: 10.0, 2: 11.0, 3: 2.0, 4: -6.0, 5: -15.0}
 PINCH_INDEX_DEG = {"mcp": 64.0, "pip": 51.0}
 PINCH_THUMB_DEG = {"cmc": 1.0, "abduction": -24.0, "mcp": 34.0, "ip": 25.5}
 PINCH_REST_DEG = {3: (25.0, 30.0), 4: (30.0, 35.0), 5: (35.0, 40.0)}      # digit: (MCP, PIP)
-# A curl value above 1 bends a digit past the designed full curl (its joints clamped to their ranges): only a
-# preset fitted to a hand's skin asks for it (``control_drivers.Tuning.reach``: short fingers on a long palm)
-CURL_MAX = 1.15
+# A curl value above 1 bends a finger past the designed full curl, until its MCP (90 degrees) and PIP (100)
+# reach the ends of their ranges at 1.01 and 1.03: only a preset fitted to a hand's skin asks for it
+# (``control_drivers.Tuning.reach``: short fingers on a long palm)
+CURL_MAX = 1.04
 
 
 def with_conjunct_roll(skel: Skeleton, angles) -> np.ndarray:
@@ -155,10 +156,14 @@ def _finish(anat: Skeleton, angles, fitted) -> np.ndarray:
 
 
 def _bend_finger(skel: Skeleton, angles, d: int, mcp_deg: float, pip_deg: float):
-    """Set finger ``d``'s MCP and PIP flexion in ``angles`` (in place), its DIP at :data:`DIP_PIP_RATIO` of the PIP."""
+    """Set finger ``d``'s MCP and PIP flexion in ``angles`` (in place), its DIP at :data:`DIP_PIP_RATIO` of the PIP
+    (of the PIP inside its range: a curl past 1 does not bend the DIP on alone)."""
     angles[skel.dof(naming.proximal(d), "flexion")] = np.radians(mcp_deg)
     angles[skel.dof(naming.middle(d), "flexion")] = np.radians(pip_deg)
-    angles[skel.dof(naming.distal(d), "flexion")] = np.radians(DIP_PIP_RATIO * pip_deg)
+    angles[skel.dof(naming.distal(d), "flexion")] = np.radians(DIP_PIP_RATIO * min(pip_deg, _PIP_MAX_DEG))
+
+
+_PIP_MAX_DEG = tables.FINGER_PIP[0].max_deg
 
 
 def _set_thumb(skel: Skeleton, angles, deg: dict):

@@ -347,6 +347,13 @@ def read_model(path):
         raise AnatomicHandError(f"{path} is not an anatomic-hand shape model (make one with anatomic-hand model)")
     arrays = {k: z[k] for k in MODEL_ARRAYS}
     _check_model_arrays(path, meta, arrays)
+    from .preset_fit import ModelPresets          # above this module (it rigs and measures hands)
+
+    try:
+        ModelPresets.from_record(meta.get("presets"))
+    except ValueError as e:
+        raise AnatomicHandError(f"{path}: its presets are damaged ({e}); make the model again with anatomic-hand "
+                                f"model") from None
     return ShapeModel(side=meta["side"], bone_names=tuple(meta["bone_names"]),
                       total_variance=float(meta["total_variance"]), sources=tuple(meta["sources"]),
                       quality=meta.get("quality") or {}, presets=meta.get("presets") or {}, **arrays)

@@ -38,7 +38,7 @@ from .control_drivers import PRESET_CONTROLS, SPREAD_PROP, Tuning, control_angle
 # the limits (tests/test_presets.py) and what the search aims at, a little inside them (mm)
 MAX_DEPTH_MM, TIP_TO_PALM_MM, THUMB_OVER_MM, PAD_GAP_MM = 1.0, 5.0, 5.0, 3.0
 AIM_DEPTH_MM, AIM_TIP_MM, AIM_THUMB_MM, AIM_PAD_MM = 0.5, 4.5, 4.5, 2.5
-REACH_STEP, REACH_MIN, REACH_MAX = 0.02, 0.8, 1.12
+REACH_STEP, REACH_MIN, REACH_MAX = 0.02, 0.8, 1.04      # past 1.03 the finger's PIP is at its range's end
 THUMB_REACH = (1.0, 0.95, 0.9, 0.85)
 THUMB_LIFT_DEG = (0.0, 3.0, -3.0, -6.0, 6.0, -9.0, 9.0, -12.0, 12.0)
 THUMB_ACROSS_DEG = (0.0, 4.0, 8.0)
@@ -46,13 +46,14 @@ ROUNDS = 2                 # fingers, then thumb, twice: the thumb's CMC moves t
 SWEEPS = 3                 # coordinate-descent sweeps over the searched values
 PINCH_INDEX = (0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15, 1.2)
 PINCH_THUMB = (0.9, 1.0, 1.1, 1.2, 1.3, 1.4)
-PINCH_LIFT_DEG = (0.0, 4.0, -4.0, 8.0, -8.0, 12.0, -12.0)
+PINCH_LIFT_DEG = (0.0, 4.0, -4.0, 8.0, -8.0, 12.0, -12.0, 16.0)
 # The Pinch's three values act together (a thumb lifted toward the index's pad goes into it unless the index
 # bends less), so one at a time the descent stalls (a survey-proportioned hand: pads 3.95 mm apart, every single
 # change worse, while index 0.9 with the thumb lifted 8 degrees leaves them 2.35 mm apart): it starts from the
-# best of this coarse grid over all three
-PINCH_GRID = {"pinch_index": (0.9, 1.0, 1.1, 1.2), "pinch_thumb": (0.9, 1.0, 1.1, 1.2, 1.3),
-              "pinch_lift_deg": (-8.0, -4.0, 0.0, 4.0, 8.0)}
+# best of this coarse grid over all three (the lift up to 16 degrees: the photographed MakeHuman hand, whose thumb
+# rests 15 degrees back, has its pads 1.8 mm apart at index 0.9 and lift 16, 8.6 at best with lifts to 12)
+PINCH_GRID = {"pinch_index": (0.9, 1.0, 1.1, 1.2), "pinch_thumb": (0.9, 1.0, 1.1, 1.2),
+              "pinch_lift_deg": (-8.0, -4.0, 0.0, 4.0, 8.0, 12.0, 16.0)}
 # the presets the report measures (control values), as the acceptance names them
 MEASURED = {**{name: PRESET_CONTROLS[name] for name in ("fist", "point", "pinch", "spread")},
             "spread -1": {SPREAD_PROP: -1.0}}
@@ -283,10 +284,22 @@ def _vector(t: Tuning) -> np.ndarray:
     return np.array([*t.reach, t.thumb_lift_deg, t.pinch_index, t.pinch_thumb, t.thumb_across_deg, t.pinch_lift_deg])
 
 
+# what a model's tuning between its fitted hands is rounded to (a slider dragged in Blender refits the drivers
+# only when it changes), and the bounds of the values searched, which a sum over modes does not leave
+FOLLOW_STEP = 0.01, 0.5             # reach and pinch scales, degrees
+
+
 def _tuning(x) -> Tuning:
-    x = [float(v) for v in x]
-    return Tuning(tuple(round(v, 3) for v in x[:5]), round(x[5], 2), round(x[6], 3), round(x[7], 3), round(x[8], 2),
-                  round(x[9], 2))
+    def fit(v, lo, hi, step):
+        return round(round(float(np.clip(v, lo, hi)) / step) * step, 4)
+
+    step, deg = FOLLOW_STEP
+    reach = (fit(x[0], min(THUMB_REACH), 1.0, step),) + tuple(fit(v, REACH_MIN, REACH_MAX, step) for v in x[1:5])
+    return Tuning(reach, fit(x[5], min(THUMB_LIFT_DEG), max(THUMB_LIFT_DEG), deg),
+                  fit(x[6], min(PINCH_INDEX), max(PINCH_INDEX), step),
+                  fit(x[7], min(PINCH_THUMB), max(PINCH_THUMB), step),
+                  fit(x[8], min(THUMB_ACROSS_DEG), max(THUMB_ACROSS_DEG), deg),
+                  fit(x[9], min(PINCH_LIFT_DEG), max(PINCH_LIFT_DEG), deg))
 
 
 @dataclass(frozen=True)

@@ -247,11 +247,12 @@ def test_the_presets_follow_the_shape(ref, model_file, tmp_path):
     back at the mean the controls are the designed ones again."""
     from dataclasses import replace
 
+    from anatomic_hand.addon.properties import controls_on, switch_controls
     from anatomic_hand.addon.record import TUNING_PROP
     from anatomic_hand.backend import control_drivers as CD
     from anatomic_hand.backend import preset_fit
 
-    plus = CD.Tuning(reach=(1.0, 0.9, 0.95, 1.0, 1.04), thumb_lift_deg=6.0, pinch_lift_deg=4.0)
+    plus = CD.Tuning(reach=(1.0, 0.9, 0.96, 1.0, 1.04), thumb_lift_deg=6.0, pinch_lift_deg=4.0)
     presets = preset_fit.ModelPresets(CD.Tuning(), ((plus, CD.Tuning(thumb_across_deg=4.0)),), 3.0)
     path = tmp_path / "tuned.npz"
     io.write_model(path, replace(model_file[1], presets=presets.record()))
@@ -262,7 +263,7 @@ def test_the_presets_follow_the_shape(ref, model_file, tmp_path):
     skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 1.5
     assert sync_rig(bpy.context, arm)
     want = presets.at([1.5])
-    assert want == replace(plus, reach=(1.0, 0.95, 0.975, 1.0, 1.02), thumb_lift_deg=3.0, pinch_lift_deg=2.0)
+    assert want == replace(plus, reach=(1.0, 0.95, 0.98, 1.0, 1.02), thumb_lift_deg=3.0, pinch_lift_deg=2.0)
     assert CD.Tuning.from_record(json.loads(arm[TUNING_PROP])) == want
     bpy.ops.anatomic_hand.apply_pose(pose="FIST")
     bpy.context.view_layer.update()
@@ -273,5 +274,10 @@ def test_the_presets_follow_the_shape(ref, model_file, tmp_path):
     assert np.degrees(np.abs(np.subtract(expect[index_mcp], designed[index_mcp]))).max() > 3.0     # it shows
     for name, e in expect.items():
         assert np.degrees(np.abs(got[name] - np.array(e))).max() < 0.5, name
+    # while a muscle bake's Action moves the digits the controls are off, and a refit keeps them off
+    switch_controls(arm, False)
+    skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 3.0
+    assert sync_rig(bpy.context, arm) and json.loads(arm[TUNING_PROP]) == plus.record() and not controls_on(arm)
+    switch_controls(arm, True)
     skin.data.shape_keys.key_blocks[naming.shape_key(0)].value = 0.0
-    assert sync_rig(bpy.context, arm) and TUNING_PROP not in arm
+    assert sync_rig(bpy.context, arm) and TUNING_PROP not in arm and controls_on(arm)

@@ -207,7 +207,7 @@ def test_the_controls_make_the_presets_as_designed(ref):
 
 def test_a_model_s_presets_follow_each_mode_s_coefficient():
     mean = CD.Tuning(reach=(1.0, 0.96, 1.0, 1.0, 1.0))
-    plus = CD.Tuning(reach=(1.0, 0.9, 1.0, 1.0, 1.08), thumb_lift_deg=9.0, pinch_thumb=1.2)
+    plus = CD.Tuning(reach=(1.0, 0.9, 1.0, 1.0, 1.04), thumb_lift_deg=9.0, pinch_thumb=1.2)
     minus = CD.Tuning(thumb_across_deg=8.0, pinch_lift_deg=-4.0)
     presets = preset_fit.ModelPresets(mean, ((plus, minus), (CD.Tuning(pinch_index=1.1), mean)), 3.0)
     assert presets.at(None) == presets.at([0.0, 0.0]) == mean
@@ -217,17 +217,34 @@ def test_a_model_s_presets_follow_each_mode_s_coefficient():
     assert half.thumb_across_deg == 4.0 and half.pinch_lift_deg == -2.0
     assert half.pinch_index == 1.05
     assert presets.at([0.0, 0.0, 2.0]) == mean   # modes without a fitted tuning leave it
+    # two modes that each curl the little finger to its end: the sum stays inside what the search may give
+    longer = CD.Tuning(reach=(1.0, 1.0, 1.0, 1.0, 1.04))
+    both = preset_fit.ModelPresets(CD.Tuning(), ((longer, CD.Tuning()), (longer, CD.Tuning())), 3.0)
+    assert both.at([3.0, 3.0]).reach[4] == preset_fit.REACH_MAX and both.at([1.5, 1.5]).reach[4] == 1.04
     assert preset_fit.ModelPresets.from_record(presets.record()) == presets
     assert preset_fit.ModelPresets.from_record({}) == preset_fit.ModelPresets()
     with pytest.raises(ValueError, match="shape model's presets"):
         preset_fit.ModelPresets.from_record({"mean": mean.record(), "sides": [[1, 2]], "at_sd": 3})
 
 
+def test_a_model_file_with_damaged_presets_is_refused(ref, tmp_path):
+    from anatomic_hand.backend import io, shape_model, synth
+    from anatomic_hand.backend.errors import AnatomicHandError
+
+    model = shape_model.build(synth.population(ref, 4, 3), ref.skin_faces, ref.skeleton.names, quality=False)
+    io.write_model(tmp_path / "ok.npz", model)
+    assert io.read_model(tmp_path / "ok.npz").presets == {}          # a model without: the presets as designed
+    io.write_model(tmp_path / "bad.npz", replace(model, presets={"mean": 1, "sides": [], "at_sd": 3}))
+    with pytest.raises(AnatomicHandError, match="presets are damaged"):
+        io.read_model(tmp_path / "bad.npz")
+
+
 @pytest.mark.slow
 def test_a_model_of_survey_people_gets_presets_that_fit_its_shapes(ref):
     """People of the survey's proportions (another family than synth's: a longer palm, a thinner one) miss the
-    designed presets at +-3 SD of their model's first mode; the model's fitted presets bring every shape nearer
-    to its limits, and those met as designed stay met."""
+    designed presets at +-3 SD of their model's first mode; at the fitted shapes the model's presets miss the
+    limits by no more than the designed ones (those met stay met), and a shape between them (mode 1 at +1.5 SD)
+    gets the tuning halfway and misses no more either."""
     from anatomic_hand.backend import population, shape_model
 
     shapes = population.population(ref, 10, 11)
@@ -235,7 +252,7 @@ def test_a_model_of_survey_people_gets_presets_that_fit_its_shapes(ref):
     presets, reports = preset_fit.for_model(model, ref, modes=1)
     assert len(presets.sides) == 1 and set(reports) == {"mean", "mode 1 +3 SD", "mode 1 -3 SD"}
     missed = 0
-    for label, z in (("mean", None), ("mode 1 +3 SD", [3.0]), ("mode 1 -3 SD", [-3.0])):
+    for label, z in (("mean", None), ("mode 1 +3 SD", [3.0]), ("mode 1 -3 SD", [-3.0]), ("between", [1.5])):
         heads, tails, _ = model.skeleton(z)
         hand = preset_fit.Hand(replace(ref.skeleton, heads=heads, tails=tails), model.instance(z), ref.skin_faces,
                                ref.weights)
@@ -244,6 +261,7 @@ def test_a_model_of_survey_people_gets_presets_that_fit_its_shapes(ref):
             tuned = hand.measure(values, presets.at(z))
             bounds = preset_fit.LIMITS
             assert preset_fit._shortfall(tuned, name, bounds) <= preset_fit._shortfall(designed, name, bounds) + 1e-9
-            assert reports[label]["presets"][name]["meets_limits"] == preset_fit.meets(name, tuned)
+            if label in reports:
+                assert reports[label]["presets"][name]["meets_limits"] == preset_fit.meets(name, tuned)
             missed += not preset_fit.meets(name, designed)
     assert missed > 0                             # the designed presets do miss on these hands
