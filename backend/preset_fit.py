@@ -208,13 +208,19 @@ def _score(hand: Hand, name: str, t: Tuning) -> tuple:
 
 
 def _grid(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
-    """The best-scoring (:func:`_score`) of ``start`` and every combination of ``options``' values."""
+    """The best-scoring (:func:`_score`) of ``start`` and every combination of ``options``' values, tried in
+    order of least change: the first that meets the limits and the aims ends the search."""
     fields = list(options)
-    best, best_score = start, _score(hand, name, start)
+    tried = []
     for values in itertools.product(*(options[f] for f in fields)):
         t = start
         for field, value in zip(fields, values):
             t = _with(t, field, value)
+        tried.append(t)
+    best, best_score = start, _score(hand, name, start)
+    for t in sorted(tried, key=_change):
+        if best_score[:2] == (0.0, 0.0):
+            break
         s = _score(hand, name, t)
         if s < best_score:
             best, best_score = t, s
