@@ -626,9 +626,9 @@ def warp_points(points, out, side="auto", view="dorsal", plane="fit", smoothing=
     (:func:`.warp.with_photo_outline`). ``read_photo(path, what)`` reads it (default :func:`.image.read_image`,
     PNG; the Blender-aware command line passes one that reads JPEG and the rest through bpy)."""
     from . import image, io, preset_fit, warp
-    from .reference_files import PRESETS_FILE, REQUIRED, write_reference
+    from .reference_files import WRITTEN, write_reference
 
-    outputs.check_folder(out, overwrite, "warp", inputs=(points, photo), writes=REQUIRED + (PRESETS_FILE, WARP_REPORT))
+    outputs.check_folder(out, overwrite, "warp", inputs=(points, photo), writes=WRITTEN + (WARP_REPORT,))
     clicked = warp.parse_points(io.read_json(points, "feature-point file"), Path(points).name)
     if photo is not None:
         clicked = warp.with_photo_outline(clicked, (read_photo or image.read_image)(photo, "photo"), Path(photo).name)
@@ -724,10 +724,10 @@ def hand_from_measurements(measurements, out, side="right", shape_model="builtin
     (``anatomic-hand from-measurements``, :mod:`.from_measurements`), with ``measurements.json``."""
     from . import from_measurements as fm
     from . import io, preset_fit
-    from .reference_files import PRESETS_FILE, REQUIRED, write_reference
+    from .reference_files import WRITTEN, write_reference
 
     inputs = (measurements,) if shape_model == "builtin" else (measurements, shape_model)
-    outputs.check_folder(out, overwrite, "from-measurements", inputs, writes=REQUIRED + (PRESETS_FILE, MEASURED_REPORT))
+    outputs.check_folder(out, overwrite, "from-measurements", inputs, writes=WRITTEN + (MEASURED_REPORT,))
     asked = fm.parse_measurements(io.read_json(measurements, "measurements file"), Path(measurements).name)
     t0 = time.perf_counter()
     hand, ref = fm.measured_hand(asked, side, shape_model)

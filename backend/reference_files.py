@@ -54,6 +54,10 @@ def resolve_reference(folder=None, side=None) -> tuple[Reference, tuple | None]:
 
 
 PRESETS_FILE = "presets.json"      # a personal hand's presets fitted to its skin (optional: else as designed)
+MUSCLES_FILE = "muscles.json"
+# the files :func:`write_reference` writes by name (and the bone meshes under bones/), which a command that
+# writes the layout names to ``outputs.check_folder`` so that it refuses its own input there before any work
+WRITTEN = REQUIRED + (MUSCLES_FILE, PRESETS_FILE)
 
 
 def read_presets(folder):
@@ -95,7 +99,7 @@ def write_reference(ref: Reference, out, grids=None, presets=None):
     io.write_npz(out / "embedding.npz", faces=ref.embedding_faces, coords=ref.embedding_coords)
     if grids is None:
         grids = reference_grids(skel, ref.low_vertices, ref.low_faces)
-    io.write_json(out / "muscles.json", {"mesh": "skin_low.ply", "muscles": {g.id: g.to_dict() for g in grids}})
+    io.write_json(out / MUSCLES_FILE, {"mesh": "skin_low.ply", "muscles": {g.id: g.to_dict() for g in grids}})
     if presets is not None:
         tuning, report = presets
         io.write_json(out / PRESETS_FILE, {"written_by": io.written_by("preset fit"), "tuning": tuning.record(),
@@ -152,6 +156,6 @@ def read_reference(folder) -> tuple[Reference, tuple]:
                     landmarks=lms, landmark_vertices={k: int(i) for k, i in zip(lms, lm_vid)}, feature_points=fps,
                     masses_kg=masses)
     grids = ()
-    if (folder / "muscles.json").is_file():
-        grids = io.read_muscle_grids(folder / "muscles.json", len(lv), skel.base_names + skel.names)
+    if (folder / MUSCLES_FILE).is_file():
+        grids = io.read_muscle_grids(folder / MUSCLES_FILE, len(lv), skel.base_names + skel.names)
     return ref, grids
