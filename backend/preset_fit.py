@@ -67,10 +67,14 @@ class Hand:
         self.parts = contact.parts(skel, self.rest, faces, weights)
         self.binding = skinning.bind(skel, self.rest, weights)
 
-    def measure(self, values: dict, tuning: Tuning) -> contact.Contact:
+    def posed(self, values: dict, tuning: Tuning) -> np.ndarray:
+        """The skin posed by the controls' ``values`` with the presets' ``tuning``."""
         angles = control_angles(self.skel, values, tuning)
         state = kinematics.forward(self.skel, kinematics.Pose(angles=angles, scales=np.ones((self.skel.n_bones, 2))))
-        return contact.measure(self.parts, skinning.pose_vertices(state, self.binding, self.rest))
+        return skinning.pose_vertices(state, self.binding, self.rest)
+
+    def measure(self, values: dict, tuning: Tuning) -> contact.Contact:
+        return contact.measure(self.parts, self.posed(values, tuning))
 
 
 def figures(c: contact.Contact) -> dict:
@@ -230,16 +234,13 @@ def _grid(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
 def _descend(hand: Hand, name: str, start: Tuning, options: dict) -> Tuning:
     """Coordinate descent from ``start``: each searched value in turn over its ``options``, keeping whatever
     makes the ``name`` preset miss the limits least, then the aims, then changes least; SWEEPS times at most."""
-    def score(t):
-        return _score(hand, name, t)
-
-    best, best_score = start, score(start)
+    best, best_score = start, _score(hand, name, start)
     for _ in range(SWEEPS):
         moved = False
         for field, values in options.items():
             for value in values:
                 t = _with(best, field, value)
-                s = score(t)
+                s = _score(hand, name, t)
                 if s < best_score:
                     best, best_score, moved = t, s, True
         if not moved or best_score[0] == 0.0 and best_score[1] == 0.0:

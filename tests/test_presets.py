@@ -128,9 +128,8 @@ def test_the_measure_finds_fingers_pushed_into_each_other_and_nothing_at_rest(re
 @pytest.mark.parametrize("shape", SHAPES, ids=lambda z: "reference" if z is None else f"modes{z}")
 def test_presets_leave_no_digit_inside_another(hands, side, shape):
     skel, rest, weights, pp, tuning = hands[side, shape]
-    for name, angles in PRESETS.items():
-        a = angles(skel) if tuning == CD.Tuning() else CD.control_angles(skel, CONTROLS[name], tuning)
-        c = contact.measure(pp, posed(skel, rest, weights, a))
+    for name in PRESETS:
+        c = contact.measure(pp, posed(skel, rest, weights, CD.control_angles(skel, CONTROLS[name], tuning)))
         assert c.deepest <= MAX_DEPTH_MM, (name, np.round(c.pair_depth, 2))
         if name == "fist":
             assert max(c.tip_palm.values()) <= TIP_TO_PALM_MM, c.tip_palm

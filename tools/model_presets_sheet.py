@@ -13,18 +13,12 @@ import bpy
 import numpy as np
 
 from anatomic_hand.backend import control_drivers as CD
-from anatomic_hand.backend import kinematics, population, preset_fit, rig, shape_model, skinning
+from anatomic_hand.backend import population, preset_fit, rig, shape_model
 from anatomic_hand.backend.anatomy.reference import reference
 
 WIDTH, HEIGHT = 1200, 900
 GAP_M = (0.15, 0.17)        # the hands' spacing across (columns) and down (rows), metres
 SHAPES = (("mean", None), ("mode 1 +3 SD", [3.0]), ("mode 1 -3 SD", [-3.0]))
-
-
-def posed(hand, values, tuning):
-    angles = CD.control_angles(hand.skel, values, tuning)
-    state = kinematics.forward(hand.skel, kinematics.Pose(angles=angles, scales=np.ones((hand.skel.n_bones, 2))))
-    return skinning.pose_vertices(state, hand.binding, hand.rest)
 
 
 def main(argv):
@@ -55,7 +49,7 @@ def main(argv):
             for row, t in enumerate((CD.Tuning(), tuning)):
                 print(f"  {label}, {name} {('designed', 'tuned')[row]}: {preset_fit.figures(hand.measure(values, t))}")
                 shift = col * GAP_M[0] * np.array(across) + np.array([0.0, 0.0, -row * GAP_M[1]])
-                at = rig.to_blender(posed(hand, values, t)[used]) + shift
+                at = rig.to_blender(hand.posed(values, t)[used]) + shift
                 add_hand(scene, f"{label}_{row}", at, faces)
                 points.append(at)
         render_from_palm(scene, np.concatenate(points), path, WIDTH, HEIGHT, along=along)
